@@ -143,6 +143,9 @@ def test_compiled_rollout_within_1e6_of_reference():
     assert _stream_vs_reference(small, tau=12, H=4, x=x3, compiled=True) < 1e-6
     one = [GruParams.random(85, seed=6)]          # Table 2's middle size, H = 0 (no tail)
     assert _stream_vs_reference(one, tau=20, H=0, x=x[:30, :1], compiled=True) < 1e-6
+    # H = tau - 1: the first predicted step leaves the products of every chain but the fresh
+    # one for the next tick (none left to compute); 40 ticks wrap the ring of 8 five times
+    assert _stream_vs_reference(small[:2], tau=8, H=7, x=x3[:, :2], compiled=True) < 1e-6
     if default_predictor_path().exists():
         assert _shipped_vs_reference(compiled=True) < 1e-6
 
@@ -170,13 +173,16 @@ def test_compiled_and_numpy_engines_give_the_same_horizons():
         pn.prepare()                             # numpy: a no-op
         np.testing.assert_array_equal(a, b)
     ps = [GruParams.random(120, seed=4, scale=2.0), GruParams.random(120, seed=5, scale=2.0)]
-    c1, c2 = CompiledRollout(ps), CompiledRollout(ps)
     xr = np.random.default_rng(9).standard_normal((120, 2))
-    for k, v in enumerate(xr):
-        y1, y2 = c1.step(v), c2.step(v)
-        if k % 3:
-            c2.prepare()
-        np.testing.assert_array_equal(y1, y2)
+    for tau, H in ((50, 7), (8, 7), (8, 0)):
+        c1, c2 = CompiledRollout(ps, tau=tau, horizon=H), CompiledRollout(ps, tau=tau, horizon=H)
+        for k, v in enumerate(xr):
+            y1, y2 = c1.step(v), c2.step(v)
+            if k % 3:
+                c2.prepare()
+            np.testing.assert_array_equal(y1, y2)
+    # the kernel's buffers start on a cache line (64-byte vector loads, see _gru.c)
+    assert all(a.ctypes.data % 64 == 0 for a in (c1._W, c1._S, c1._scratch))
     with pytest.raises(ValueError, match="engine"):
         RttPredictor.from_default(engine="fortran")
     with pytest.raises(ValueError, match="float32"):

@@ -17,9 +17,16 @@
  *            c (1); the whole block padded to a multiple of 16 floats
  *   state    chains (T, NP), lags (L) newest first padded to a multiple of 16 floats, Gpre
  *            (T, 2 NP): the chains' recurrent gate products for the next measured step
- * The ring head (slot of the oldest chain), the started and the prepared flags are in an int32
- * meta[3]. ``prepare`` computes Gpre ahead (after a tick's result has been used, off the
- * latency path); otherwise ``step`` computes it; the numbers are the same either way.
+ * The ring head (slot of the oldest chain), the started, prepared and tail flags are in an
+ * int32 meta[4]. ``prepare`` computes Gpre ahead (after a tick's result has been used, off the
+ * latency path); otherwise ``step`` computes it; the numbers are the same either way. The
+ * rollout's first predicted step needs the gate products of the H chains after the oldest,
+ * which are the next tick's Gpre rows of those chains: the step stores them there (and zeros
+ * for the fresh chain), sets the tail flag, and the next products cover only the other
+ * T - H - 1 chains.
+ * Every block starts on a multiple of 16 floats; the caller allocates the weights, state and
+ * scratch 64-byte aligned (CompiledRollout), so that no vector load straddles two cache lines
+ * (the loads tolerate any alignment, at about 15 % of a tick's time).
  *
  * Transcendentals: sigma(a) = 1 / (1 + e^-a), tanh(a) = 1 - 2 / (e^2a + 1), with a vectorised
  * e^x (Cody-Waite reduction, degree-7 Taylor polynomial: relative error < 1e-8 before rounding);
@@ -243,20 +250,33 @@ static float out(const node_w *m, const float *h)   /* (25) */
 }
 
 /* Gpre (T, 2 NP) = chains @ [U_r^T | U_z^T]: the part of the next measured step that does not
- * depend on the next sample (2/3 of its multiply-adds). zero: 2 NP zeros (the bias). */
+ * depend on the next sample (2/3 of its multiply-adds). zero: 2 NP zeros (the bias). With
+ * tail set, the last tick left the rows of slots head .. head + H - 1 and head - 1 (the fresh
+ * chain): only the T - H - 1 slots head + H .. head - 2 (mod T) are computed. */
 static void recurrent_products(const node_w *m, const float *chains, float *Gpre,
-                               const float *zero)
+                               const float *zero, int head, int tail)
 {
-    gemm(chains, m->NP, m->T, m->Wrz, m->n, 2 * m->NP, zero, Gpre, 2 * m->NP);
+    const int NP = m->NP, T = m->T;
+    if (!tail) {
+        gemm(chains, NP, T, m->Wrz, m->n, 2 * NP, zero, Gpre, 2 * NP);
+        return;
+    }
+    const int s0 = (head + m->H) % T, cnt = T - m->H - 1, c1 = cnt < T - s0 ? cnt : T - s0;
+    if (c1 > 0)
+        gemm(chains + (Py_ssize_t)s0 * NP, NP, c1, m->Wrz, m->n, 2 * NP, zero,
+             Gpre + (Py_ssize_t)s0 * 2 * NP, 2 * NP);
+    if (cnt > c1)
+        gemm(chains, NP, cnt - c1, m->Wrz, m->n, 2 * NP, zero, Gpre, 2 * NP);
 }
 
 /* The measured step, always as sigma(Gpre + P): the numbers do not depend on whether Gpre was
  * computed ahead (``prepare``) or here. */
 static void measured_step(const node_w *m, float *chains, float *lags, float *Gpre, int have_pre,
-                          float x, float *P, float *G, float *Q, const float *zero)
+                          int head, int tail, float x, float *P, float *G, float *Q,
+                          const float *zero)
 {
     if (!have_pre)
-        recurrent_products(m, chains, Gpre, zero);
+        recurrent_products(m, chains, Gpre, zero, head, tail);
     memmove(lags + 1, lags, (size_t)(m->L - 1) * sizeof(float));
     lags[0] = x;
     project(m, lags, P);
@@ -285,7 +305,7 @@ static PyObject *run(PyObject *args, int mode)
     const Py_ssize_t ssz = (Py_ssize_t)T * 3 * NP + rup16(L);
     const Py_ssize_t ksz = (Py_ssize_t)T * 3 * NP + 5 * NP + (Py_ssize_t)H * NP;
     if (M < 1 || n < 1 || NP % 64 || NP < n || L < 1 || L > 32 || T < 1 || H < 0 || H >= T
-        || H > 63 || wb.len < M * wsz * 4 || sb.len < M * ssz * 4 || mb.len < 12
+        || H > 63 || wb.len < M * wsz * 4 || sb.len < M * ssz * 4 || mb.len < 16
         || xb.len < M * 8 || yb.len < M * (H + 1) * 8 || kb.len < ksz * 4) {
         PyErr_SetString(PyExc_ValueError, "_gru: buffer sizes or shapes out of range "
                         "(n_lags <= 32, 0 <= H < tau, H <= 63)");
@@ -294,7 +314,7 @@ static PyObject *run(PyObject *args, int mode)
     {
         const float *W = wb.buf;
         float *S = sb.buf, *scr = kb.buf;
-        int32_t *meta = mb.buf;   /* head, started, prepared */
+        int32_t *meta = mb.buf;   /* head, started, prepared, tail */
         const double *x = xb.buf;
         double *y = yb.buf;
         float *G = scr, *Q = G + (Py_ssize_t)T * 2 * NP, *P = Q + (Py_ssize_t)T * NP;
@@ -310,23 +330,23 @@ static PyObject *run(PyObject *args, int mode)
             float *Gpre = lags + rup16(L);
             if (mode == 1) {
                 if (meta[1] && !meta[2])
-                    recurrent_products(&m, chains, Gpre, zero);
+                    recurrent_products(&m, chains, Gpre, zero, meta[0], meta[3]);
                 continue;
             }
             float xm = (float)x[mi];
-            int head = meta[0], pre = meta[1] && meta[2];
+            int head = meta[0], pre = meta[1] && meta[2], tail = meta[1] && meta[3];
             if (!meta[1]) {           /* first sample: the RTT is taken as constant before it */
                 memset(chains, 0, (size_t)T * NP * sizeof(float));
                 for (int l = 0; l < L; l++)
                     lags[l] = xm;
                 head = 0;
                 for (int p = 0; p < T - 1; p++) {
-                    measured_step(&m, chains, lags, Gpre, 0, xm, P, G, Q, zero);
+                    measured_step(&m, chains, lags, Gpre, 0, head, 0, xm, P, G, Q, zero);
                     reset_oldest(&m, chains, head);
                     head = (head + 1) % T;
                 }
             }
-            measured_step(&m, chains, lags, Gpre, pre, xm, P, G, Q, zero);
+            measured_step(&m, chains, lags, Gpre, pre, head, tail, xm, P, G, Q, zero);
             yy[0] = out(&m, chains + (Py_ssize_t)head * NP);
             /* rollout rows: row q continues window H - q (windows i..H = rows 0..H-i) */
             for (int q = 0; q < H; q++)
@@ -336,18 +356,32 @@ static PyObject *run(PyObject *args, int mode)
                 for (int l = 0; l < L; l++)
                     lag[l] = l < i ? yy[i - 1 - l] : lags[l - i];
                 project(&m, lag, P);
-                gru_rows(&m, Ht, H - i + 1, P, NULL, G, Q);
+                if (i == 1) {
+                    /* the rows' gate products, zero bias: also the next tick's Gpre rows of
+                     * these chains (row q is slot head + H - q); gru_rows reads them from G
+                     * as its Gpre (it reads a row's products before writing that row) */
+                    gemm(Ht, NP, H, m.Wrz, n, 2 * NP, zero, G, 2 * NP);
+                    for (int q = 0; q < H; q++)
+                        memcpy(Gpre + (Py_ssize_t)((head + H - q) % T) * 2 * NP,
+                               G + (Py_ssize_t)q * 2 * NP, (size_t)2 * NP * sizeof(float));
+                    gru_rows(&m, Ht, H, P, G, G, Q);
+                } else {
+                    gru_rows(&m, Ht, H - i + 1, P, NULL, G, Q);
+                }
                 yy[i] = out(&m, Ht + (Py_ssize_t)(H - i) * NP);
             }
             for (int i = 0; i <= H; i++)
                 y[mi * (H + 1) + i] = (double)yy[i];
-            reset_oldest(&m, chains, head);
+            reset_oldest(&m, chains, head);   /* the fresh chain: h = 0, products 0 */
+            memset(Gpre + (Py_ssize_t)head * 2 * NP, 0, (size_t)2 * NP * sizeof(float));
             if (mi == M - 1) {
                 meta[0] = (head + 1) % T;
                 meta[1] = 1;
             }
         }
         meta[2] = mode == 1 && meta[1];
+        if (mode == 0)
+            meta[3] = 1;
         Py_END_ALLOW_THREADS
     }
     Py_INCREF(Py_None);

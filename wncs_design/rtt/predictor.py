@@ -74,6 +74,7 @@ class RttPredictor:
         self._off = np.array([m.offset_ms for m in self.models])
         self._scale = np.array([m.scale_ms for m in self.models])
         self._off_c, self._scale_c = self._off[:, None], self._scale[:, None]
+        self._off_list, self._scale_list = self._off.tolist(), self._scale.tolist()
         # nodes with the same shapes share one stacked engine
         groups: dict[tuple[int, int, int], list[int]] = {}
         for i, m in enumerate(self.models):
@@ -85,8 +86,6 @@ class RttPredictor:
         self._one = self._engines[0][1] if len(self._engines) == 1 else None
         self._y = np.empty((M, self.horizon + 1))
         self.reset()
-        self.last_rollout_ms = np.full((M, self.horizon + 1), np.nan)
-        self.last_smoothed_ms = np.full(M, np.nan)
 
     def _make_engine(self, params, tau: int) -> FastRollout | CompiledRollout:
         if self.engine == "compiled":
@@ -117,9 +116,24 @@ class RttPredictor:
         """Forget the history: the next update starts a fresh run."""
         for _, eng in self._engines:
             eng.started = False
-        self._last = np.full(len(self.models), np.nan)
+        M = len(self.models)
+        self._last = [math.nan] * M                # the last finite RTT per node (ms)
+        self._raw = np.full((M, self.horizon + 1), np.nan)   # last rollout, scaled units
         self._yhat: list[float] | None = None      # smoother state (27)-(29), per node
+        self._smoothed = [math.nan] * M
         self._p = 0.0                              # p[k] is the same for every node
+
+    @property
+    def last_rollout_ms(self) -> np.ndarray:
+        """y_GRU[k..k+H] of the last update in ms, (nodes, H+1) (NaN before the first)."""
+        y = self._raw * self._scale_c
+        y += self._off_c
+        return y
+
+    @property
+    def last_smoothed_ms(self) -> np.ndarray:
+        """yhat[k+H] (28) of the last update in ms, (nodes,) (NaN before the first)."""
+        return np.array(self._smoothed)
 
     def prepare(self) -> None:
         """Optional, between ticks (after this tick's horizon has been used): precompute the
@@ -130,34 +144,47 @@ class RttPredictor:
             if prep is not None:
                 prep()
 
+    def _feed(self, rtt_ms: Sequence[float] | float | np.ndarray) -> list[float]:
+        """One tick of the rollout: store its scaled result; return y_GRU[k+H] per node (ms).
+
+        Per-tick work on a handful of values is done on Python floats (IEEE double, the
+        numbers of the equivalent numpy expressions): at these sizes every numpy call costs
+        more than its arithmetic, and this is the runtime's latency path."""
+        if isinstance(rtt_ms, np.ndarray):
+            x = rtt_ms.reshape(-1).tolist()
+        elif isinstance(rtt_ms, (int, float)):
+            x = [rtt_ms]
+        else:
+            x = list(rtt_ms)
+        if len(x) != len(self.models):
+            raise ValueError(f"expected {len(self.models)} RTT values, got {len(x)}")
+        last, off, scale = self._last, self._off_list, self._scale_list
+        xs = []
+        for i, v in enumerate(x):
+            v = float(v)
+            if not math.isfinite(v):            # hold the node's previous sample
+                v = last[i] if math.isfinite(last[i]) else off[i]   # nothing held: the offset
+            last[i] = v
+            xs.append((v - off[i]) / scale[i])
+        if self._one is not None:
+            raw = self._one.step(xs)
+        else:
+            raw = np.empty_like(self._y)
+            xa = np.array(xs)
+            for idx, eng in self._engines:
+                raw[idx] = eng.step(xa[idx])
+        self._raw = raw
+        return [v * s + o for v, s, o in zip(raw[:, -1].tolist(), scale, off, strict=True)]
+
     def rollout_ms(self, rtt_ms: Sequence[float] | float) -> np.ndarray:
         """Feed one tick; return y_GRU[k..k+H] in ms, (nodes, H+1) (no smoothing/rounding)."""
-        x = np.array(rtt_ms, dtype=np.float64).reshape(-1)
-        if x.size != self.n_nodes:
-            raise ValueError(f"expected {self.n_nodes} RTT values, got {x.size}")
-        if not math.isfinite(float(x.sum())):
-            bad = ~np.isfinite(x)
-            x[bad] = self._last[bad]
-            x = np.where(np.isfinite(x), x, self._off)  # nothing held yet: the offset
-        self._last = x
-        xs = x - self._off
-        xs /= self._scale
-        if self._one is not None:
-            y = self._one.step(xs)
-        else:
-            y = np.empty_like(self._y)
-            for idx, eng in self._engines:
-                y[idx] = eng.step(xs[idx])
-        y *= self._scale_c
-        y += self._off_c
-        self.last_rollout_ms = y
-        return y
+        self._feed(rtt_ms)
+        return self.last_rollout_ms
 
     def update(self, rtt_ms: Sequence[float] | float) -> np.ndarray | int:
         """One control tick: RTTs seen now (ms) -> predicted horizon H^_k in samples (30)."""
-        y = self.rollout_ms(rtt_ms)[:, -1].tolist()
-        # (27)-(29) on Python floats (IEEE double, the same numbers as KalmanSmoother; a few
-        # numpy calls on 2 values would cost more than the arithmetic)
+        y = self._feed(rtt_ms)
+        # (27)-(29) on Python floats (the same numbers as KalmanSmoother)
         if not self.smooth:
             yh = y
         elif self._yhat is None:
@@ -167,7 +194,7 @@ class RttPredictor:
             K = pr / (pr + self.q)                                      # (27)
             yh = self._yhat = [a + K * (b - a) for a, b in zip(self._yhat, y, strict=True)]  # (28)
             self._p = (1.0 - K) * pr                                    # (29)
-        self.last_smoothed_ms = np.array(yh)
+        self._smoothed = yh
         H = [math.floor(v / h + 0.5) for v, h in zip(yh, self._h_list, strict=True)]  # (30), half-up
         if self.floor is not None:
             H = [max(self.floor, v) for v in H]                         # Section V-C

@@ -246,6 +246,17 @@ class FastRollout:
         return (self._E_out + self._c).astype(np.float64)
 
 
+def _zeros64(shape: tuple[int, ...]) -> np.ndarray:
+    """float32 zeros whose first element is 64-byte aligned (a cache line, one AVX-512 vector).
+
+    numpy only guarantees 16 bytes; the kernel's 64-byte vector loads on 16-byte aligned
+    buffers straddle two cache lines, which cost about 15 % of a tick (bench_rtt.py)."""
+    size = int(np.prod(shape))
+    buf = np.zeros(size + 16, np.float32)
+    off = (-buf.ctypes.data % 64) // buf.itemsize
+    return buf[off:off + size].reshape(shape)
+
+
 def compiled_available() -> bool:
     """Whether the compiled rollout ``wncs_design.rtt._gru`` was built (see ``setup.py``)."""
     try:
@@ -285,7 +296,7 @@ class CompiledRollout:
         self._dims = (M, n, NP, L, T, H)
         rup = lambda a: -(-a // 16) * 16  # noqa: E731
         wsz = rup(n * 2 * NP + n * NP + (L + 1) * 3 * NP + NP + 1)
-        self._W = np.zeros((M, wsz), np.float32)
+        self._W = _zeros64((M, wsz))
         for m, p in enumerate(params):
             w = self._W[m]
             Wrz = np.zeros((n, 2 * NP))
@@ -304,9 +315,9 @@ class CompiledRollout:
             o += (L + 1) * 3 * NP
             w[o:o + n] = p.V
             w[o + NP] = p.c
-        self._S = np.zeros((M, T * 3 * NP + rup(L)), np.float32)
-        self._meta = np.zeros(3, np.int32)     # ring head, started, prepared
-        self._scratch = np.zeros(T * 3 * NP + 5 * NP + H * NP, np.float32)
+        self._S = _zeros64((M, T * 3 * NP + rup(L)))
+        self._meta = np.zeros(4, np.int32)     # ring head, started, prepared, tail (see _gru.c)
+        self._scratch = _zeros64((T * 3 * NP + 5 * NP + H * NP,))
         self._x = np.zeros(M)
         self._y = np.zeros((M, H + 1))
         self._step, self._prepare = _gru.step, _gru.prepare
@@ -319,7 +330,7 @@ class CompiledRollout:
     @started.setter
     def started(self, value: bool) -> None:
         self._meta[1] = 1 if value else 0
-        self._meta[2] = 0
+        self._meta[2] = self._meta[3] = 0
 
     def prepare(self) -> None:
         """Optional, between ticks: compute the next step's recurrent gate products now.
