@@ -104,6 +104,10 @@ class Controller:
         self.h = float(gains.h)
         self.L = int(gains.L)
         self.n, self.m, self.p, self.q = n, m, p, q
+        # the law u = F0 x + H0 r + G zeta as one product [F0 | H0 | G] [x; r; zeta]
+        self._Lw = np.hstack([self.F0, self.H0, self.G])
+        self._lz = np.zeros(n + 2 * q)
+        self._lz_x, self._lz_r, self._lz_z = self._lz[:n], self._lz[n:n + q], self._lz[n + q:]
         self.node_rows = [list(r) for r in (node_rows or [[i] for i in range(p)])]
         self.nnodes = len(self.node_rows)
         # one predictor per node, or one multi-node predictor (``n_nodes`` > 1, e.g. the
@@ -138,6 +142,9 @@ class Controller:
                 self.track_rows = None
                 break
             self.track_rows.append(hit[0])
+        tr = self.track_rows or []
+        contiguous = bool(tr) and tr == list(range(tr[0], tr[-1] + 1))
+        self._track_sel = slice(tr[0], tr[-1] + 1) if contiguous else tr   # y[slice]: a view
         self.kd_auto = kalman_input_delay == "auto"
         kd = self.L if self.kd_auto else int(kalman_input_delay)
         if estimator == "direct":
@@ -172,10 +179,13 @@ class Controller:
         self.ubuf = np.zeros((2 * self.nb, m))  # u[j] at j % nb and j % nb + nb
         self.y = np.zeros(p)
         self.have = np.zeros(p, dtype=bool)
-        self.ts_new = np.full(self.nnodes, -1, dtype=np.int64)
-        self.sample_new = np.full(self.nnodes, -1, dtype=np.int64)
-        self.rtt = np.zeros(self.nnodes, dtype=np.int64)
-        self.Hhat = np.zeros(self.nnodes, dtype=np.int64)
+        self._have_all = p == 0           # every row of C has had a packet (then stays so)
+        # per-node bookkeeping as Python ints: a tick touches a handful of them, and a numpy
+        # scalar access costs more than the arithmetic (this is the latency path)
+        self.ts_new = [-1] * self.nnodes
+        self.sample_new = [-1] * self.nnodes
+        self.rtt = [0] * self.nnodes
+        self.Hhat = [0] * self.nnodes
         self.H = 0
         self.w = np.zeros(q)
         self.zeta = np.zeros(q)
@@ -185,6 +195,7 @@ class Controller:
         self.k = -1
         self._r = np.zeros(q)
         self._scalar_rows = [np.zeros(1) for _ in range(self.nnodes)]
+        self._track_all = False           # every tracked output measured (see _finish)
         self.rejected = 0
         self.stale = 0
         self._pending: tuple | None = None
@@ -232,17 +243,25 @@ class Controller:
             s = sample if sample is not None else ts + (k - ts + 1) // 2
             self.fusion.record(node, s, v, ts)
         # eq. (3): only a newer packet replaces the held one (by sample, then by echoed ts)
+        ts_old = self.ts_new[node]
         key_new = (sample if sample is not None else ts, ts)
-        key_old = (self.sample_new[node] if sample is not None else self.ts_new[node],
-                   self.ts_new[node])
+        key_old = (self.sample_new[node] if sample is not None else ts_old, ts_old)
         if key_new <= key_old:
             self.stale += 1
             return
         self.ts_new[node] = ts
         if sample is not None:
             self.sample_new[node] = sample
-        self.y[rows] = v
-        self.have[rows] = True
+        if len(rows) == 1:
+            self.y[rows[0]] = v[0]
+            self.have[rows[0]] = True
+        else:
+            self.y[rows] = v
+            self.have[rows] = True
+        if not self._have_all:
+            self._have_all = bool(self.have.all())
+            self._track_all = (self.track_rows is not None
+                               and bool(self.have[self.track_rows].all()))
 
     def _predict19(self, x: np.ndarray, H: int, k: int) -> np.ndarray:
         """(19): Ad^H x + sum_{j=k-H}^{k-1} Ad^{k-j-1} Bd u[j]."""
@@ -277,14 +296,17 @@ class Controller:
         else:
             r = np.broadcast_to(np.asarray(r, dtype=float), (self.q,))
         h_ms = 1000.0 * self.h
-        for i in range(self.nnodes):
-            self.rtt[i] = k - self.ts_new[i] if self.ts_new[i] >= 0 else 0
-            if not self.multi and i < len(self.predictors):
-                self.Hhat[i] = max(0, int(self.predictors[i].update(float(self.rtt[i]) * h_ms)))
+        rtt, Hhat = self.rtt, self.Hhat
+        for i, ts in enumerate(self.ts_new):
+            rtt[i] = k - ts if ts >= 0 else 0
         if self.multi:
             npn = int(self.predictors[0].n_nodes)
-            hh = np.asarray(self.predictors[0].update(self.rtt[:npn] * h_ms)).reshape(-1)
-            self.Hhat[:npn] = np.maximum(hh, 0)
+            hh = self.predictors[0].update([v * h_ms for v in rtt[:npn]])
+            for i, v in enumerate(np.asarray(hh).reshape(-1).tolist()):
+                Hhat[i] = max(0, v)
+        else:
+            for i, pr in enumerate(self.predictors[: self.nnodes]):
+                Hhat[i] = max(0, int(pr.update(float(rtt[i]) * h_ms)))
         xhat = self.est.estimate(self.y, self.have)
         self.xhat = xhat
         zeta = self.F1 @ xhat + self.w
@@ -293,7 +315,7 @@ class Controller:
             self.H = 0
             xl = xhat
         elif law in ("B", "C"):
-            H = int(self.Hhat[0]) if law == "B" else int(self.Hhat.max())
+            H = Hhat[0] if law == "B" else max(Hhat)
             H = min(max(H, self.floor), self.hmax)
             self.H = H
             xl = self._predict19(xhat, H, k)
@@ -309,8 +331,11 @@ class Controller:
                 xl = xl + self._conv(N, U)
             self.H = N
             zeta = self.F1 @ xl + self.w
-        u = self.F0 @ xl + self.H0 @ r + self.G @ zeta
-        if not math.isfinite(float(u.sum())):  # never store a non-finite input
+        self._lz_x[:] = xl
+        self._lz_r[:] = r
+        self._lz_z[:] = zeta
+        u = self._Lw @ self._lz                   # F0 xl + H0 r + G zeta
+        if not all(map(math.isfinite, u.tolist())):  # never store a non-finite input
             u = np.zeros(self.m)
             self.rejected += 1
         self.u = u
@@ -331,11 +356,8 @@ class Controller:
         kd = self.est.input_delay
         if self.kd_auto and self.estimator_kind == "kalman":
             kd = self.L + int(self.rtt[0]) // 2
-        self.est.update(self.y, self.have, self._u_at(k - kd))
-        if self.track_rows is not None and self.have[self.track_rows].all():
-            yt = self.y[self.track_rows]
-        else:
-            yt = self.C_track @ xhat
+        self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
+        yt = self.y[self._track_sel] if self._track_all else self.C_track @ xhat
         self.w = self.w + (r - yt)
 
     def prepare_next(self) -> None:
@@ -354,6 +376,6 @@ class Controller:
         """Loggable snapshot: tick, estimates, horizons, RTTs (samples), zeta, u, counters."""
         return {
             "k": self.k, "xhat": self.xhat.copy(), "xlaw": self.xlaw.copy(), "H": self.H,
-            "Hhat": self.Hhat.copy(), "rtt": self.rtt.copy(), "zeta": self.zeta.copy(),
+            "Hhat": np.array(self.Hhat), "rtt": np.array(self.rtt), "zeta": self.zeta.copy(),
             "u": self.u.copy(), "rejected": self.rejected, "stale": self.stale,
         }

@@ -24,16 +24,29 @@ class KalmanEstimator:
         self.Ad, self.Bd, self.C, self.K = Ad, Bd, C, K
         self.input_delay = int(input_delay)
         self.x = np.zeros(Ad.shape[0])
+        # every row measured: (16) as one product [Ad - K C | Bd | K] [x; u; Y]
+        n, m = Bd.shape
+        self._M = np.hstack([Ad - K @ C, Bd, K])
+        self._z = np.zeros(self._M.shape[1])
+        self._zx, self._zu, self._zy = self._z[:n], self._z[n:n + m], self._z[n + m:]
 
     def estimate(self, y: np.ndarray, have: np.ndarray) -> np.ndarray:
         """xhat[k] for the law (predictor form: built from Y up to k-1)."""
         return self.x
 
-    def update(self, y: np.ndarray, have: np.ndarray, u_model: np.ndarray) -> None:
+    def update(self, y: np.ndarray, have: np.ndarray, u_model: np.ndarray,
+               have_all: bool = False) -> None:
         """xhat[k+1] from xhat[k], the input acting in the model and the held Y[k] (16).
 
-        Rows never received (``have`` False) get no innovation.
+        Rows never received (``have`` False) get no innovation; ``have_all`` says that every
+        row has been received (the caller knows it; one fused product then).
         """
+        if have_all:
+            self._zx[:] = self.x
+            self._zu[:] = u_model
+            self._zy[:] = y
+            self.x = self._M @ self._z
+            return
         innov = np.where(have, y - self.C @ self.x, 0.0)
         self.x = self.Ad @ self.x + self.Bd @ u_model + self.K @ innov
 
@@ -54,7 +67,8 @@ class DirectEstimator:
         self.x = self.Cp @ np.where(have, y, 0.0)
         return self.x
 
-    def update(self, y: np.ndarray, have: np.ndarray, u_model: np.ndarray) -> None:
+    def update(self, y: np.ndarray, have: np.ndarray, u_model: np.ndarray,
+               have_all: bool = False) -> None:
         pass
 
     def reset(self) -> None:
