@@ -298,3 +298,21 @@ def test_prepare_next_leaves_the_commands_unchanged():
         runs.append(us)
     assert runs[0] == runs[1]
     assert np.ptp(runs[0]) > 0
+
+
+def test_kalman_update_fused_product_equals_16():
+    # once every row has been received the controller runs (16) as one product
+    # [Ad - K C | Bd | K] [x; u; Y]; it must be (16) itself (to rounding: ~1e-15 relative)
+    from wncs_design.runtime.estimator import KalmanEstimator
+
+    rng = np.random.default_rng(3)
+    a, b = KalmanEstimator(AD, BD, C2, K, 5), KalmanEstimator(AD, BD, C2, K, 5)
+    have = np.ones(2, dtype=bool)
+    for _ in range(50):
+        y, u = rng.normal(size=2), rng.normal(size=1)
+        a.update(y, have, u, have_all=True)
+        b.update(y, have, u)
+        x16 = b.x
+        np.testing.assert_allclose(a.x, x16, rtol=1e-12, atol=1e-12 * np.abs(x16).max())
+        a.x = b.x.copy()                         # compare one step at a time
+    assert np.abs(b.x).max() > 1e-3
