@@ -109,7 +109,7 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
     gs = read_gains(gains)
     tr = read_trace(trace)
     res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed)
-    out = {k: v for k, v in res.items() if k not in ("x", "u", "pid")}
+    out = {k: v for k, v in res.items() if k not in ("x", "u", "late_us", "wake_us", "pid")}
     if compare:
         from wncs_design import simulate as sim
 
@@ -119,9 +119,12 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
     if as_json:
         echo_json(out)
     else:
+        steal = res["host_steal_pct"]
         click.echo(f"hil {law}: {res['ticks']} ticks, missed {res['missed_ticks']} "
-                   f"({res['missed_pct']:.2f} %), lateness p99 {res['lateness_us']['p99']:.0f} us;"
-                   f" {out['summary']}")
+                   f"({res['missed_pct']:.2f} %; {res['missed_woke_late']} of them woke > h/4 late"
+                   f"{'' if steal is None else f', host steal {steal:.1f} %'}), lateness p99 "
+                   f"{res['lateness_us']['p99']:.0f} us, step p50/p99 {res['step_us']['p50']:.0f}/"
+                   f"{res['step_us']['p99']:.0f} us; {out['summary']}")
         if compare:
             click.echo(f"simulate {law}: {out['simulate']}")
 

@@ -26,3 +26,7 @@ def test_hil_runs_over_loopback():
         assert st["forwarded"] > 300 and st["returned"] > 300  # most ticks made the round trip
     assert r["summary"]["stable"] and 0 < r["summary"]["max_abs_alpha_deg"] < 5
     assert np.isfinite(r["lateness_us"]["p50"]) and r["missed_pct"] <= 100
+    # the attribution of missed ticks: a subset; wake-up lateness is part of the lateness
+    assert 0 <= r["missed_woke_late"] <= r["missed_ticks"]
+    assert r["wake_late_us"]["max"] <= r["lateness_us"]["max"]
+    assert r["host_steal_pct"] is None or 0 <= r["host_steal_pct"] <= 100

@@ -11,7 +11,10 @@ as ``simulate.LinkDelays`` does (split2 = "uplink"). All processes tick on one c
 (t0 + k h, CLOCK_REALTIME; synchronised by construction on one host), so each measurement
 carries the tick it was sampled at. The controller logs its achieved timing: per tick the
 lateness of its wake-up and compute time (and the controller step alone); a tick is *missed*
-when the command leaves more than h/2 after its due time. After sending u the controller runs
+when the command leaves more than h/2 after its due time. Missed ticks are split by cause:
+those whose wake-up alone was more than h/4 late (the process was not running: on a shared
+virtual machine the hypervisor's stalls, whose share of the run ``host_steal_pct`` reports from
+/proc/stat) and the rest (compute). After sending u the controller runs
 ``Controller.prepare_next()`` (the estimator update and the GRU products for the next tick),
 off the latency path. Loopback only: every socket binds 127.0.0.1.
 """
@@ -28,6 +31,12 @@ from typing import Any
 import numpy as np
 
 HOST = "127.0.0.1"
+# SCHED_FIFO priorities (where the OS allows them): the controller, whose timing is what this
+# command measures, above the plant and Sensor2 nodes (which sample on the tick), above the
+# relays (whose own lateness is logged and only adds network delay). Equal priorities let a
+# relay's or node's spin hold the controller's CPU until it blocks: five processes share two
+# cores here.
+PRIO_CONTROLLER, PRIO_NODE = 30, 20
 
 
 def _free_ports(n: int) -> list[int]:
@@ -68,6 +77,16 @@ def _sleep_until(due_ns: int, sock: socket.socket | None = None) -> None:
         return  # a packet is waiting: the caller drains at the tick anyway
 
 
+def _steal_ticks() -> tuple[int, int] | None:
+    """(steal, total) CPU time of the host so far from /proc/stat (Linux), else None."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return (v[7], sum(v)) if len(v) == 8 else None
+
+
 def _start(sync) -> int:
     """Report ready, wait for the common start time t0 [ns, CLOCK_REALTIME]."""
     ready, go, t0 = sync
@@ -99,7 +118,7 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
     line = [0.0] * L
     hn = int(h * 1e9)
     t0 = _start(sync)
-    with realtime(True):
+    with realtime(True, PRIO_NODE):
         for k in range(n):
             due = t0 + k * hn
             # commands that arrived during the last tick are taken at its end (eq. (3))
@@ -134,7 +153,7 @@ def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
     poll_ts, relay_addr, alpha, a_tick = -1, None, 0.0, -1
     hn = int(h * 1e9)
     t0 = _start(sync)
-    with realtime(True):
+    with realtime(True, PRIO_NODE):
         for k in range(n):
             _sleep_until(t0 + k * hn + hn // 5, None)  # after the plant has sampled
             for data, addr in _drain(sock):
@@ -211,8 +230,9 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     U = np.zeros(n)
     from .network._udp import realtime
 
+    steal0 = _steal_ticks()
     try:
-        with realtime(True) as rt:
+        with realtime(True, PRIO_CONTROLLER) as rt:
             for k in range(n):
                 due = t0 + k * hn + (2 * hn) // 5  # after both nodes have sent this tick
                 _sleep_until(due, None)
@@ -235,6 +255,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                 comp[k] = (t_s - t_w) / 1e3
                 ctrl.prepare_next()      # off the latency path: the next tick's GRU products
             rt_active = rt.active
+        steal1 = _steal_ticks()
         res: dict[str, Any] = {}
         import queue
 
@@ -268,10 +289,18 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     stable = not bad.any()
     settle = int(1.0 / h)
     e = (X[settle:, 2] - ref[settle:]) / DEG
-    missed = int(np.sum(late > 0.5 * h * 1e6))
+    miss = late > 0.5 * h * 1e6
+    wake = late - comp
+    missed = int(miss.sum())
+    steal = (100.0 * (steal1[0] - steal0[0]) / max(1, steal1[1] - steal0[1])
+             if steal0 is not None and steal1 is not None else None)
     return {
         "law": law, "ticks": n, "h": h, "realtime_sched": bool(rt_active),
         "missed_ticks": missed, "missed_pct": 100.0 * missed / n,
+        "missed_woke_late": int(np.sum(miss & (wake > 0.25 * h * 1e6))),
+        "host_steal_pct": steal,
+        "wake_late_us": {"p50": float(np.percentile(wake, 50)),
+                         "p99": float(np.percentile(wake, 99)), "max": float(wake.max())},
         "lateness_us": {"p50": float(np.percentile(late, 50)),
                         "p99": float(np.percentile(late, 99)), "max": float(late.max())},
         "compute_us": {"p50": float(np.percentile(comp, 50)),
@@ -284,5 +313,5 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                     "max_abs_alpha_deg": float(np.nanmax(np.abs(a)) / DEG),
                     "max_abs_u": float(np.max(np.abs(U)))},
         "relays": res.get("relays", {}), "pid": os.getpid(),
-        "x": X, "u": U,
+        "x": X, "u": U, "late_us": late, "wake_us": wake,
     }
