@@ -8,7 +8,10 @@ literal loop (``rollout_reference``) for scale, the float32-float64 difference o
 (scaled units), and whether the two give the same horizons. Both wall-clock time and the
 thread's CPU time are printed: on a shared machine the wall figure includes time the CPU was
 taken away (steal, other processes); the CPU figure is the predictor's own cost. The load
-average is printed before and after each figure. Run:
+average is printed before and after each figure. ``--paced-ticks`` also times the compiled
+update paced at the control period (5 ms; sleep, then spin the last 0.3 ms, as `wncs hil`
+waits): on this VM a paced tick costs about 1.3-1.6x a back-to-back one (caches lose the
+predictor's data in 5 ms; see bench_runtime.py). Run:
 ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_rtt.py`` (``--blas-threads`` also
 times one against the default BLAS thread count inside the process).
 """
@@ -31,11 +34,18 @@ def _load() -> str:
     return f"load {os.getloadavg()[0]:.2f}"
 
 
-def _time(fn, xs, warm: int = 50):
+def _time(fn, xs, warm: int = 50, period_s: float = 0.0):
     for x in xs[:warm]:
         fn(x)
     wall, cpu = [], []
+    t_next = time.perf_counter()
     for x in xs[warm:]:
+        if period_s:                    # paced: sleep to 0.3 ms before the tick, then spin
+            t_next += period_s
+            while time.perf_counter() < t_next - 3e-4:
+                time.sleep(2e-4)
+            while time.perf_counter() < t_next:
+                pass
         w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
         fn(x)
         c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
@@ -44,9 +54,9 @@ def _time(fn, xs, warm: int = 50):
     return np.array(wall) / 1e3, np.array(cpu) / 1e3
 
 
-def _report(label: str, fn, xs, warm: int = 50) -> None:
+def _report(label: str, fn, xs, warm: int = 50, period_s: float = 0.0) -> None:
     before = _load()
-    wall, cpu = _time(fn, xs, warm)
+    wall, cpu = _time(fn, xs, warm, period_s)
     print(f"  {label:34s} wall: {_percentiles(wall)}   ({before} -> {_load()})")
     print(f"  {'':34s}  cpu: {_percentiles(cpu)}")
 
@@ -58,6 +68,8 @@ def main() -> None:
     ap.add_argument("--tau", type=int, default=50)
     ap.add_argument("--horizon", type=int, default=7)
     ap.add_argument("--naive-ticks", type=int, default=30)
+    ap.add_argument("--paced-ticks", type=int, default=2000,
+                    help="ticks of the paced run at 5 ms (0: skip); 2000 = 10 s")
     ap.add_argument("--blas-threads", action="store_true",
                     help="also time with BLAS pinned to 1 thread vs the default, in-process")
     args = ap.parse_args()
@@ -99,6 +111,10 @@ def main() -> None:
             lat.append(w1 - w0)
         print(f"  {'update after prepare() (latency)':34s} wall: {_percentiles(np.array(lat) / 1e3)}")
         print(f"  {'prepare() between ticks':34s} wall: {_percentiles(np.array(prep) / 1e3)}")
+        if args.paced_ticks:
+            pz = RttPredictor(models, horizon=H, engine="compiled")
+            _report("update compiled, paced at 5 ms", pz.update, xs[: args.paced_ticks + 50],
+                    period_s=0.005)
     else:
         print("  compiled rollout not built (no C compiler at install): numpy only")
     for dt in (np.float32, np.float64):

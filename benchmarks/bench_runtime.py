@@ -6,7 +6,14 @@ p50 / p99 / max in microseconds (target: p99 < 500 us, a tenth of h = 5 ms). Use
 GRU predictor if present, else random weights of the same shapes (same cost). Also laws A and
 D and the controller alone (no predictors) for reference.
 
-    .venv/bin/python benchmarks/bench_runtime.py [--ticks N]
+Two timings: back to back (the usual hot loop: tick after tick, caches warm) and *paced* at the
+control period h (``--paced-ticks``; the process waits between ticks, as `wncs hil` does: it
+sleeps, then spins the last 0.3 ms). On this 2-core VM the paced step is about 1.5-2x slower
+than the hot one: in 5 ms the caches lose the step's code and data even while the process spins
+(a pure ALU loop is not slowed, so it is not the clock frequency). The paced figure is the one a
+real-time loop sees.
+
+    .venv/bin/python benchmarks/bench_runtime.py [--ticks N] [--paced-ticks N]
 """
 
 from __future__ import annotations
@@ -45,15 +52,28 @@ def gru_predictor():
     return RttPredictor(models, horizon=7), "random GRU weights (120 hidden, tau 50, H 7)"
 
 
+def _wait_until(t: float) -> None:
+    """Sleep to 0.3 ms before t (perf_counter seconds), then spin (as `wncs hil` waits)."""
+    while time.perf_counter() < t - 3e-4:
+        time.sleep(2e-4)
+    while time.perf_counter() < t:
+        pass
+
+
 def bench(ctrl: Controller, ticks: int, prepare: bool = False,
-          prep_us: list | None = None) -> np.ndarray:
+          prep_us: list | None = None, period_s: float = 0.0) -> np.ndarray:
     """Time ``ctrl.step`` per tick; with ``prepare``, ``ctrl.prepare_next()`` runs between
-    ticks (as `wncs hil` does after sending u), timed separately into ``prep_us``."""
+    ticks (as `wncs hil` does after sending u), timed separately into ``prep_us``; with
+    ``period_s`` the ticks start every period_s seconds (paced), else back to back."""
     rng = np.random.default_rng(0)
     th = rng.normal(size=ticks) * 1e-2
     al = rng.normal(size=ticks) * 1e-2
     out = np.empty(ticks)
+    t_next = time.perf_counter()
     for k in range(ticks):
+        if period_s:
+            t_next += period_s
+            _wait_until(t_next)
         arr = [Arrival(0, max(k - 2, 0), float(th[k]), max(k - 1, 0)),
                Arrival(1, max(k - 3, 0), float(al[k]), max(k - 2, 0))]
         t0 = time.perf_counter_ns()
@@ -75,6 +95,8 @@ def report(name: str, us: np.ndarray) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--ticks", type=int, default=6000)
+    ap.add_argument("--paced-ticks", type=int, default=2400,
+                    help="ticks of each paced run at h (0: skip); 2400 ticks = 12 s at 5 ms")
     a = ap.parse_args()
     gs = paper_gains()
     pred, what = gru_predictor()
@@ -91,6 +113,18 @@ def main() -> None:
     report("  prepare_next() (after u is sent)", np.array(prep))
     print(f"target p99 < 500 us: {'met' if np.percentile(us2, 99) < 500 else 'NOT met'} "
           f"(latency path: step with the products prepared after the previous tick)")
+    if a.paced_ticks:
+        h = float(gs.h)
+        us3 = bench(Controller(gs, pred, "C"), a.paced_ticks, period_s=h)
+        report(f"law C full step, paced at h = {1e3 * h:g} ms", us3)
+        prep3: list = []
+        us4 = bench(Controller(gs, pred, "C"), a.paced_ticks, prepare=True, prep_us=prep3,
+                    period_s=h)
+        report("law C step, paced, prepare_next() after u", us4)
+        report("  prepare_next(), paced", np.array(prep3))
+        print(f"target p99 < 500 us at the real period: full step "
+              f"{'met' if np.percentile(us3, 99) < 500 else 'NOT met'}, latency path "
+              f"{'met' if np.percentile(us4, 99) < 500 else 'NOT met'}")
     report("law C, persistence predictors", bench(
         Controller(gs, [PersistencePredictor(gs.h), PersistencePredictor(gs.h)], "C"), a.ticks))
     report("law A (Kalman + law only)", bench(Controller(gs, [], "A"), a.ticks))
