@@ -74,8 +74,9 @@ def wait_until(due_ns: int, socks: list[socket.socket], spin_ns: int = 0) -> lis
 class realtime:
     """Context manager: run the calling thread under SCHED_FIFO (priority 10) when the OS allows
     it, to keep wake-up latency well under 1 ms on a loaded host; restores the old policy. The
-    loops that use it block in select (they never spin), so they cannot starve the host.
-    ``.active`` says whether it took effect."""
+    loops that use it block in select and spin at most the last ``spin_ns`` (0.1 ms in `wncs
+    hil`) before a due time, so they cannot starve the host. ``.active`` says whether it took
+    effect."""
 
     def __init__(self, enabled: bool = True, priority: int = 10) -> None:
         self.enabled, self.priority, self.active = enabled, priority, False
