@@ -59,22 +59,19 @@ def _udp(port: int) -> socket.socket:
 
 
 def _drain(sock: socket.socket) -> list[tuple[bytes, Any]]:
-    out = []
-    while True:
-        try:
-            out.append(sock.recvfrom(2048))
-        except (BlockingIOError, InterruptedError):
-            return out
+    """Every queued datagram as (data, addr) (``network._udp.drain``)."""
+    from .network._udp import drain
+
+    out: list[tuple[bytes, Any]] = []
+    drain(sock, lambda data, addr, _t_ns: out.append((data, addr)), 2048)
+    return out
 
 
-def _sleep_until(due_ns: int, sock: socket.socket | None = None) -> None:
+def _sleep_until(due_ns: int) -> None:
+    """Block until due_ns (CLOCK_REALTIME), spinning the last 0.1 ms."""
     from .network._udp import wait_until
 
-    while True:
-        r = wait_until(due_ns, [sock] if sock is not None else [], spin_ns=100_000)
-        if not r:
-            return
-        return  # a packet is waiting: the caller drains at the tick anyway
+    wait_until(due_ns, [], spin_ns=100_000)
 
 
 def _steal_ticks() -> tuple[int, int] | None:
@@ -122,7 +119,7 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
         for k in range(n):
             due = t0 + k * hn
             # commands that arrived during the last tick are taken at its end (eq. (3))
-            _sleep_until(due, None)
+            _sleep_until(due)
             for data, addr in _drain(sock):
                 try:
                     ts, u = packets.decode_command(data)
@@ -155,7 +152,7 @@ def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
     t0 = _start(sync)
     with realtime(True, PRIO_NODE):
         for k in range(n):
-            _sleep_until(t0 + k * hn + hn // 5, None)  # after the plant has sampled
+            _sleep_until(t0 + k * hn + hn // 5)  # after the plant has sampled
             for data, addr in _drain(sock):
                 if data[:1] == b"P":
                     try:
@@ -235,7 +232,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
         with realtime(True, PRIO_CONTROLLER) as rt:
             for k in range(n):
                 due = t0 + k * hn + (2 * hn) // 5  # after both nodes have sent this tick
-                _sleep_until(due, None)
+                _sleep_until(due)
                 t_w = time.time_ns()
                 arr = []
                 for data, _addr in _drain(sock):

@@ -84,6 +84,7 @@ class RttPredictor:
                                                            tau=key[2]))
                          for key, idx in groups.items()]
         self._one = self._engines[0][1] if len(self._engines) == 1 else None
+        self._prepares = [eng.prepare for _, eng in self._engines if hasattr(eng, "prepare")]
         self._y = np.empty((M, self.horizon + 1))
         self.reset()
 
@@ -139,10 +140,8 @@ class RttPredictor:
         """Optional, between ticks (after this tick's horizon has been used): precompute the
         part of the next update that does not depend on the next RTT (compiled engine: ~2/3 of
         the chains' step; a no-op for numpy). Same numbers with or without it."""
-        for _, eng in self._engines:
-            prep = getattr(eng, "prepare", None)
-            if prep is not None:
-                prep()
+        for prep in self._prepares:
+            prep()
 
     def _feed(self, rtt_ms: Sequence[float] | float | np.ndarray) -> list[float]:
         """One tick of the rollout: store its scaled result; return y_GRU[k+H] per node (ms).

@@ -142,9 +142,6 @@ class Controller:
                 self.track_rows = None
                 break
             self.track_rows.append(hit[0])
-        tr = self.track_rows or []
-        contiguous = bool(tr) and tr == list(range(tr[0], tr[-1] + 1))
-        self._track_sel = slice(tr[0], tr[-1] + 1) if contiguous else tr   # y[slice]: a view
         self.kd_auto = kalman_input_delay == "auto"
         kd = self.L if self.kd_auto else int(kalman_input_delay)
         if estimator == "direct":
@@ -357,7 +354,7 @@ class Controller:
         if self.kd_auto and self.estimator_kind == "kalman":
             kd = self.L + int(self.rtt[0]) // 2
         self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
-        yt = self.y[self._track_sel] if self._track_all else self.C_track @ xhat
+        yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
         self.w = self.w + (r - yt)
 
     def prepare_next(self) -> None:
