@@ -101,7 +101,9 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
 @click.option("--json", "as_json", is_flag=True)
 def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> None:
     """Real-time loop over UDP on 127.0.0.1 (Fig. 8): controller, plant+Sensor1, Sensor2,
-    and two trace-driven relays, at h; logs the achieved timing."""
+    and two trace-driven relays, at h; logs the achieved timing: missed ticks (command sent
+    more than h/2 late) split by cause (woke more than h/4 late, i.e. host stalls, or compute),
+    the host's CPU steal during the run (Linux), wake-up lateness and the step's p50/p99."""
     from wncs_design.gainfile import read_gains
     from wncs_design.hil import run_hil
     from wncs_design.network.traces import read_trace
