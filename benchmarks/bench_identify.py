@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from wncs_design import identify as I
-from wncs_design.excite import gen_joint_log
-from wncs_design.iolog import write_log_csv
+from wncs_design.formats.iolog import write_log_csv
+from wncs_design.identify import fit as I
+from wncs_design.identify.excite import gen_joint_log
 
 ROOT = Path(__file__).resolve().parents[1]
 P = (35.18, 361.7, 361.7)  # Table 1

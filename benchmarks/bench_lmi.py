@@ -19,8 +19,8 @@ import warnings
 import numpy as np
 
 from wncs_design.lmi import analysis, verify
-from wncs_design.servo import lqr_F0
-from wncs_design.specs import default_spec_path, load_spec
+from wncs_design.lti.servo import lqr_F0
+from wncs_design.spec.loader import default_spec_path, load_spec
 
 PAPER_F0 = np.array([[1.9624, 0.3927, 2.4459, 0.7679]])  # Section V-B
 
@@ -53,7 +53,7 @@ def main() -> None:
     if "--synth" in sys.argv:
         # the default synthesis of `wncs synth-lmi SPEC`: LQR start and scan (baseline),
         # gain-scale search, Nelder-Mead for DEFAULT_IMPROVE_BUDGET_S, final analysis
-        from wncs_design.lmi import synthesis
+        from wncs_design.design import synthesis
 
         t = time.perf_counter()
         gs = synthesis.synthesize_gainset(
@@ -68,7 +68,7 @@ def main() -> None:
               f"wall {time.perf_counter() - t:.1f} s (target < 60 s); load average "
               f"{os.getloadavg()}")
     if "--long" in sys.argv:
-        from wncs_design.lmi import synthesis
+        from wncs_design.design import synthesis
 
         F_lqr = gains["lqr(10,1,10,1;1000)"]
         t = time.perf_counter()

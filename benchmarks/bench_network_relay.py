@@ -21,8 +21,9 @@ import time
 import numpy as np
 
 from wncs_design.network.fit import fit_trace
+from wncs_design.network.generate import generate
 from wncs_design.network.measure import Follower, Leader
-from wncs_design.network.models import episode_trace, generate
+from wncs_design.network.models import episode_trace
 from wncs_design.network.netspec import preset_network
 from wncs_design.network.relay import Relay
 

@@ -1,7 +1,7 @@
 """Per-tick cost of the RTT predictor in the runtime path (Section IV-B settings).
 
 Paper settings: 2 nodes, tau = 50, H = 7, 120 hidden units. Prints p50/p99 (and max)
-microseconds per tick of ``RttPredictor.update`` (rollout + smoother + rounding for both nodes)
+microseconds per tick of ``GruPredictor.update`` (rollout + smoother + rounding for both nodes)
 with each rollout engine: the compiled float32 kernel (``CompiledRollout``, the runtime default
 when it was built), numpy float32 and numpy float64 (``FastRollout``), the bare engines' step, plus the
 literal loop (``rollout_reference``) for scale, the float32-float64 difference of the rollout
@@ -74,10 +74,15 @@ def main() -> None:
                     help="also time with BLAS pinned to 1 thread vs the default, in-process")
     args = ap.parse_args()
 
-    from wncs_design.rtt.cell import GruParams
-    from wncs_design.rtt.model import NodeModel
-    from wncs_design.rtt.predictor import DEFAULT_DTYPE, RttPredictor
-    from wncs_design.rtt.rollout import CompiledRollout, FastRollout, compiled_available, rollout_reference
+    from wncs_design.formats.predictor import NodeModel
+    from wncs_design.runtime.gru import DEFAULT_DTYPE, GruPredictor
+    from wncs_design.runtime.gru_cell import GruParams
+    from wncs_design.runtime.gru_rollout import (
+        CompiledRollout,
+        FastRollout,
+        compiled_available,
+        rollout_reference,
+    )
 
     n, tau, H = args.hidden, args.tau, args.horizon
     models = [NodeModel(name=f"rtt{i + 1}", params=GruParams.random(n, seed=i, scale=2.0),
@@ -88,16 +93,16 @@ def main() -> None:
           f"{args.ticks} ticks; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
           f"{_load()} on {os.cpu_count()} CPUs; runtime default dtype "
           f"{np.dtype(DEFAULT_DTYPE).name}, default engine "
-          f"{RttPredictor(models, horizon=H).engine}")
+          f"{GruPredictor(models, horizon=H).engine}")
 
     if compiled_available():
-        pred = RttPredictor(models, horizon=H, engine="compiled")
-        _report("RttPredictor.update compiled f32", pred.update, xs)
+        pred = GruPredictor(models, horizon=H, engine="compiled")
+        _report("GruPredictor.update compiled f32", pred.update, xs)
         cr = CompiledRollout([m.params for m in models], tau=tau, horizon=H)
         _report("CompiledRollout.step", cr.step, (xs - 20.0) / 40.0)
         # the real-time split: update() timed with prepare() run after each tick (untimed),
         # then prepare() timed on its own
-        pp = RttPredictor(models, horizon=H, engine="compiled")
+        pp = GruPredictor(models, horizon=H, engine="compiled")
         for x in xs[:50]:
             pp.update(x)
             pp.prepare()
@@ -112,31 +117,31 @@ def main() -> None:
         print(f"  {'update after prepare() (latency)':34s} wall: {_percentiles(np.array(lat) / 1e3)}")
         print(f"  {'prepare() between ticks':34s} wall: {_percentiles(np.array(prep) / 1e3)}")
         if args.paced_ticks:
-            pz = RttPredictor(models, horizon=H, engine="compiled")
+            pz = GruPredictor(models, horizon=H, engine="compiled")
             _report("update compiled, paced at 5 ms", pz.update, xs[: args.paced_ticks + 50],
                     period_s=0.005)
     else:
         print("  compiled rollout not built (no C compiler at install): numpy only")
     for dt in (np.float32, np.float64):
         name = np.dtype(dt).name
-        pred = RttPredictor(models, horizon=H, dtype=dt, engine="numpy")
-        _report(f"RttPredictor.update numpy {name}", pred.update, xs)
+        pred = GruPredictor(models, horizon=H, dtype=dt, engine="numpy")
+        _report(f"GruPredictor.update numpy {name}", pred.update, xs)
         fr = FastRollout([m.params for m in models], tau=tau, horizon=H, dtype=dt)
         _report(f"FastRollout.step {name}", fr.step, (xs - 20.0) / 40.0)
 
     if args.blas_threads:
-        from wncs_design.executor import blas_threads
+        from wncs_design._util.executor import blas_threads
 
         prev = blas_threads(None)
         for k in (1, prev):
             blas_threads(k)
-            pred = RttPredictor(models, horizon=H)
+            pred = GruPredictor(models, horizon=H)
             _report(f"update, BLAS threads {k}", pred.update, xs)
         blas_threads(prev)
 
     # float32 vs float64: rollout difference (scaled units) and horizons (what the loop uses)
-    p32 = RttPredictor(models, horizon=H, dtype=np.float32)
-    p64 = RttPredictor(models, horizon=H, dtype=np.float64)
+    p32 = GruPredictor(models, horizon=H, dtype=np.float32)
+    p64 = GruPredictor(models, horizon=H, dtype=np.float64)
     diff, same = 0.0, 0
     for x in xs:
         h32, h64 = p32.update(x), p64.update(x)

@@ -40,16 +40,16 @@ from wncs_design.runtime import Arrival, Controller, PersistencePredictor  # noq
 
 
 def gru_predictor():
-    from wncs_design.rtt.cell import GruParams
-    from wncs_design.rtt.model import NodeModel
-    from wncs_design.rtt.predictor import RttPredictor
+    from wncs_design.formats.predictor import NodeModel
+    from wncs_design.runtime.gru import GruPredictor
+    from wncs_design.runtime.gru_cell import GruParams
     from wncs_design.runtime.predictor import default_predictor_path
 
     if default_predictor_path():
-        return RttPredictor.from_default(), "shipped GRU"
+        return GruPredictor.from_default(), "shipped GRU"
     models = [NodeModel(f"sensor{i + 1}", GruParams.random(120, 5, seed=i, scale=0.1), tau=50,
                         offset_ms=10.0, scale_ms=10.0, node=i) for i in range(2)]
-    return RttPredictor(models, horizon=7), "random GRU weights (120 hidden, tau 50, H 7)"
+    return GruPredictor(models, horizon=7), "random GRU weights (120 hidden, tau 50, H 7)"
 
 
 def _wait_until(t: float) -> None:

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from test_runtime import paper_gains  # noqa: E402
 
 from wncs_design.network.models import episode_trace  # noqa: E402
-from wncs_design.simulate import LinkDelays, run_simulation  # noqa: E402
+from wncs_design.sim.simulate import LinkDelays, run_simulation  # noqa: E402
 
 
 def main() -> None:

@@ -45,9 +45,9 @@ def main() -> None:
     ap.add_argument("--agree", action="store_true", help="also compare over d = 1..80, H <= d")
     args = ap.parse_args()
 
-    from wncs_design.executor import blas_threads
-    from wncs_design.specs import load_spec
-    from wncs_design.sweep import run_sweep
+    from wncs_design._util.executor import blas_threads
+    from wncs_design.analysis.sweep import run_sweep
+    from wncs_design.spec.loader import load_spec
 
     plant = load_spec(ROOT / "specs" / "pendulum_manipulator.yaml").plant.build()
     Ad, Bd = plant.Ad, plant.Bd
@@ -86,7 +86,7 @@ def main() -> None:
               f"{time.perf_counter() - w:.2f} s")
 
     if args.agree:
-        from wncs_design.spectra import rho_phi, rho_phi_pred_many
+        from wncs_design.lti.spectra import rho_phi, rho_phi_pred_many
 
         w = time.perf_counter()
         worst, where = 0.0, None

@@ -26,10 +26,10 @@ def _is_spec(path: str) -> bool:
 
 def _load_input(path: str):
     """(GainSet, spec or None) from a gain file or a spec (nominal servo gains of the spec)."""
-    from wncs_design.design import gainset_from_F0
+    from wncs_design.design.gainset import gainset_from_F0
     from wncs_design.errors import DataError
-    from wncs_design.gainfile import read_gains
-    from wncs_design.specs import load_spec
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.spec.loader import load_spec
 
     if not Path(path).exists():
         raise DataError("no such file (expected a gain file or a spec)", file=path)
@@ -60,9 +60,9 @@ def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | No
     """
     import numpy as np
 
+    from wncs_design.design.tune import tune_g
     from wncs_design.errors import InputError
-    from wncs_design.gainfile import provenance, write_gains
-    from wncs_design.tune import tune_g
+    from wncs_design.formats.gainfile import provenance, write_gains
 
     gs, spec = _load_input(source)
     d = gs.d_M if delay is None else delay
@@ -120,8 +120,8 @@ def analyze_cmd(gains_file: str, delays: str, horizons: str | None, scheduler: s
                 workers: int | None, method: str, progress: bool | None, output: str,
                 as_json: bool) -> None:
     """rho(Phi(d)) (15) and rho(Phi'(d, H)) (41) over the (d, H) grid, into a sweep file."""
-    from wncs_design.gainfile import provenance, read_gains
-    from wncs_design.sweep import file_sha256, parse_span, run_sweep, write_sweep
+    from wncs_design.analysis.sweep import file_sha256, parse_span, run_sweep, write_sweep
+    from wncs_design.formats.gainfile import provenance, read_gains
 
     gs = read_gains(gains_file)
     d = parse_span(delays, "--delays")

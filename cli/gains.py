@@ -21,8 +21,8 @@ def gains() -> None:
 @click.option("--json", "as_json", is_flag=True)
 def import_cmd(file: str, spec: str | None, output: str, as_json: bool) -> None:
     """Turn a gains YAML (like specs/paper_gains.yaml) or a MATLAB .mat file into a gain file."""
-    from wncs_design.gainfile import write_gains
-    from wncs_design.gainio import import_gains
+    from wncs_design.design.importer import import_gains
+    from wncs_design.formats.gainfile import write_gains
 
     gs = import_gains(file, spec)
     write_gains(output, gs)
@@ -37,7 +37,7 @@ def import_cmd(file: str, spec: str | None, output: str, as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True)
 def show_cmd(gains_file: str, as_json: bool) -> None:
     """Print the gains, the certificate, the tuning result and the provenance of GAINS_FILE."""
-    from wncs_design.gainfile import read_gains
+    from wncs_design.formats.gainfile import read_gains
 
     gs = read_gains(gains_file)
     s = _summary(gs)
@@ -53,7 +53,7 @@ def show_cmd(gains_file: str, as_json: bool) -> None:
 
 
 def _summary(gs) -> dict:
-    from wncs_design.gainfile import MATRICES
+    from wncs_design.formats.gainfile import MATRICES
 
     d = {k: getattr(gs, k) for k in MATRICES}
     d.update(h=gs.h, L=gs.L, d_m=gs.d_m, d_M=gs.d_M, certificate=gs.certificate,

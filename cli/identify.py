@@ -35,8 +35,8 @@ def identify_cmd(logs: tuple[str, ...], spec_path: str, output: str | None,
     LOGS are CSV (header t,u,theta[,alpha]) or HDF5 files, one experiment each; without LOGS the
     spec's logs: list is used.
     """
-    from wncs_design.identify import identify_spec, read_spec_logs, write_identified_spec
-    from wncs_design.specs import load_spec
+    from wncs_design.identify.fit import identify_spec, read_spec_logs, write_identified_spec
+    from wncs_design.spec.loader import load_spec
 
     spec = load_spec(spec_path)
     iologs = read_spec_logs(spec, list(logs), resample=resample)
@@ -100,9 +100,9 @@ def gen_io_cmd(spec_path: str, output: str, kind: str, duration: float, amplitud
                noise: str, seed: int, outputs: str | None, as_json: bool) -> None:
     """Simulate an excitation experiment on SPEC's plant (with its delay L) and write a log."""
     from wncs_design import __version__
-    from wncs_design.excite import gen_io_from_spec
-    from wncs_design.iolog import write_log_csv, write_log_h5
-    from wncs_design.specs import load_spec
+    from wncs_design.formats.iolog import write_log_csv, write_log_h5
+    from wncs_design.identify.excite import gen_io_from_spec
+    from wncs_design.spec.loader import load_spec
 
     spec = load_spec(spec_path)
     outs = tuple(s.strip() for s in outputs.split(",") if s.strip()) if outputs else None

@@ -25,7 +25,7 @@ def generate_cmd(netspec: str, duration: float, seed: int | None, h: float | Non
                  output: str) -> None:
     """Generate a send-indexed RTT trace from NETSPEC (a system spec, a network YAML or a
     preset name)."""
-    from wncs_design.network.models import generate
+    from wncs_design.network.generate import generate
     from wncs_design.network.netspec import load_network
     from wncs_design.network.stats import summary
     from wncs_design.network.traces import write_trace
@@ -81,7 +81,7 @@ def episode_cmd(severity: str, duration: float, start: float, episode_s: float |
 
 def _plant_h(path: str) -> float | None:
     try:
-        from wncs_design.specs import read_yaml
+        from wncs_design.spec.loader import read_yaml
 
         value, _, _ = read_yaml(path)
         h = value.get("plant", {}).get("h") if isinstance(value, dict) else None
@@ -136,7 +136,7 @@ def fit_cmd(trace: str, h: float | None, threshold_ms: float, merge_s: float | N
     `wncs net generate` accepts."""
     import yaml
 
-    from wncs_design.atomic import write_text
+    from wncs_design._util.atomic import write_text
     from wncs_design.network.fit import fit_trace
 
     seq = _is_seq(trace)
@@ -215,7 +215,7 @@ def relay_cmd(listen: str, upstream: str, trace: str | None, column: str | None,
         sched = tr.column(col)
         h = tr.h or h
     else:
-        from wncs_design.network.models import generate
+        from wncs_design.network.generate import generate
         from wncs_design.network.netspec import load_network
 
         net_ = load_network(netspec)

@@ -14,8 +14,8 @@ from .common import echo_json
 @click.option("--augmented", is_flag=True, help="Also print the input-delay-augmented model.")
 def plant_cmd(spec: str, as_json: bool, augmented: bool) -> None:
     """Continuous model and its zero-order-hold discretisation (eq. 5, 35) of SPEC."""
-    from wncs_design.plant import delay_augmented
-    from wncs_design.specs import load_spec
+    from wncs_design.lti.plant import delay_augmented
+    from wncs_design.spec.loader import load_spec
 
     p = load_spec(spec).plant.build()
     out = {"Ad": p.Ad, "Bd": p.Bd, "C": p.C, "C_track": p.C_track, "h": p.h, "L": p.L,
@@ -46,9 +46,9 @@ def plant_cmd(spec: str, as_json: bool, augmented: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def design_cmd(spec: str, output: str, as_json: bool) -> None:
     """Nominal two-DOF servo of SPEC (LQR F0, F1, H0, LQR G, Kalman K); no delay certificate."""
-    from wncs_design.design import nominal_gainset
-    from wncs_design.gainfile import write_gains
-    from wncs_design.specs import load_spec
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.spec.loader import load_spec
 
     gs = nominal_gainset(load_spec(spec))
     write_gains(output, gs)
@@ -63,7 +63,7 @@ def design_cmd(spec: str, output: str, as_json: bool) -> None:
 @click.argument("spec", type=click.Path(dir_okay=False))
 def spec_cmd(spec: str) -> None:
     """Validate SPEC and print a one-line summary (exit 2 with the error otherwise)."""
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     s = load_spec(spec)
     n, m = s.plant.Bd.shape

@@ -113,8 +113,8 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
               search, junit, as_json) -> None:
     """Recompute the certificate and rho(Phi) of GAINS and judge them against the thresholds
     and the baseline. Exit 0: every margin holds; 1: one regressed (named); 2: bad input."""
-    from wncs_design.check import format_table, run_check, write_junit
-    from wncs_design.gainfile import read_gains
+    from wncs_design.analysis.check import format_table, run_check, write_junit
+    from wncs_design.formats.gainfile import read_gains
     from wncs_design.report import find_spec
 
     _quiet_solver_warnings()
@@ -170,7 +170,7 @@ def run_cmd(spec, outdir, force, only, duration, delays, horizons, workers, sche
     """The whole pipeline on SPEC (default: the packaged paper spec): identify (if the spec
     names logs), synth-lmi, tune-g, Kalman gain, analyze, simulate on the spec's network,
     report. A rerun skips the stages whose inputs did not change (OUTDIR/manifest.json)."""
-    from wncs_design.pipeline import Options, run_pipeline
+    from wncs_design.pipeline.run import Options, run_pipeline
 
     _quiet_solver_warnings()
     ctrls = tuple(c.strip() for c in controllers.split(",") if c.strip()) if controllers else None

@@ -37,7 +37,7 @@ def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | Non
     from datetime import UTC, datetime
 
     from wncs_design import __version__
-    from wncs_design.rtt.model import read_predictor, write_predictor
+    from wncs_design.formats.predictor import read_predictor, write_predictor
     from wncs_design.rtt.series import load_series
     from wncs_design.rtt.train import TrainConfig, _torch, train_node
 

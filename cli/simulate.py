@@ -43,9 +43,9 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
     """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
     import h5py  # noqa: F401  (heavy import inside the command)
 
-    from wncs_design import simulate as sim
     from wncs_design.errors import InputError
-    from wncs_design.gainfile import read_gains
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.sim import simulate as sim
 
     ctrls = _split(controllers)
     out: dict = {}
@@ -58,7 +58,7 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
         out.update(res.summary())
     mc = None
     if runs > 0:
-        from wncs_design.montecarlo import monte_carlo
+        from wncs_design.sim.montecarlo import monte_carlo
 
         gs = read_gains(gains)
         mc = monte_carlo(gs, _split(severities), runs, ctrls, seed=seed,
@@ -104,16 +104,16 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
     and two trace-driven relays, at h; logs the achieved timing: missed ticks (command sent
     more than h/2 late) split by cause (woke more than h/4 late, i.e. host stalls, or compute),
     the host's CPU steal during the run (Linux), wake-up lateness and the step's p50/p99."""
-    from wncs_design.gainfile import read_gains
-    from wncs_design.hil import run_hil
+    from wncs_design.formats.gainfile import read_gains
     from wncs_design.network.traces import read_trace
+    from wncs_design.sim.hil import run_hil
 
     gs = read_gains(gains)
     tr = read_trace(trace)
     res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed)
     out = {k: v for k, v in res.items() if k not in ("x", "u", "late_us", "wake_us", "pid")}
     if compare:
-        from wncs_design import simulate as sim
+        from wncs_design.sim import simulate as sim
 
         s = sim.simulate(gains, trace, [law], duration_s=duration, seed=seed,
                          predictors=predictors)

@@ -50,9 +50,9 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | N
     """Synthesize F0 maximising the certified d_M of eq. (14) and write a gain file."""
     import numpy as np
 
-    from wncs_design.gainfile import write_gains
-    from wncs_design.lmi import synthesis
-    from wncs_design.specs import load_spec
+    from wncs_design.design import synthesis
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.spec.loader import load_spec
 
     sp = load_spec(spec)
     criterion = criterion or sp.design.criterion

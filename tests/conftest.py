@@ -35,7 +35,7 @@ def default_spec_file() -> Path:
 
 @pytest.fixture(scope="session")
 def paper_spec(default_spec_file):
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     return load_spec(default_spec_file)
 
@@ -48,8 +48,8 @@ def paper_plant(paper_spec):
 @pytest.fixture(scope="session")
 def paper_gains_file(tmp_path_factory) -> Path:
     """The paper's printed gains imported into a gain file."""
-    from wncs_design.gainfile import write_gains
-    from wncs_design.gainio import import_gains
+    from wncs_design.design.importer import import_gains
+    from wncs_design.formats.gainfile import write_gains
 
     out = tmp_path_factory.mktemp("paper") / "paper.h5"
     write_gains(out, import_gains(SPECS / "paper_gains.yaml"))

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from wncs_design.atomic import atomic_path, write_text
+from wncs_design._util.atomic import atomic_path, write_text
 
 
 def test_failure_leaves_nothing(tmp_path):

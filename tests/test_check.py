@@ -1,4 +1,4 @@
-"""wncs_design.check and `wncs check`: margins recomputed from the gains, pass/fail against a
+"""wncs_design.analysis.check and `wncs check`: margins recomputed from the gains, pass/fail against a
 baseline and thresholds, JUnit XML.
 
 Test gains: the paper's printed gains (Section V-B) with d_M = 14. With Clarabel the Wirtinger
@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wncs_design import check as C
-from wncs_design.gainfile import read_gains, write_gains
-from wncs_design.servo import servo_F1_H0
-from wncs_design.spectra import rho_phi
+from wncs_design.analysis import check as C
+from wncs_design.formats.gainfile import read_gains, write_gains
+from wncs_design.lti.servo import servo_F1_H0
+from wncs_design.lti.spectra import rho_phi
 
 SOLVERS = ("CLARABEL",)  # one solver: deterministic and fast (SCS fallback is slow)
 D_M = 14
@@ -156,7 +156,7 @@ def test_committed_baseline_holds_its_margins(default_spec_file):
     """The CI baseline (tests/data/baseline_default.h5, the final gains of `wncs run` on the
     default spec: LMI-synthesised F0 certified for d in [5, 36], G tuned) still verifies with
     the current code and meets the default spec's requirements (min_d_M = 17, max_rho = 1)."""
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     gs = read_gains(BASELINE)
     assert gs.certificate["certified"] and gs.d_M >= 17

@@ -1,4 +1,4 @@
-"""Tests of wncs_design.executor.map_tasks: serial, local process pool, real Dask LocalCluster."""
+"""Tests of wncs_design._util.executor.map_tasks: serial, local process pool, real Dask LocalCluster."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import os
 import numpy as np
 import pytest
 
+from wncs_design._util.executor import blas_threads, map_tasks, single_threaded_blas
 from wncs_design.errors import InputError
-from wncs_design.executor import blas_threads, map_tasks, single_threaded_blas
 
 
 def _square(x: int) -> int:

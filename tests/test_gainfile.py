@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from conftest import PAPER_F0, PAPER_F1, PAPER_H0, SPECS
 
+from wncs_design.design.importer import import_gains
 from wncs_design.errors import DataError
-from wncs_design.gainfile import SCHEMA, read_gains, write_gains
-from wncs_design.gainio import import_gains
+from wncs_design.formats.gainfile import SCHEMA, read_gains, write_gains
 
 
 @pytest.fixture()

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from test_runtime import paper_gains
 
-from wncs_design.hil import HOST, run_hil
-from wncs_design.montecarlo import make_trace
+from wncs_design.sim.hil import HOST, run_hil
+from wncs_design.sim.montecarlo import make_trace
 
 
 @pytest.mark.network

@@ -1,4 +1,4 @@
-"""Identification of the joint model (31) (wncs_design.identify, excite; wncs identify, gen-io).
+"""Identification of the joint model (31) (wncs_design.identify.fit, excite; wncs identify, gen-io).
 
 Acceptance (issue 5): logs from known parameters, noise std 0.5 % of the output range, 5-sample
 delay -> a1, a2, b1 within 1 % and L exactly, for several parameter sets.
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from conftest import PAPER_AD, PAPER_BD, SPECS
 
-from wncs_design import identify as I
 from wncs_design.errors import DataError
-from wncs_design.excite import gen_joint_log, make_signal, noise_std
-from wncs_design.plant import zoh
+from wncs_design.identify import fit as I
+from wncs_design.identify.excite import gen_joint_log, make_signal, noise_std
+from wncs_design.lti.plant import zoh
 
 H = 0.005
 SPEC = SPECS / "pendulum_manipulator.yaml"
@@ -239,7 +239,7 @@ def gen_log(tmp_path_factory):
 
 
 def test_gen_io_writes_a_readable_log(gen_log):
-    from wncs_design.iolog import read_log
+    from wncs_design.formats.iolog import read_log
 
     lg = read_log(gen_log, h=H)
     assert lg.N == 6000 and lg.h == pytest.approx(H) and set(lg.outputs) == {"theta"}
@@ -248,7 +248,7 @@ def test_gen_io_writes_a_readable_log(gen_log):
 
 
 def test_identify_cli_writes_a_spec_that_loads_and_designs(capsys, gen_log, tmp_path):
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     out = tmp_path / "identified.yaml"
     code, stdout, err = _cli(capsys, "identify", gen_log, "--spec", SPEC, "-o", out, "--json")
@@ -288,7 +288,7 @@ def test_identify_then_synth_lmi(capsys, gen_log, tmp_path):
     # and no LQR scan keep the synthesis to ~10 s of CPU; the certificate is still verified.
     from wncs_cli.main import cli
 
-    from wncs_design.gainfile import read_gains
+    from wncs_design.formats.gainfile import read_gains
 
     if "synth-lmi" not in cli.commands:
         pytest.skip("synth-lmi is not available; identify -> design is tested above")
@@ -302,7 +302,7 @@ def test_identify_then_synth_lmi(capsys, gen_log, tmp_path):
     gs = read_gains(tmp_path / "g.h5")
     assert gs.L == 5 and 6 <= gs.d_M <= 10 and gs.certificate.get("certified")
     # the gain file carries the identified plant: its Ad is the ZOH of the identified a1, a2, b1
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     np.testing.assert_allclose(gs.Ad, load_spec(out).plant.Ad, rtol=0, atol=1e-12)
 
@@ -351,7 +351,7 @@ def test_gen_io_h5_and_identify(capsys, tmp_path):
 
 
 def test_identify_uses_the_specs_logs_and_resamples_when_told(capsys, tmp_path):
-    from wncs_design.iolog import write_log_csv
+    from wncs_design.formats.iolog import write_log_csv
 
     g = gen_joint_log(*PARAM_SETS[1], H, 5, duration=30.0, seed=9)
     keep = np.ones(g.t.size, bool)
@@ -396,7 +396,7 @@ def test_falls_back_to_scipy_without_casadi(monkeypatch):
 
 
 def test_identified_spec_from_a_flow_style_spec(tmp_path):
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     src = tmp_path / "flow.yaml"
     src.write_text("plant: {type: pendulum_manipulator, h: 0.005, L: 5, params: {m1: 0.224, "
@@ -420,8 +420,8 @@ def test_identified_spec_from_a_flow_style_spec(tmp_path):
 
 
 def test_identified_spec_elsewhere_keeps_naming_the_same_files(capsys, tmp_path):
-    from wncs_design.iolog import write_log_csv
-    from wncs_design.specs import load_spec
+    from wncs_design.formats.iolog import write_log_csv
+    from wncs_design.spec.loader import load_spec
 
     src_dir, out_dir = tmp_path / "project", tmp_path / "results" / "run1"
     src_dir.mkdir()

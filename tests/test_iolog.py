@@ -1,4 +1,4 @@
-"""I/O logs for identification (wncs_design.iolog): formats, validation errors, resampling."""
+"""I/O logs for identification (wncs_design.formats.iolog): formats, validation errors, resampling."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wncs_design.errors import DataError
-from wncs_design.iolog import read_log, write_log_csv, write_log_h5
+from wncs_design.formats.iolog import read_log, write_log_csv, write_log_h5
 
 H = 0.005
 

@@ -3,7 +3,7 @@
 import numpy as np
 from conftest import PAPER_K
 
-from wncs_design.kalman import observer_poles, steady_state_kalman
+from wncs_design.lti.kalman import observer_poles, steady_state_kalman
 
 
 def test_default_noise_reproduces_paper_K(paper_spec, paper_plant):

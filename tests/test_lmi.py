@@ -181,8 +181,8 @@ def test_constant_delay_poly_matches_lifted():
 # ------------------------------------------------------------------ the paper plant (slow)
 @pytest.mark.slow
 def test_paper_plant_lqr_gain_certified_to_25():
-    from wncs_design.servo import lqr_F0
-    from wncs_design.specs import default_spec_path, load_spec
+    from wncs_design.lti.servo import lqr_F0
+    from wncs_design.spec.loader import default_spec_path, load_spec
 
     spec = load_spec(default_spec_path())
     p = spec.plant.build()
@@ -202,7 +202,7 @@ def test_static_gain_stable_for_constant_delays_past_40():
     this F0 (found by minimising the worst constant-delay spectral radius over d in [5, 38],
     Nelder-Mead) keeps every constant delay in [5, 42] stable on the spec plant (lifted
     eigenvalues). It is NOT certified for time-varying delays (see the issue-3 report)."""
-    from wncs_design.specs import default_spec_path, load_spec
+    from wncs_design.spec.loader import default_spec_path, load_spec
 
     p = load_spec(default_spec_path()).plant.build()
     F0 = np.array([[1.32778815, 0.2553921, 1.43396189, 0.48729858]])
@@ -223,7 +223,7 @@ def test_equilibrated_margin_negative_when_infeasible():
 def test_margin_gradient_matches_finite_differences():
     # dt*/dF from the SDP duals (envelope theorem) against central differences of t*;
     # EX1 written as A_d = B F with B = I, at a range near its Jensen limit
-    from wncs_design.lmi import synthesis
+    from wncs_design.design import synthesis
 
     B = np.eye(2)
     F = EX1_AD.copy()
@@ -256,7 +256,7 @@ def test_nelder_mead_improvement_is_verified_afresh():
     # sampled double integrator with a gentle LQR gain: certified (Jensen) for d in [1, 21],
     # constant delays stable to 22; smaller gains tolerate longer delays, so the margin-driven
     # search must raise the certified d_M, and every gain it reports must verify from scratch
-    from wncs_design.lmi import synthesis
+    from wncs_design.design import synthesis
 
     A = np.array([[1.0, 0.1], [0.0, 1.0]])
     B = np.array([[0.005], [0.1]])
@@ -272,7 +272,7 @@ def test_nelder_mead_improvement_is_verified_afresh():
 def test_quadratic_maps_exact():
     # the blocks are quadratic in A_d = B F: the interpolated maps equal a direct rebuild
     # (1e-13 relative: sums of a few float64 products)
-    from wncs_design.lmi import synthesis
+    from wncs_design.design import synthesis
 
     rng = np.random.default_rng(5)
     A = np.eye(3) + 0.05 * rng.normal(size=(3, 3))
@@ -292,7 +292,7 @@ def test_paper_plant_synthesised_gain_certified_to_34():
     certified to 25: 29 after ~510 s, then continued to 34 in ~420 s; benchmarks/bench_lmi.py
     --synth) is certified for d in [5, 34] by the augmented Wirtinger criterion, beyond the
     issue's goal of 30; constant delays are stable up to 36 (radius at 37 >= 1)."""
-    from wncs_design.specs import default_spec_path, load_spec
+    from wncs_design.spec.loader import default_spec_path, load_spec
 
     p = load_spec(default_spec_path()).plant.build()
     F0 = np.array([[1.0758405734715384, 0.21080393993832527, 1.3524800588249544,
@@ -306,7 +306,7 @@ def test_paper_plant_synthesised_gain_certified_to_34():
 def test_from_top_and_known_give_the_bisection_result():
     # galloping down from the constant-delay bound and starting from a known certificate are
     # search orders only: the maximal certified d_M is the plain bisection's (Jensen: cheap SDPs)
-    from wncs_design.lmi import synthesis
+    from wncs_design.design import synthesis
 
     A = np.array([[1.0, 0.1], [0.0, 1.0]])
     B = np.array([[0.005], [0.1]])
@@ -330,7 +330,7 @@ def test_scale_search_prunes_by_bound_and_guard():
     # the double integrator again: smaller gains tolerate more delay; the search must raise the
     # certified d_M, test only gains whose constant-delay bound beats the best, and honour the
     # time-constant guard (nothing slower than allowed is ever analysed or returned)
-    from wncs_design.lmi import synthesis
+    from wncs_design.design import synthesis
 
     A = np.array([[1.0, 0.1], [0.0, 1.0]])
     B = np.array([[0.005], [0.1]])
@@ -358,8 +358,8 @@ def test_scale_search_prunes_by_bound_and_guard():
 def test_paper_plant_scale_search_certifies_34():
     # issue 3's goal d_M >= 30: 0.625 x the spec's LQR gain (delay-free time constant 0.91 s,
     # within the default guard of 5 x the LQR gain's 0.22 s) is certified for d in [5, 34]
-    from wncs_design.lmi import synthesis
-    from wncs_design.specs import default_spec_path, load_spec
+    from wncs_design.design import synthesis
+    from wncs_design.spec.loader import default_spec_path, load_spec
 
     spec = load_spec(default_spec_path())
     p = spec.plant.build()
@@ -378,7 +378,7 @@ def test_paper_plant_scale_search_certifies_34():
 def test_screen_margin_ranks_but_does_not_certify():
     # the scan's one-solve score: positive inside the certified range, negative past the
     # constant-delay bound (no LKF exists there), and it agrees with analyse's margin sign
-    from wncs_design.lmi import synthesis
+    from wncs_design.design import synthesis
 
     A = np.array([[1.0, 0.1], [0.0, 1.0]])
     B = np.array([[0.005], [0.1]])

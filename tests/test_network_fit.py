@@ -8,13 +8,10 @@ import numpy as np
 import pytest
 
 from wncs_design.network.fit import ROUND_TRIP_TOL, fit_column, fit_trace, within_tolerance
-from wncs_design.network.models import PRESETS, generate, node_rtt, state_path
+from wncs_design.network.generate import generate
+from wncs_design.network.models import PRESETS, node_rtt, state_path
 from wncs_design.network.netspec import Network, Node, preset_network
-from wncs_design.network.traces import (
-    read_rtt_sequence,
-    resample_rtt_sequence,
-    sequence_as_packets,
-)
+from wncs_design.network.traces import read_rtt_sequence, resample_rtt_sequence, sequence_as_packets
 
 H = 0.005
 SHARED = Path("/work/shared/data/wifi_rtt_ros2_static.csv")

@@ -10,13 +10,8 @@ import numpy as np
 import pytest
 
 from wncs_design.errors import SpecError
-from wncs_design.network.models import (
-    PRESET_CLAIMS,
-    PRESETS,
-    SEVERITY,
-    episode_trace,
-    generate,
-)
+from wncs_design.network.generate import generate
+from wncs_design.network.models import PRESET_CLAIMS, PRESETS, SEVERITY, episode_trace
 from wncs_design.network.netspec import load_network, preset_network
 from wncs_design.network.stats import runs, segment, summary
 from wncs_design.network.traces import to_samples, write_trace
@@ -175,7 +170,7 @@ def test_trace_nodes_from_files(tmp_path):
 
 
 def test_generate_accepts_loaded_system_spec_and_dict():
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     a = generate(load_spec(SPEC), 2.0, H, seed=9)
     b = generate(SPEC, 2.0, H, seed=9)

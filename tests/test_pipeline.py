@@ -16,9 +16,9 @@ import sys
 
 import pytest
 
-from wncs_design import pipeline
-from wncs_design.gainfile import read_gains, write_gains
-from wncs_design.pipeline import STAGES, Options, run_pipeline
+from wncs_design.formats.gainfile import read_gains, write_gains
+from wncs_design.pipeline import run as pipeline
+from wncs_design.pipeline.run import STAGES, Options, run_pipeline
 
 
 @pytest.fixture(scope="module")

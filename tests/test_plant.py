@@ -7,7 +7,7 @@ from conftest import PAPER_AD, PAPER_BD
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from wncs_design.plant import delay_augmented, pendulum_manipulator_AB, zoh
+from wncs_design.lti.plant import delay_augmented, pendulum_manipulator_AB, zoh
 
 
 def test_default_spec_reproduces_eq35_to_printed_decimals(paper_plant):
@@ -40,7 +40,7 @@ def test_zoh_matches_control_c2d_and_integration(seed):
 
 
 def test_physical_spec_with_other_numbers(tmp_path):
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     spec = tmp_path / "p.yaml"
     spec.write_text("""
@@ -63,7 +63,7 @@ plant:
 
 
 def test_generic_state_space_spec(tmp_path):
-    from wncs_design.specs import load_spec
+    from wncs_design.spec.loader import load_spec
 
     spec = tmp_path / "ss.yaml"
     spec.write_text("""

@@ -2,8 +2,8 @@
 HTML (headless Chromium screenshot when installed), sections that say "not available", the CLI.
 
 Inputs are small and real: the paper's gains (d_M = 14, certified, see tests/test_check.py), a
-(d, H) sweep on d, H = 0..30 (wncs_design.sweep), a 2 s simulation of controllers A, B, C on a
-constant 4-sample round trip (wncs_design.simulate).
+(d, H) sweep on d, H = 0..30 (wncs_design.analysis.sweep), a 2 s simulation of controllers A, B, C on a
+constant 4-sample round trip (wncs_design.sim.simulate).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from wncs_design import check as C
-from wncs_design.gainfile import read_gains, write_gains
+from wncs_design.analysis import check as C
+from wncs_design.formats.gainfile import read_gains, write_gains
 
 CHROMIUM = Path("/usr/bin/chromium")
 EXPECTED_FIGURES = {"fig-rho-phi", "fig-dh-map", "fig-poles", "fig-rtt-0", "fig-response-0"}
@@ -25,8 +25,8 @@ EXPECTED_FIGURES = {"fig-rho-phi", "fig-dh-map", "fig-poles", "fig-rtt-0", "fig-
 
 @pytest.fixture(scope="module")
 def inputs(paper_gains_file, tmp_path_factory):
-    from wncs_design.simulate import LinkDelays, run_simulation, write_run
-    from wncs_design.sweep import run_sweep, write_sweep
+    from wncs_design.analysis.sweep import run_sweep, write_sweep
+    from wncs_design.sim.simulate import LinkDelays, run_simulation, write_run
 
     tmp = tmp_path_factory.mktemp("report")
     gp = tmp / "gains.h5"
@@ -141,7 +141,7 @@ def test_missing_stages_say_not_available(inputs):
     assert res.sections["dh_map"] is True  # computed by the report itself
     html = res.html.read_text()
     assert html.count("not available: simulate not run") == 2
-    assert "computed by the report with wncs_design.sweep.run_sweep on d = 0..20" in html
+    assert "computed by the report with wncs_design.analysis.sweep.run_sweep on d = 0..20" in html
     assert {"fig-rho-phi", "fig-dh-map", "fig-poles"} == set(res.figures)
 
 

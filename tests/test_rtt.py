@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 
 from wncs_design.errors import DataError
+from wncs_design.formats.predictor import NodeModel, default_predictor_path, read_predictor, write_predictor
 from wncs_design.rtt.baselines import LinearAR, MarkovChain, persistence, srtt_rfc6298
-from wncs_design.rtt.cell import GruParams, gru_step, gru_window, gru_window_batch, lag_matrix
-from wncs_design.rtt.model import NodeModel, default_predictor_path, read_predictor, write_predictor
-from wncs_design.rtt.predictor import RttPredictor
-from wncs_design.rtt.rollout import CompiledRollout, FastRollout, compiled_available, rollout_reference
-from wncs_design.rtt.smoother import (
-    KalmanSmoother,
-    round_to_samples,
-    smooth_sequence,
-    steady_state_gain,
+from wncs_design.runtime.gru import GruPredictor
+from wncs_design.runtime.gru_cell import GruParams, gru_step, gru_window, gru_window_batch, lag_matrix
+from wncs_design.runtime.gru_rollout import (
+    CompiledRollout,
+    FastRollout,
+    compiled_available,
+    rollout_reference,
 )
+from wncs_design.runtime.smoother import KalmanSmoother, round_to_samples, smooth_sequence, steady_state_gain
 
 
 def _sig(a):
@@ -125,7 +125,7 @@ def _need_compiled():
     # CI sets WNCS_REQUIRE_COMPILED=1: there the kernel must have been built, never skipped
     if not compiled_available():
         if os.environ.get("WNCS_REQUIRE_COMPILED"):
-            pytest.fail("wncs_design.rtt._gru was not built (setup.py, needs a C compiler)")
+            pytest.fail("wncs_design.runtime._gru was not built (setup.py, needs a C compiler)")
         pytest.skip("compiled rollout not built (no C compiler at install)")
 
 
@@ -152,12 +152,12 @@ def test_compiled_rollout_within_1e6_of_reference():
 
 def test_compiled_and_numpy_engines_give_the_same_horizons():
     _need_compiled()
-    from wncs_design.network.models import generate
+    from wncs_design.network.generate import generate
     from wncs_design.rtt.series import series_from_trace
 
     tr = generate("wifi-2.4ghz", 10.0, seed=5)
     x = np.stack([series_from_trace(tr, node).x_ms for node in (1, 2)], axis=1)
-    pc, pn = RttPredictor.from_default(), RttPredictor.from_default(engine="numpy")
+    pc, pn = GruPredictor.from_default(), GruPredictor.from_default(engine="numpy")
     assert (pc.engine, pn.engine) == ("compiled", "numpy")
     Hc = np.array([pc.update(v) for v in x])
     Hn = np.array([pn.update(v) for v in x])
@@ -184,9 +184,9 @@ def test_compiled_and_numpy_engines_give_the_same_horizons():
     # the kernel's buffers start on a cache line (64-byte vector loads, see _gru.c)
     assert all(a.ctypes.data % 64 == 0 for a in (c1._W, c1._S, c1._scratch))
     with pytest.raises(ValueError, match="engine"):
-        RttPredictor.from_default(engine="fortran")
+        GruPredictor.from_default(engine="fortran")
     with pytest.raises(ValueError, match="float32"):
-        RttPredictor.from_default(engine="compiled", dtype=np.float64)
+        GruPredictor.from_default(engine="compiled", dtype=np.float64)
 
 
 def test_rollout_reference_feeds_prediction_back_as_newest_lag():
@@ -263,7 +263,7 @@ def test_predictor_file_roundtrip_and_errors(tmp_path):
 # ----------------------------------------------------------------------------- streaming API
 def test_rtt_predictor_stream_matches_reference_and_api():
     m = _model(hidden=10, tau=12)
-    pred = RttPredictor([m], horizon=3, dtype=np.float64)
+    pred = GruPredictor([m], horizon=3, dtype=np.float64)
     x = np.abs(np.random.default_rng(5).standard_normal(30)) * 30 + 10
     hist = [x[0]] * 16
     ks = KalmanSmoother(1)
@@ -290,12 +290,12 @@ def test_float32_predictor_gives_float64_horizons_on_a_long_trace():
     path = default_predictor_path()
     if not path.exists():
         pytest.skip(f"shipped predictor {path} not built")
-    from wncs_design.network.models import generate
+    from wncs_design.network.generate import generate
     from wncs_design.rtt.series import series_from_trace
 
     tr = generate("wifi-5ghz", 10.0, seed=3)
     x = np.stack([series_from_trace(tr, node).x_ms for node in (1, 2)], axis=1)
-    p32, p64 = RttPredictor.from_default(), RttPredictor.from_default(dtype=np.float64)
+    p32, p64 = GruPredictor.from_default(), GruPredictor.from_default(dtype=np.float64)
     assert p32.dtype == np.float32
     H32 = np.array([p32.update(v) for v in x])
     H64 = np.array([p64.update(v) for v in x])
@@ -304,7 +304,7 @@ def test_float32_predictor_gives_float64_horizons_on_a_long_trace():
 
 
 def test_two_node_predictor_returns_array():
-    pred = RttPredictor([_model(name="rtt1"), _model(seed=3)], horizon=7)
+    pred = GruPredictor([_model(name="rtt1"), _model(seed=3)], horizon=7)
     H = pred.update([15.0, 10.0])
     assert H.shape == (2,) and H.dtype == np.int64 and np.all(H >= 5)
 
@@ -314,7 +314,7 @@ def test_shipped_default_predictor_loads():
     if not path.exists():
         pytest.skip(f"shipped predictor {path} not built")
     assert path.stat().st_size < 1_000_000
-    pred = RttPredictor.from_default()
+    pred = GruPredictor.from_default()
     assert pred.n_nodes == 2
     H = [pred.update([10.0, 10.0]) for _ in range(60)]
     assert np.all(np.array(H) >= 5)

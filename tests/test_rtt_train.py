@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from wncs_design.errors import DependencyError
-from wncs_design.rtt.cell import GruParams, gru_window_batch
 from wncs_design.rtt.series import RttSeries
+from wncs_design.runtime.gru_cell import GruParams, gru_window_batch
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "wifi_rtt_ms_ros2_static.csv"
 REAL = REAL if REAL.exists() else REAL.with_name("wifi_rtt_ros2_static.csv")
@@ -47,8 +47,8 @@ def test_numpy_matches_torch_on_random_inputs():
 
 def _stream_windows(p, x, dtype):
     """y_GRU[k] of the streaming engine (float32 or float64) and the window inputs it saw."""
-    from wncs_design.rtt.cell import lag_matrix
-    from wncs_design.rtt.rollout import FastRollout
+    from wncs_design.runtime.gru_cell import lag_matrix
+    from wncs_design.runtime.gru_rollout import FastRollout
 
     fr = FastRollout([p], tau=50, horizon=0, dtype=dtype)
     ys = np.array([fr.step(x[k:k + 1])[0, 0] for k in range(len(x))])[53:]
@@ -59,7 +59,7 @@ def test_float32_runtime_matches_torch_to_1e6():
     # the acceptance (numpy vs torch to 1e-6, scaled units) for the runtime's float32 path,
     # random weights (x2) and the shipped trained model; measured worst ~5e-7 (vs torch f32)
     pytest.importorskip("torch")
-    from wncs_design.rtt.model import default_predictor_path, read_predictor
+    from wncs_design.formats.predictor import default_predictor_path, read_predictor
     from wncs_design.rtt.train import torch_window_predict
 
     rng = np.random.default_rng(0)
@@ -108,7 +108,7 @@ def test_missing_torch_gives_install_hint(monkeypatch):
 
 
 def test_numpy_runtime_does_not_import_torch():
-    code = ("import sys; import wncs_design.rtt as r; import wncs_design.rtt.evaluate; "
+    code = ("import sys; import wncs_design.rtt.evaluate; import wncs_design.formats.predictor as r; "
             "p = r.GruParams.random(4); print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
@@ -135,7 +135,7 @@ def _wncs(capsys, *args):
 
 def test_cli_train_and_evaluate(tmp_path, capsys):
     pytest.importorskip("torch")
-    from wncs_design.network.models import generate
+    from wncs_design.network.generate import generate
     from wncs_design.network.traces import write_trace
 
     tr = generate("wifi-5ghz", 20.0, seed=5)
@@ -145,7 +145,7 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     r = _wncs(capsys, "rtt", "train", str(tfile), "--hidden", "6", "--tau", "10", "--epochs", "1",
               "--node", "2", "--max-windows", "512", "-o", str(out))
     assert r.returncode == 0, r.stderr
-    from wncs_design.rtt.model import read_predictor
+    from wncs_design.formats.predictor import read_predictor
     pf = read_predictor(out)
     assert [m.name for m in pf.nodes] == ["rtt2"] and pf.nodes[0].params.hidden == 6
     assert pf.provenance["tool"] == "wncs rtt train"

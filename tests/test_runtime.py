@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from wncs_design.gainfile import GainSet
+from wncs_design.formats.gainfile import GainSet
 from wncs_design.runtime import Arrival, ConstantPredictor, Controller, PersistencePredictor
-from wncs_design.simulate import run_constant_delay
+from wncs_design.sim.simulate import run_constant_delay
 
 # Section V-B, eq. (35) and the printed gains
 AD = np.array([[1.0003, 0.0050, 0.0091, 0.0009], [0.1238, 1.0003, 3.5527, 0.3547],
@@ -66,7 +66,7 @@ CASES = [("A", 6, 0, 5000), ("A", 17, 0, 5000), ("A", 30, 0, 3000), ("A", 50, 0,
 
 @pytest.mark.parametrize("law,d,H,steps", CASES)
 def test_growth_rate_equals_spectral_radius(law, d, H, steps):
-    from wncs_design.spectra import rho_phi, rho_phi_pred
+    from wncs_design.lti.spectra import rho_phi, rho_phi_pred
 
     gs = paper_gains(full_state=True)
     preds = [ConstantPredictor(H)]
@@ -90,7 +90,7 @@ def test_growth_rate_with_kalman_observer(law, d, H):
     loop delay d (so xhat[k] estimates x[k - d_sc] consistently), the closed loop is block
     triangular: spectrum = spec(Phi) (or Phi') u spec(Ad - K C); rho(Ad - K C) = 0.9864 for
     the printed K, below every rho tested, so the growth rate is still rho(Phi(d)) / rho(Phi')."""
-    from wncs_design.spectra import rho_phi, rho_phi_pred
+    from wncs_design.lti.spectra import rho_phi, rho_phi_pred
 
     gs = paper_gains()
     assert max(abs(np.linalg.eigvals(AD - K @ C2))) < 0.99
@@ -215,7 +215,7 @@ def test_state_snapshot_is_loggable():
 def test_law_d_predicts_the_state_when_its_command_acts():
     """Noise-free, constant delays: D's x_T equals the true x[k + d_ca + L] (the Kalman (16)
     fused in plant time converges, the inputs in between are known from the echoes)."""
-    from wncs_design.simulate import LinkDelays, reference_profile, simulate_loops
+    from wncs_design.sim.simulate import LinkDelays, reference_profile, simulate_loops
 
     gs = paper_gains()
     n, ca = 1600, 2
@@ -265,7 +265,7 @@ def test_nan_packet_decodes_and_is_rejected_by_controller():
 
 
 def test_from_files(tmp_path):
-    from wncs_design.gainfile import write_gains
+    from wncs_design.formats.gainfile import write_gains
 
     p = tmp_path / "g.h5"
     write_gains(p, paper_gains())
@@ -278,7 +278,8 @@ def test_from_files(tmp_path):
 def test_prepare_next_leaves_the_commands_unchanged():
     # prepare_next() (called by `wncs hil` after u is sent) only moves the next tick's GRU
     # recurrent products off the latency path: law C gives the same commands, bit for bit
-    from wncs_design.rtt import RttPredictor, default_predictor_path
+    from wncs_design.formats.predictor import default_predictor_path
+    from wncs_design.runtime.gru import GruPredictor
 
     if not default_predictor_path().exists():
         pytest.skip("shipped predictor not built")
@@ -287,7 +288,7 @@ def test_prepare_next_leaves_the_commands_unchanged():
     th, al = rng.normal(size=400) * 1e-2, rng.normal(size=400) * 1e-2
     runs = []
     for prepare in (False, True):
-        c = Controller(paper_gains(), RttPredictor.from_default(), "C")
+        c = Controller(paper_gains(), GruPredictor.from_default(), "C")
         us = []
         for k in range(400):
             arr = [Arrival(0, max(k - int(rtt[k, 0]), 0), float(th[k])),

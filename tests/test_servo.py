@@ -3,7 +3,7 @@
 import numpy as np
 from conftest import PAPER_F0, PAPER_F1, PAPER_G, PAPER_H0
 
-from wncs_design.servo import lqr_F0, lqr_G, servo_F1_H0
+from wncs_design.lti.servo import lqr_F0, lqr_G, servo_F1_H0
 
 
 def test_paper_F0_gives_paper_F1_and_H0(paper_plant):

@@ -11,14 +11,8 @@ from click.testing import CliRunner
 from test_runtime import paper_gains  # tests/ is on sys.path (rootdir-relative import)
 
 from wncs_design.errors import DataError
-from wncs_design.montecarlo import make_trace, monte_carlo, wilson_interval
-from wncs_design.simulate import (
-    LinkDelays,
-    read_run,
-    reference_profile,
-    run_simulation,
-    write_run,
-)
+from wncs_design.sim.montecarlo import make_trace, monte_carlo, wilson_interval
+from wncs_design.sim.simulate import LinkDelays, read_run, reference_profile, run_simulation, write_run
 
 
 def test_reference_profile_is_pm5_deg_with_ramps():
@@ -114,7 +108,7 @@ def test_monte_carlo_local_pool_and_dask_agree():
 
 @pytest.fixture()
 def files(tmp_path):
-    from wncs_design.gainfile import write_gains
+    from wncs_design.formats.gainfile import write_gains
     from wncs_design.network.traces import write_trace
 
     g = tmp_path / "gains.h5"

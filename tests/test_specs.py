@@ -3,7 +3,7 @@
 import pytest
 
 from wncs_design.errors import SpecError
-from wncs_design.specs import default_spec_path, load_spec
+from wncs_design.spec.loader import default_spec_path, load_spec
 
 GOOD = """\
 plant:
@@ -112,7 +112,7 @@ def test_spec_error_helper_names_line(paper_spec):
 
 def test_design_max_time_constant(tmp_path):
     from wncs_design.errors import SpecError
-    from wncs_design.specs import default_spec_path, load_spec
+    from wncs_design.spec.loader import default_spec_path, load_spec
 
     base = open(default_spec_path()).read()
     assert load_spec(default_spec_path()).design.max_time_constant_s is None

@@ -1,4 +1,4 @@
-"""Tests of wncs_design.spectra: Phi (15), Phi' (41), dense vs structured spectral radii.
+"""Tests of wncs_design.lti.spectra: Phi (15), Phi' (41), dense vs structured spectral radii.
 
 Reference values: Section V-E of the paper (rho(Phi(30)) = 1.0077, rho(Phi(50)) = 1.017,
 rho(Phi'(30, 16)) = 0.9986, rho(Phi'(50, 23)) = 1.0081), gains of Section V-B, plant (33)-(35).
@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wncs_design import spectra
+from wncs_design._util.executor import single_threaded_blas
 from wncs_design.errors import InputError
-from wncs_design.executor import single_threaded_blas
-from wncs_design.plant import pendulum_manipulator_AB, zoh
+from wncs_design.lti import spectra
+from wncs_design.lti.plant import pendulum_manipulator_AB, zoh
 
 # Section V-B gains, as printed.
 F0 = np.array([[1.9624, 0.3927, 2.4459, 0.7679]])

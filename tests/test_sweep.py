@@ -1,4 +1,4 @@
-"""Tests of wncs_design.sweep (the (d, H) sweep, the wncs-sweep/1 file) and ``wncs analyze``."""
+"""Tests of wncs_design.analysis.sweep (the (d, H) sweep, the wncs-sweep/1 file) and ``wncs analyze``."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from conftest import PAPER_F0, PAPER_F1, PAPER_G
 
-from wncs_design import spectra
+from wncs_design._util.executor import single_threaded_blas
+from wncs_design.analysis.sweep import SCHEMA, parse_span, read_sweep, run_sweep, write_sweep
 from wncs_design.errors import DataError, InputError
-from wncs_design.executor import single_threaded_blas
-from wncs_design.sweep import SCHEMA, parse_span, read_sweep, run_sweep, write_sweep
+from wncs_design.lti import spectra
 
 
 @pytest.fixture(scope="module", autouse=True)

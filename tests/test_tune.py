@@ -1,4 +1,4 @@
-"""Tests of wncs_design.tune.tune_g and the ``wncs tune-g`` command.
+"""Tests of wncs_design.design.tune.tune_g and the ``wncs tune-g`` command.
 
 Acceptance (issue 4): with the paper's F0 at d = d_M = 17, tune-g finds a G whose rho(Phi) is no
 worse than the paper's G = -0.002 gives (rho(Phi(17)) = 0.998641, Section V-B), and reports both.
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from conftest import PAPER_F0, PAPER_F1, PAPER_G
 
-from wncs_design import spectra
+from wncs_design._util.executor import single_threaded_blas
+from wncs_design.design.tune import tune_g
 from wncs_design.errors import InputError
-from wncs_design.executor import single_threaded_blas
-from wncs_design.tune import tune_g
+from wncs_design.lti import spectra
 
 D_M = 17  # Section V-B
 
@@ -104,7 +104,7 @@ def test_bad_delay(plant):
 # --- CLI ------------------------------------------------------------------------------------
 
 def test_cli_tune_g_paper_gains(wncs, paper_gains_file, tmp_path):
-    from wncs_design.gainfile import read_gains
+    from wncs_design.formats.gainfile import read_gains
 
     out = tmp_path / "tuned.h5"
     r = wncs("tune-g", paper_gains_file, "-o", out, "--json")

@@ -54,7 +54,7 @@ def load_delay_problem(path: str | Path) -> DelayProblem:
     path = Path(path)
     file = str(path)
     if _is_hdf5(path):
-        from ..gainfile import read_gains
+        from ..formats.gainfile import read_gains
 
         gs = read_gains(path)
         return DelayProblem(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), 200, file)

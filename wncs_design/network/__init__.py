@@ -6,15 +6,8 @@ Modules: ``traces`` (Trace, read/write, eq. (2)-(3) delays in samples), ``models
 ``packets`` (wire format), ``measure`` (leader/follower), ``relay``, ``netem``.
 """
 
-from .models import (
-    DEFAULT_PRESET,
-    PRESETS,
-    SEVERITY,
-    GEParams,
-    episode_trace,
-    generate,
-    preset,
-)
+from .generate import generate
+from .models import DEFAULT_PRESET, PRESETS, SEVERITY, GEParams, episode_trace, preset
 from .netspec import Network, Node, load_network, preset_network
 from .traces import (
     Trace,

@@ -31,15 +31,7 @@ import numpy as np
 
 from ..errors import InputError
 from ._udp import ServeLoop, drain, enable_timestamps, realtime, wait_until
-from .packets import (
-    PacketError,
-    decode_reply,
-    decode_request,
-    encode_reply,
-    encode_request,
-    us_diff,
-    wire_us,
-)
+from .packets import PacketError, decode_reply, decode_request, encode_reply, encode_request, us_diff, wire_us
 from .traces import Trace
 
 

@@ -76,7 +76,7 @@ def schedule(network: Any, *, duration_s: float, seed: int | None = None, h: flo
              step_s: float = 0.1, dev: str = "eth0") -> list[str]:
     """A shell script replaying a generated trace's delay with ``tc qdisc change`` every
     ``step_s`` (median RTT of each step; jitter and loss as in :func:`commands`)."""
-    from .models import generate
+    from .generate import generate
 
     net = load_network(network)
     tr = generate(net, duration_s, h, seed)

@@ -1,7 +1,7 @@
 """The network section of a spec (or a standalone network YAML), validated down to model
 parameters and trace files.
 
-Shape (the section's keys are checked by :func:`wncs_design.specs.parse_network`)::
+Shape (the section's keys are checked by :func:`wncs_design.spec.loader.parse_network`)::
 
     network:
       nodes:
@@ -86,9 +86,6 @@ class Network:
         return 0
 
 
-# Backwards-friendly name used by models.generate
-NetworkSpec = Network
-
 
 def _is_sequence(p: Path) -> bool:
     """True for a headerless one-RTT-per-line file (e.g. the shared WiFi RTT CSV)."""
@@ -121,10 +118,10 @@ def preset_network(name: str = DEFAULT_PRESET, nodes: int = 2, *, correlated: bo
 
 
 def load_network(src: Any) -> Network:
-    """Validate a network from a Network, a :class:`wncs_design.specs.SystemSpec`, a
-    :class:`wncs_design.specs.NetworkSpec`, a dict (``{"network": ...}`` or the section), a YAML
+    """Validate a network from a Network, a :class:`wncs_design.spec.loader.SystemSpec`, a
+    :class:`wncs_design.spec.loader.NetworkSpec`, a dict (``{"network": ...}`` or the section), a YAML
     path (system spec or standalone) or a preset name. SpecError naming file, line and field."""
-    from .. import specs as S
+    from ..spec import loader as S
 
     if isinstance(src, Network):
         return src

@@ -138,7 +138,7 @@ def plot_trace(trace: Trace, path: str | os.PathLike, h: float | None = None,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..atomic import atomic_path
+    from .._util.atomic import atomic_path
 
     h = float(h if h is not None else (trace.h or 0.005))
     dbar = to_samples(trace, h)

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import atomic_path
+from .._util.atomic import atomic_path
 from ..errors import DataError
 
 SCHEMA = "wncs-trace/1"

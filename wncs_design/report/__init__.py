@@ -2,7 +2,7 @@
 
 ``make_report(gains, sweep=None, runs=(), out="reports/NAME")`` writes ``NAME.html`` and
 ``NAME.pdf`` (atomically): plant and discretisation, gains with provenance, the LMI certificate
-(recomputed and numpy-verified through :mod:`wncs_design.check`), rho(Phi(d)) of (15) with the
+(recomputed and numpy-verified through :mod:`wncs_design.analysis.check`), rho(Phi(d)) of (15) with the
 stability limit, the (d, H) map of rho(Phi') of (41) with its boundary, RTT traces and
 predictions and the responses of controllers A, B, C (from RUN.h5 files), and the margin
 summary with pass/fail against the spec's ``requirements``.
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SpecError
-from ..gainfile import GainSet, read_gains
+from ..formats.gainfile import GainSet, read_gains
 
 __all__ = ["ReportFiles", "make_report", "find_spec"]
 
@@ -37,7 +37,7 @@ def find_spec(gs: GainSet, spec: Any = None, gains_file: str | os.PathLike | Non
     """The spec to judge ``gs`` by: ``spec`` (a SystemSpec or a path), else the spec file named
     in the gain file's provenance (as written, then relative to the gain file's folder), else
     None. Returns a SystemSpec or None."""
-    from ..specs import SystemSpec, load_spec
+    from ..spec.loader import SystemSpec, load_spec
 
     if isinstance(spec, SystemSpec):
         return spec
@@ -79,14 +79,14 @@ def make_report(
 
     sweep: a sweep file (wncs analyze) or a read Sweep; None: the report computes rho(Phi) and
     a default (d, H) grid itself. runs: RUN.h5 files (wncs simulate) or read_run dicts.
-    check: a precomputed :class:`wncs_design.check.CheckResult` (else recomputed here, with the
+    check: a precomputed :class:`wncs_design.analysis.check.CheckResult` (else recomputed here, with the
     spec's requirements and the optional baseline). spec: a SystemSpec or path (default: the
     gain file's provenance spec). map_delays: the delays (lo, hi) of the (d, H) map the
     report computes itself when no sweep is given (H = lo..hi too).
     """
-    from ..check import run_check
-    from ..simulate import read_run
-    from ..sweep import read_sweep
+    from ..analysis.check import run_check
+    from ..analysis.sweep import read_sweep
+    from ..sim.simulate import read_run
     from .build import build_report
     from .html import write_html
     from .pdf import write_pdf

@@ -1,9 +1,9 @@
 """Assemble the margin report's sections from a gain file, a sweep, simulation runs and the
-recomputed margins of :mod:`wncs_design.check`.
+recomputed margins of :mod:`wncs_design.analysis.check`.
 
-Numbers come from the modules that own them: rho(Phi), rho(Phi') from ``wncs_design.spectra`` /
-``wncs_design.sweep``, the certificate from ``wncs_design.lmi`` (through ``check``), responses
-from ``wncs_design.simulate``'s RUN.h5. A section whose input is missing says so ("not
+Numbers come from the modules that own them: rho(Phi), rho(Phi') from ``wncs_design.lti.spectra`` /
+``wncs_design.analysis.sweep``, the certificate from ``wncs_design.lmi`` (through ``check``), responses
+from ``wncs_design.sim.simulate``'s RUN.h5. A section whose input is missing says so ("not
 available: ... not run") instead of failing.
 """
 
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..check import CheckResult
-from ..gainfile import GainSet
+from ..analysis.check import CheckResult
+from ..formats.gainfile import GainSet
 from . import figures as F
 from .model import Report, Section, Table, fmt, fmt_matrix
 
@@ -224,7 +224,7 @@ def section_rho_phi(gs: GainSet, check: CheckResult, sweep: Any) -> Section:
         src = f"sweep file {sweep.path} (wncs analyze)"
     else:
         d, rho = m.d, m.rho
-        src = "computed by the report with wncs_design.spectra (no sweep file given)"
+        src = "computed by the report with wncs_design.lti.spectra (no sweep file given)"
     marks = []
     for dd in (30, 50):
         i = np.flatnonzero(d == dd)
@@ -252,12 +252,12 @@ def section_dh_map(gs: GainSet, check: CheckResult, sweep: Any,
     m = check.margins
     sec = Section("dh_map", "(d, H) map of rho(Phi') with its stability boundary")
     if sweep is None:
-        from ..sweep import run_sweep
+        from ..analysis.sweep import run_sweep
 
         lo, hi = map_delays
         sweep = run_sweep(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.G, range(lo, hi + 1),
                           range(0, hi + 1), workers=1, progress=False, desc=None)
-        src = (f"computed by the report with wncs_design.sweep.run_sweep on d = {lo}..{hi}, "
+        src = (f"computed by the report with wncs_design.analysis.sweep.run_sweep on d = {lo}..{hi}, "
                f"H = 0..{hi} (no sweep file given)")
     else:
         src = f"sweep file {sweep.path} (wncs analyze)"
@@ -361,7 +361,7 @@ def section_responses(runs: list[dict], gs: GainSet) -> Section:
 
 
 def section_poles(gs: GainSet, check: CheckResult) -> Section:
-    from ..spectra import phi
+    from ..lti.spectra import phi
 
     m = check.margins
     sec = Section("poles", "Closed-loop eigenvalues at the certified worst-case delay")

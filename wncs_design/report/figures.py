@@ -3,7 +3,8 @@
 Every builder returns a :class:`Figure`: a stable ``name`` (used as the PNG's id in the HTML and
 in tests), a ``title`` (printed on the figure and on its PDF page, so a PDF text extractor finds
 it) and the matplotlib figure. The builders only plot: the numbers come from the analysis and
-simulation modules (``wncs_design.spectra``, ``wncs_design.sweep``, ``wncs_design.simulate``).
+simulation modules (``wncs_design.lti.spectra``, ``wncs_design.analysis.sweep``,
+``wncs_design.sim.simulate``).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ import os
 from html import escape
 from pathlib import Path
 
-from ..atomic import write_text
+from .._util.atomic import write_text
 from .model import Report, Section, Table
 
 CSS = """

@@ -11,7 +11,7 @@ import os
 import textwrap
 from pathlib import Path
 
-from ..atomic import atomic_path
+from .._util.atomic import atomic_path
 from .figures import fig_text
 from .model import Report, Section
 

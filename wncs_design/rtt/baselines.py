@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
-from .cell import lag_matrix
+from ..runtime.gru_cell import lag_matrix
 
 RFC6298_ALPHA = 1.0 / 8.0
 

@@ -3,7 +3,7 @@
 Protocol: series x (ms per tick, :mod:`wncs_design.rtt.series`); ticks t < fit_end are the
 baselines' fitting part (AR, Markov), ticks t >= fit_end are scored. At tick t every method
 predicts x[t + H + 1] (the paper's y_GRU[k+H] with RTT[k-1] = x[t] the newest sample). The GRU
-runs through the streaming runtime path (:class:`wncs_design.rtt.predictor.RttPredictor`),
+runs through the streaming runtime path (:class:`wncs_design.runtime.gru.GruPredictor`),
 started ``warmup`` ticks before fit_end. Errors in ms: RMSE, MAE and the 99th percentile of
 |error|. Methods: ``gru`` (raw y_GRU[k+H]), ``gru_kalman`` (smoothed, (27)-(29)),
 ``gru_rounded`` (Round(yhat / h) * h, (30) without the floor), ``gru_horizon`` (H^_k * h
@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from ..formats.predictor import NodeModel, read_predictor
+from ..runtime.gru import GruPredictor
+from ..runtime.smoother import round_to_samples
 from .baselines import baseline_predictions
-from .model import NodeModel, read_predictor
-from .predictor import RttPredictor
 from .series import RttSeries, load_series, split_index
-from .smoother import round_to_samples
 
 
 def metrics(err: np.ndarray) -> dict[str, float]:
@@ -38,7 +38,7 @@ def gru_predictions(model: NodeModel, x: np.ndarray, start: int, horizon: int
 
     from tqdm.auto import tqdm
 
-    pred = RttPredictor([model], horizon=horizon)
+    pred = GruPredictor([model], horizon=horizon)
     N = len(x)
     raw, sm, hz = (np.full(N, np.nan) for _ in range(3))
     for t in tqdm(range(start, N), desc=f"GRU {model.name} hidden {model.params.hidden}",
@@ -121,7 +121,7 @@ def plot_fig9a(results: list[dict[str, Any]], path: str, span_s: float = 20.0) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..atomic import atomic_path
+    from .._util.atomic import atomic_path
 
     fig, axes = plt.subplots(len(results), 1, figsize=(9, 3.2 * len(results)), squeeze=False)
     for ax, r in zip(axes[:, 0], results, strict=True):

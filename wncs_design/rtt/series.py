@@ -2,7 +2,7 @@
 
 The predictor's input is the delay the controller observes at each control instant under the
 hold rule of eq. (2)-(3), d_k * h in ms (:func:`wncs_design.network.traces.to_samples`): causal
-(known at tick k) and what the runtime feeds ``RttPredictor.update``. A per-round-trip sequence
+(known at tick k) and what the runtime feeds ``GruPredictor.update``. A per-round-trip sequence
 (one RTT per line, e.g. the real WiFi trace) is first put onto the h clock by holding the last
 completed round trip (:func:`wncs_design.network.traces.resample_rtt_sequence`).
 """

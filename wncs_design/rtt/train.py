@@ -5,7 +5,7 @@ Why not ``torch.nn.GRU``: PyTorch's GRU computes the candidate as
 Keras' ``reset_after=True``), whereas the paper's eq. (23) is ``tanh(W_h R + U_h (r * h) + b_h)``
 (reset *before* the matmul, no recurrent bias). The two are different functions of the weights,
 so :class:`PaperGRUCell` implements (21)-(24) literally, and the numpy runtime
-(:mod:`wncs_design.rtt.cell`) reproduces it (test: agreement to 1e-6 and better).
+(:mod:`wncs_design.runtime.gru_cell`) reproduces it (test: agreement to 1e-6 and better).
 
 Training as in the paper: inputs R[k] = [RTT[k-1], .., RTT[k-5]], windows of tau = 50 inputs
 from h = 0, target RTT[k] (26), MSE, AMSGrad (``Adam(amsgrad=True)``) lr 1e-3, batch 1024,
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError, DependencyError
-from .cell import GruParams
-from .model import NodeModel
+from ..formats.predictor import NodeModel
+from ..runtime.gru_cell import GruParams
 from .series import RttSeries, split_index
 
 INSTALL_HINT = "install with pip install 'wncs[rtt]'"

@@ -111,7 +111,7 @@ class Controller:
         self.node_rows = [list(r) for r in (node_rows or [[i] for i in range(p)])]
         self.nnodes = len(self.node_rows)
         # one predictor per node, or one multi-node predictor (``n_nodes`` > 1, e.g. the
-        # shipped wncs_design.rtt.RttPredictor: update([rtt1_ms, rtt2_ms]) -> (nodes,))
+        # shipped wncs_design.runtime.gru.GruPredictor: update([rtt1_ms, rtt2_ms]) -> (nodes,))
         if not isinstance(predictors, (list, tuple)):
             predictors = [predictors]
         self.predictors = list(predictors)
@@ -163,7 +163,7 @@ class Controller:
     def from_files(cls, gains: str, predictors: Sequence[str] = (), law: str = "C",
                    **kw) -> Controller:
         """Load a gain file ("wncs-gains/1") and predictor files (or "persistence", "const:N")."""
-        from ..gainfile import read_gains
+        from ..formats.gainfile import read_gains
         from .predictor import load_predictor
 
         gs = read_gains(gains)
@@ -360,7 +360,7 @@ class Controller:
     def prepare_next(self) -> None:
         """Optional, after u[k] has been sent: the updates of the estimator (16) and the
         integrator for tick k + 1, and the predictors' precomputation of what the next tick
-        needs independently of its packets (``RttPredictor.prepare``), so that the next
+        needs independently of its packets (``GruPredictor.prepare``), so that the next
         ``step``, the latency path, is shorter. Without it the next ``step`` does the first
         part itself; the commands are identical either way."""
         if self._pending is not None:

@@ -78,7 +78,7 @@ class OraclePredictor:
 
 
 def load_predictor(path: str, h: float, nodes: Sequence[str] | None = None) -> RttPredictor:
-    """Load a predictor file with ``wncs_design.rtt.RttPredictor.from_file`` (numpy inference);
+    """Load a predictor file with ``wncs_design.runtime.gru.GruPredictor.from_file`` (numpy inference);
     ``"gru"`` is the shipped default predictor. ``nodes`` picks node models by name (None: all
     nodes in the file, one multi-node predictor).
 
@@ -91,7 +91,7 @@ def load_predictor(path: str, h: float, nodes: Sequence[str] | None = None) -> R
     from ..errors import DependencyError
 
     try:
-        from ..rtt.predictor import RttPredictor as GruPredictor  # numpy-only inference path
+        from .gru import GruPredictor  # numpy-only inference path
     except ImportError as e:  # pragma: no cover - depends on the rtt module
         raise DependencyError(
             f"cannot load RTT predictor {path!r}: wncs_design.rtt is not available ({e}); "

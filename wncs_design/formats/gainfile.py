@@ -27,9 +27,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from . import __version__
-from .atomic import atomic_path
-from .errors import DataError
+from .. import __version__
+from .._util.atomic import atomic_path
+from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
 MATRICES = ("Ad", "Bd", "C", "C_track", "F0", "F1", "G", "H0", "K")
@@ -171,7 +171,7 @@ def read_facts(g: h5py.Group) -> dict:
 def provenance(spec: Any = None, **facts: Any) -> dict:
     """Provenance facts: tool version, time (UTC), host, and the spec file with its SHA-256.
 
-    ``spec`` is a :class:`~wncs_design.specs.SystemSpec` or a path; extra ``facts`` are kept.
+    ``spec`` is a :class:`~wncs_design.spec.loader.SystemSpec` or a path; extra ``facts`` are kept.
     """
     out: dict[str, Any] = {
         "tool": "wncs",

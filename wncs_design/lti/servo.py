@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from .errors import InfeasibleError
+from ..errors import InfeasibleError
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ def lqr_G(
 
 
 def design_servo(plant, design, F0: np.ndarray | None = None) -> ServoGains:
-    """All servo gains for a :class:`~wncs_design.plant.Plant` and a design spec.
+    """All servo gains for a :class:`~wncs_design.lti.plant.Plant` and a design spec.
 
     F0 defaults to the nominal LQR gain of J1 (8) with the design's Q, R; G is the LQR gain of
     J2 (9) with Omega, Theta.

@@ -36,24 +36,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .atomic import write_text
-from .errors import DataError, InputError, WncsError
+from .._util.atomic import write_text
+from ..errors import DataError, InputError, WncsError
 
 SCHEMA = "wncs-pipeline/1"
 STAGES = ("identify", "synth", "tune", "kalman", "analyze", "simulate", "report")
 
 #: library modules whose source each stage's result depends on (a change reruns the stage)
 CODE = {
-    "identify": ("wncs_design.identify", "wncs_design.iolog", "wncs_design.specs"),
-    "synth": ("wncs_design.lmi", "wncs_design.design", "wncs_design.servo", "wncs_design.kalman",
-              "wncs_design.specs", "wncs_design.plant", "wncs_design.gainfile"),
-    "tune": ("wncs_design.tune", "wncs_design.spectra"),
-    "kalman": ("wncs_design.kalman",),
-    "analyze": ("wncs_design.sweep", "wncs_design.spectra"),
-    "simulate": ("wncs_design.simulate", "wncs_design.runtime", "wncs_design.network",
+    "identify": ("wncs_design.identify", "wncs_design.formats.iolog", "wncs_design.spec.loader"),
+    "synth": ("wncs_design.lmi", "wncs_design.design", "wncs_design.lti.servo", "wncs_design.lti.kalman",
+              "wncs_design.spec.loader", "wncs_design.lti.plant", "wncs_design.formats.gainfile"),
+    "tune": ("wncs_design.design.tune", "wncs_design.lti.spectra"),
+    "kalman": ("wncs_design.lti.kalman",),
+    "analyze": ("wncs_design.analysis.sweep", "wncs_design.lti.spectra"),
+    "simulate": ("wncs_design.sim.simulate", "wncs_design.runtime", "wncs_design.network",
                  "wncs_design.rtt"),
-    "report": ("wncs_design.report", "wncs_design.check", "wncs_design.lmi",
-               "wncs_design.spectra"),
+    "report": ("wncs_design.report", "wncs_design.analysis.check", "wncs_design.lmi",
+               "wncs_design.lti.spectra"),
 }
 
 
@@ -172,7 +172,7 @@ class Pipeline:
     def __init__(self, spec_path: str | os.PathLike | None, outdir: str | os.PathLike,
                  options: Options | None = None, force: tuple[str, ...] = (),
                  only: str | None = None, echo: Callable[[str], None] | None = None) -> None:
-        from .specs import default_spec_path, load_spec
+        from ..spec.loader import default_spec_path, load_spec
 
         self.spec_path = Path(spec_path) if spec_path is not None else default_spec_path()
         self.spec = load_spec(self.spec_path)
@@ -205,7 +205,7 @@ class Pipeline:
         return {"schema": SCHEMA, "stages": {}}
 
     def _save(self) -> None:
-        from . import __version__
+        from .. import __version__
 
         self.manifest.update(schema=SCHEMA, spec=str(self.spec_path),
                              spec_sha256=self.spec.sha256, tool_version=__version__,
@@ -312,7 +312,7 @@ class Pipeline:
             self._run_stage("identify", self._section(spec, "plant") | self._files(
                 spec=self.spec_path, **{f"log{i}": p for i, p in enumerate(spec.logs)}),
                 self._identify, ["spec_identified.yaml"])
-            from .specs import load_spec
+            from ..spec.loader import load_spec
 
             spec = load_spec(self.path("spec_identified.yaml"))
         self.design_spec = spec
@@ -369,7 +369,7 @@ class Pipeline:
 
     # each stage returns facts for the manifest
     def _identify(self) -> dict:
-        from .identify import identify_spec, read_spec_logs, write_identified_spec
+        from ..identify.fit import identify_spec, read_spec_logs, write_identified_spec
 
         logs = read_spec_logs(self.spec, [])
         res = identify_spec(self.spec, logs)
@@ -378,7 +378,7 @@ class Pipeline:
         return {k: s[k] for k in ("a1", "a2", "b1", "L", "nrmse_percent") if k in s}
 
     def _synth(self) -> dict:
-        from .gainfile import provenance, read_gains, write_gains
+        from ..formats.gainfile import provenance, read_gains, write_gains
 
         spec = self.design_spec
         if self.opts.gains:
@@ -398,8 +398,8 @@ class Pipeline:
                 "criterion": cert.get("criterion"), "margin": cert.get("margin")}
 
     def _tune(self) -> dict:
-        from .gainfile import provenance, read_gains, write_gains
-        from .tune import tune_g
+        from ..design.tune import tune_g
+        from ..formats.gainfile import provenance, read_gains, write_gains
 
         spec = self.design_spec
         src = self.path("gains_lmi.h5")
@@ -422,8 +422,8 @@ class Pipeline:
     def _kalman(self) -> dict:
         import numpy as np
 
-        from .gainfile import provenance, read_gains, write_gains
-        from .kalman import steady_state_kalman
+        from ..formats.gainfile import provenance, read_gains, write_gains
+        from ..lti.kalman import steady_state_kalman
 
         spec = self.design_spec
         gs = read_gains(self.path("gains_tuned.h5"))
@@ -436,8 +436,8 @@ class Pipeline:
         return {"K_max_abs_change": change}
 
     def _analyze(self) -> dict:
-        from .gainfile import provenance, read_gains
-        from .sweep import file_sha256, parse_span, run_sweep, write_sweep
+        from ..analysis.sweep import file_sha256, parse_span, run_sweep, write_sweep
+        from ..formats.gainfile import provenance, read_gains
 
         gp = self.path("gains.h5")
         gs = read_gains(gp)
@@ -462,14 +462,14 @@ class Pipeline:
                 "horizons": horizons}
 
     def _simulate(self) -> dict:
-        from .network.models import generate
-        from .network.traces import write_trace
-        from .simulate import default_predictor_kind, simulate, write_run
+        from ..network.generate import generate
+        from ..network.traces import write_trace
+        from ..sim.simulate import default_predictor_kind, simulate, write_run
 
         spec = self.design_spec
         sim = dict(spec.simulation or {})
         gp = self.path("gains.h5")
-        from .gainfile import read_gains
+        from ..formats.gainfile import read_gains
 
         gs = read_gains(gp)
         duration = float(self.opts.duration_s or sim.get("duration", 60.0))
@@ -487,8 +487,8 @@ class Pipeline:
                             for k, v in res.summary().items()}}
 
     def _report(self, run: Path | None) -> dict:
-        from .check import run_check, write_junit
-        from .report import make_report
+        from ..analysis.check import run_check, write_junit
+        from ..report import make_report
 
         spec = self.design_spec
         gp = self.path("gains.h5")
@@ -522,9 +522,9 @@ def _jsonable(o: Any) -> Any:
 
 def synthesise(spec: Any, solvers: tuple[str, ...] | None = None,
                progress: bool | None = None, echo: Callable[[str], None] | None = None):
-    """What ``wncs synth-lmi SPEC`` computes (wncs_design.lmi.synthesis.synthesize_gainset):
+    """What ``wncs synth-lmi SPEC`` computes (wncs_design.design.synthesis.synthesize_gainset):
     F0 maximising the certified d_M, its numpy-verified certificate, and F1, H0, G, K."""
-    from .lmi import synthesis
+    from ..design import synthesis
 
     return synthesis.synthesize_gainset(spec, progress=echo if progress is not False else None,
                                         command="wncs run")

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .errors import DataError
+from .._util.atomic import atomic_path
+from ..errors import DataError
 
 #: Relative tolerance on each time step against the sample time before a log counts as
 #: non-uniform (CSV time stamps written with 6+ significant digits stay far inside it).
@@ -52,13 +52,37 @@ class IOLog:
         return self.t.size
 
     def experiment(self, output: str = "theta"):
-        """The :class:`wncs_design.identify.Experiment` of (u, output)."""
-        from .identify import Experiment
-
+        """The :class:`Experiment` of (u, output)."""
         if output not in self.outputs:
             raise DataError(f"no column {output!r} (columns: t, u, {', '.join(self.outputs)})",
                             file=self.path)
         return Experiment(self.u, self.outputs[output], self.h, self.path)
+
+
+@dataclass
+class Experiment:
+    """One identification experiment: u (N,), theta (N,) [rad] sampled at h [s]."""
+
+    u: np.ndarray
+    theta: np.ndarray
+    h: float
+    name: str = "log"
+
+    def __post_init__(self) -> None:
+        self.u = np.asarray(self.u, dtype=float).ravel()
+        self.theta = np.asarray(self.theta, dtype=float).ravel()
+        if self.u.shape != self.theta.shape:
+            raise DataError(f"u has {self.u.size} samples but theta has {self.theta.size}",
+                            file=self.name)
+
+    @property
+    def N(self) -> int:
+        return self.u.size
+
+    def split(self, holdout: float) -> tuple[Experiment, int]:
+        """Estimation part (first 1 - holdout of the samples) and the index where it ends."""
+        n_est = self.N if holdout <= 0 else int(round(self.N * (1.0 - holdout)))
+        return Experiment(self.u[:n_est], self.theta[:n_est], self.h, self.name), n_est
 
 
 def _sha256(data: bytes) -> str:
@@ -131,7 +155,7 @@ def _read_h5(path: str, required, allowed):
     try:
         import h5py
     except ImportError as exc:  # pragma: no cover - h5py is a hard dependency
-        from .errors import DependencyError
+        from ..errors import DependencyError
 
         raise DependencyError("reading HDF5 logs needs h5py: pip install h5py") from exc
     try:

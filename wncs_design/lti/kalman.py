@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from .errors import InfeasibleError
+from ..errors import InfeasibleError
 
 
 def steady_state_kalman(

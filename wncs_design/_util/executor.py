@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
 
-from .errors import DependencyError, InputError
+from ..errors import DependencyError, InputError
 
 T = TypeVar("T")
 R = TypeVar("R")

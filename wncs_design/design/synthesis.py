@@ -49,12 +49,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleError
-from . import analysis, criteria, scaling, verify
+from ..lmi import analysis, criteria, scaling, verify
 
 
 def lqr_gain(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Discrete LQR gain with the paper's sign, u = F0 x (F0 = -K), on (Ad, Bd) without delay."""
-    from ..servo import lqr_F0
+    from ..lti.servo import lqr_F0
 
     return lqr_F0(Ad, Bd, Q, R)
 
@@ -611,13 +611,13 @@ def synthesize_gainset(
     """``wncs synth-lmi`` as a library call: F0 maximising the certified d_M for ``spec``
     (:func:`synthesize` from the spec's LQR gain, with the LQR-weight scan), its verified
     certificate, and the servo gains F1, H0, G and K derived for that F0
-    (:func:`wncs_design.design.gainset_from_F0`). Returns a GainSet whose ``certificate`` group
+    (:func:`wncs_design.design.gainset.gainset_from_F0`). Returns a GainSet whose ``certificate`` group
     holds the criterion, d_m, d_M, margin, solver facts and the LQR-scan baseline.
 
     Raises InfeasibleError when nothing is certified for even [d_m, d_m + 1].
     """
-    from ..design import gainset_from_F0
-    from . import certify as cert_mod
+    from ..lmi import certify as cert_mod
+    from .gainset import gainset_from_F0
 
     plant = spec.plant.build()
     design = spec.design

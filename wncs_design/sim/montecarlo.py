@@ -3,7 +3,7 @@ Wilson score intervals, over generated traces with one congestion episode on the
 (``network.models.episode_trace``; severities mild / moderate / severe = RTT2 peaks of 10-20,
 20-35, 35-50 samples, episodes 0.5-1.5 s) or calm traces ("calm": the same links, no episode).
 
-Runs go through ``wncs_design.executor.map_tasks`` (local process pool, or a Dask cluster).
+Runs go through ``wncs_design._util.executor.map_tasks`` (local process pool, or a Dask cluster).
 Each run is seeded (seed + run index): trace, noise and episode are reproducible.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .executor import map_tasks
+from .._util.executor import map_tasks
 
 SEVERITIES = ("calm", "mild", "moderate", "severe")
 
@@ -36,8 +36,8 @@ def make_trace(severity: str, seed: int, duration_s: float, h: float, start_s: f
     """A two-link trace: 'calm' or an episode of the given severity on the Sensor2 link."""
     from dataclasses import replace
 
-    from .network import models
-    from .network.traces import Trace
+    from ..network import models
+    from ..network.traces import Trace
 
     if severity == "calm":
         rng = np.random.default_rng(seed)
@@ -99,7 +99,7 @@ def monte_carlo(
     """P(stable) per severity and controller with 95 % Wilson intervals, and the raw runs."""
     for s in severities:
         if s not in SEVERITIES:
-            from .errors import InputError
+            from ..errors import InputError
 
             raise InputError(f"unknown severity {s!r}; expected one of {', '.join(SEVERITIES)}")
     tasks = [McTask(gains, s, seed + i, tuple(controllers), duration_s, start_s, predictors,

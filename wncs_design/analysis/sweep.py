@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DataError, InputError
-from .executor import map_tasks
-from .gainfile import read_facts, write_facts
-from .spectra import METHODS, rho_phi, rho_phi_pred_many
+from .._util.executor import map_tasks
+from ..errors import DataError, InputError
+from ..formats.gainfile import read_facts, write_facts
+from ..lti.spectra import METHODS, rho_phi, rho_phi_pred_many
 
 SCHEMA = "wncs-sweep/1"
 THRESHOLD = 1.0
@@ -201,7 +201,7 @@ def write_sweep(path: str | os.PathLike, sw: Sweep) -> Path:
     """Write ``sw`` atomically to ``path`` in the layout of the module docstring."""
     import h5py
 
-    from .atomic import atomic_path
+    from .._util.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:

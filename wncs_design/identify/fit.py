@@ -34,7 +34,8 @@ import numpy as np
 from scipy import special
 from scipy.linalg import lapack
 
-from .errors import DataError, SolverError, SpecError
+from ..errors import DataError, SolverError, SpecError
+from ..formats.iolog import Experiment
 
 PARAMS = ("a1", "a2", "b1")
 
@@ -81,8 +82,8 @@ def joint_zoh(a1: float, a2: float, b1: float, h: float) -> tuple[np.ndarray, np
 
 
 def joint_zoh_reference(a1: float, a2: float, b1: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """The same ZOH through wncs_design.plant.zoh (scipy expm): the independent reference."""
-    from .plant import zoh
+    """The same ZOH through wncs_design.lti.plant.zoh (scipy expm): the independent reference."""
+    from ..lti.plant import zoh
 
     A, B = joint_AB(a1, a2, b1)
     Ad, Bd = zoh(A, B, h)
@@ -159,32 +160,6 @@ def _free_basis(Ad: np.ndarray, n: int, den: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # experiments and the output-error residual
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class Experiment:
-    """One identification experiment: u (N,), theta (N,) [rad] sampled at h [s]."""
-
-    u: np.ndarray
-    theta: np.ndarray
-    h: float
-    name: str = "log"
-
-    def __post_init__(self) -> None:
-        self.u = np.asarray(self.u, dtype=float).ravel()
-        self.theta = np.asarray(self.theta, dtype=float).ravel()
-        if self.u.shape != self.theta.shape:
-            raise DataError(f"u has {self.u.size} samples but theta has {self.theta.size}",
-                            file=self.name)
-
-    @property
-    def N(self) -> int:
-        return self.u.size
-
-    def split(self, holdout: float) -> tuple[Experiment, int]:
-        """Estimation part (first 1 - holdout of the samples) and the index where it ends."""
-        n_est = self.N if holdout <= 0 else int(round(self.N * (1.0 - holdout)))
-        return Experiment(self.u[:n_est], self.theta[:n_est], self.h, self.name), n_est
 
 
 def _segments(exps: list[Experiment], L: int, k0: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -832,7 +807,7 @@ def _joint_plant(spec) -> None:
 
 def read_spec_logs(spec, paths: list | None = None, *, resample: bool = False) -> list:
     """Read the logs (``paths``, else the spec's ``logs:``) against the spec's h and outputs."""
-    from .iolog import read_log
+    from ..formats.iolog import read_log
 
     _joint_plant(spec)
     paths = list(paths) if paths else list(spec.logs)
@@ -844,7 +819,7 @@ def read_spec_logs(spec, paths: list | None = None, *, resample: bool = False) -
 
 
 def identify_spec(spec, logs: list, **kw) -> IdentResult:
-    """Identify (31) from validated :class:`~wncs_design.iolog.IOLog` logs of ``spec``'s plant.
+    """Identify (31) from validated :class:`~wncs_design.formats.iolog.IOLog` logs of ``spec``'s plant.
 
     L defaults to plant.L; the spec's a1, a2, b1 serve as an alternative starting point.
     Keyword arguments go to :func:`identify`.
@@ -918,7 +893,7 @@ def identified_provenance(spec, result: IdentResult, logs: list, holdout: float)
     import datetime as _dt
     import platform
 
-    from . import __version__
+    from .. import __version__
 
     prm = spec.plant.params
     w = result.whiteness
@@ -1043,10 +1018,10 @@ def identified_spec_text(spec, result: IdentResult, prov: dict,
 def write_identified_spec(spec, result: IdentResult, logs: list, out: str | Path,
                           holdout: float = 0.3) -> Path:
     """Write a copy of ``spec`` with the identified parameters (atomically) and check it loads
-    with :func:`wncs_design.specs.load_spec` with exactly the written values before it replaces
+    with :func:`wncs_design.spec.loader.load_spec` with exactly the written values before it replaces
     ``out``."""
-    from .atomic import atomic_path
-    from .specs import load_spec
+    from .._util.atomic import atomic_path
+    from ..spec.loader import load_spec
 
     prov = identified_provenance(spec, result, logs, holdout)
     out = Path(out)

@@ -20,95 +20,14 @@ Fused layout used by the fast paths (row-vector convention, ``h @ U``):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from ..errors import DataError
-
-GRU_NAMES = ("W_r", "W_z", "W_h", "U_r", "U_z", "U_h", "b_r", "b_z", "b_h", "V", "c")
+from ..formats.predictor import GruParams
 
 
 def sigmoid(a: np.ndarray) -> np.ndarray:
     """Logistic function, overflow-free: sigma(a) = (1 + tanh(a/2)) / 2."""
     return 0.5 * (1.0 + np.tanh(0.5 * a))
-
-
-@dataclass(frozen=True)
-class GruParams:
-    """Weights of one paper GRU, eq. (21)-(25), float64 C-contiguous.
-
-    W_r, W_z, W_h : (hidden, n_lags);  U_r, U_z, U_h : (hidden, hidden);
-    b_r, b_z, b_h : (hidden,);  V : (hidden,) (the single output row);  c : float.
-    """
-
-    W_r: np.ndarray
-    W_z: np.ndarray
-    W_h: np.ndarray
-    U_r: np.ndarray
-    U_z: np.ndarray
-    U_h: np.ndarray
-    b_r: np.ndarray
-    b_z: np.ndarray
-    b_h: np.ndarray
-    V: np.ndarray
-    c: float
-    # fused copies for the fast paths (derived, not compared)
-    W_rzh: np.ndarray = field(init=False, repr=False, compare=False)
-    b_rzh: np.ndarray = field(init=False, repr=False, compare=False)
-    U_rz: np.ndarray = field(init=False, repr=False, compare=False)
-    U_hT: np.ndarray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        f = lambda a: np.ascontiguousarray(np.asarray(a, dtype=np.float64))  # noqa: E731
-        for name in GRU_NAMES[:-1]:
-            object.__setattr__(self, name, f(getattr(self, name)))
-        object.__setattr__(self, "V", f(self.V).reshape(-1))
-        object.__setattr__(self, "c", float(np.asarray(self.c, dtype=np.float64).reshape(-1)[0]))
-        n, m = self.W_r.shape
-        expect = {
-            "W_r": (n, m), "W_z": (n, m), "W_h": (n, m),
-            "U_r": (n, n), "U_z": (n, n), "U_h": (n, n),
-            "b_r": (n,), "b_z": (n,), "b_h": (n,), "V": (n,),
-        }
-        for name, shape in expect.items():
-            a = getattr(self, name)
-            if a.shape != shape:
-                raise DataError(f"GRU weight {name} has shape {a.shape}, expected {shape}",
-                                field=name)
-            if not np.all(np.isfinite(a)):
-                raise DataError(f"GRU weight {name} has non-finite entries", field=name)
-        if not np.isfinite(self.c):
-            raise DataError("GRU output bias c is not finite", field="c")
-        object.__setattr__(self, "W_rzh", f(np.concatenate([self.W_r, self.W_z, self.W_h]).T))
-        object.__setattr__(self, "b_rzh", f(np.concatenate([self.b_r, self.b_z, self.b_h])))
-        object.__setattr__(self, "U_rz", f(np.concatenate([self.U_r, self.U_z]).T))
-        object.__setattr__(self, "U_hT", f(self.U_h.T))
-
-    @property
-    def hidden(self) -> int:
-        return self.W_r.shape[0]
-
-    @property
-    def n_lags(self) -> int:
-        return self.W_r.shape[1]
-
-    def as_dict(self) -> dict[str, np.ndarray]:
-        """The eleven named weights of eq. (21)-(25) (c as a length-1 array)."""
-        d = {name: getattr(self, name) for name in GRU_NAMES[:-1]}
-        d["c"] = np.array([self.c])
-        return d
-
-    @classmethod
-    def random(cls, hidden: int, n_lags: int = 5, seed: int = 0, scale: float = 1.0
-               ) -> GruParams:
-        """Random weights, uniform(-scale/sqrt(hidden), +scale/sqrt(hidden)) like PyTorch's init."""
-        rng = np.random.default_rng(seed)
-        k = scale / np.sqrt(hidden)
-        u = lambda *s: rng.uniform(-k, k, size=s)  # noqa: E731
-        return cls(W_r=u(hidden, n_lags), W_z=u(hidden, n_lags), W_h=u(hidden, n_lags),
-                   U_r=u(hidden, hidden), U_z=u(hidden, hidden), U_h=u(hidden, hidden),
-                   b_r=u(hidden), b_z=u(hidden), b_h=u(hidden), V=u(hidden), c=float(u(1)[0]))
 
 
 def gru_step(p: GruParams, R: np.ndarray, h_prev: np.ndarray) -> np.ndarray:

@@ -60,7 +60,7 @@ def _udp(port: int) -> socket.socket:
 
 def _drain(sock: socket.socket) -> list[tuple[bytes, Any]]:
     """Every queued datagram as (data, addr) (``network._udp.drain``)."""
-    from .network._udp import drain
+    from ..network._udp import drain
 
     out: list[tuple[bytes, Any]] = []
     drain(sock, lambda data, addr, _t_ns: out.append((data, addr)), 2048)
@@ -69,7 +69,7 @@ def _drain(sock: socket.socket) -> list[tuple[bytes, Any]]:
 
 def _sleep_until(due_ns: int) -> None:
     """Block until due_ns (CLOCK_REALTIME), spinning the last 0.1 ms."""
-    from .network._udp import wait_until
+    from ..network._udp import wait_until
 
     wait_until(due_ns, [], spin_ns=100_000)
 
@@ -94,7 +94,7 @@ def _start(sync) -> int:
 
 def _relay_proc(listen: int, upstream: int, sched: np.ndarray, h: float, split: float,
                 dur: float, q, sync) -> None:
-    from .network.relay import Relay
+    from ..network.relay import Relay
 
     r = Relay((HOST, listen), (HOST, upstream), sched, h=h, split=split, index="time",
               duration_s=dur)
@@ -103,8 +103,8 @@ def _relay_proc(listen: int, upstream: int, sched: np.ndarray, h: float, split: 
 
 
 def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
-    from .network._udp import realtime
-    from .runtime import packets
+    from ..network._udp import realtime
+    from ..runtime import packets
 
     Ad, Bd, C, L, h = (np.asarray(gains["Ad"]), np.asarray(gains["Bd"]).reshape(-1),
                        np.asarray(gains["C"]), int(gains["L"]), float(gains["h"]))
@@ -141,8 +141,8 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
 
 def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
                   sync) -> None:
-    from .network._udp import realtime
-    from .runtime import packets
+    from ..network._udp import realtime
+    from ..runtime import packets
 
     sock = _udp(port)
     rng = np.random.default_rng(seed)
@@ -175,9 +175,9 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
             predictors: str = "persistence", seed: int = 0, noise_deg: float = 1.0,
             diverge_deg: float = 30.0) -> dict[str, Any]:
     """Run the loop in real time; returns timing figures and the same summary as simulate."""
-    from .network.traces import resample_trace
-    from .runtime import Controller, packets
-    from .runtime.controller import Arrival  # noqa: F401  (decoded packets are Arrivals)
+    from ..network.traces import resample_trace
+    from ..runtime import Controller, packets
+    from ..runtime.controller import Arrival  # noqa: F401  (decoded packets are Arrivals)
     from .simulate import DEG, make_predictors, reference_profile
 
     h = float(gains.h)
@@ -211,7 +211,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
         except _queue.Empty:
             for p in procs:
                 p.terminate()
-            from .errors import SolverError
+            from ..errors import SolverError
 
             raise SolverError("hil: node processes did not start within 120 s") from None
     t0 = time.time_ns() + int(0.3e9)
@@ -225,7 +225,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     comp = np.zeros(n)
     stp = np.zeros(n)
     U = np.zeros(n)
-    from .network._udp import realtime
+    from ..network._udp import realtime
 
     steal0 = _steal_ticks()
     try:
@@ -264,7 +264,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
             except queue.Empty:
                 if time.monotonic() > deadline or any(
                         p.exitcode not in (None, 0) for p in procs):
-                    from .errors import SolverError
+                    from ..errors import SolverError
 
                     raise SolverError("hil: a node process failed or did not report "
                                       f"(exit codes {[p.exitcode for p in procs]})") from None

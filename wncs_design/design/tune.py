@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
-from .errors import InputError
-from .spectra import rho_phi
+from ..errors import InputError
+from ..lti.spectra import rho_phi
 
 __all__ = ["TuneResult", "tune_g"]
 

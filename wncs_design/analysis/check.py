@@ -6,7 +6,7 @@
   :func:`wncs_design.lmi.analysis.analyse` (SDP, then the numpy re-verification of
   :mod:`wncs_design.lmi.verify`: only a verified certificate counts);
 - rho(Phi(d)) of (15) for the constant loop delays d = d_m .. ``d_cap`` with
-  :func:`wncs_design.spectra.rho_phi`: rho at d_M, the largest rho over [d_m, d_M], and the
+  :func:`wncs_design.lti.spectra.rho_phi`: rho at d_M, the largest rho over [d_m, d_M], and the
   largest D such that Phi(d) is Schur for every d in [d_m, D] (``max_stable_delay``).
 
 ``evaluate`` compares them with thresholds (the spec's ``requirements`` and command-line
@@ -27,9 +27,9 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from .atomic import write_text
-from .errors import InputError
-from .gainfile import GainSet, read_gains
+from .._util.atomic import write_text
+from ..errors import InputError
+from ..formats.gainfile import GainSet, read_gains
 
 DEFAULT_CRITERION = "wirtinger"
 #: delays scanned for the constant-delay stability range (beyond d_M), samples
@@ -107,7 +107,7 @@ def gain_criterion(gs: GainSet, default: str = DEFAULT_CRITERION) -> str:
 
 def certify(gs: GainSet, d_M: int, criterion: str, solvers: tuple[str, ...] | None = None):
     """Certificate of (14) for d(k) in [gs.d_m, d_M] with A = Ad, A_d = Bd F0 (lmi.analysis)."""
-    from .lmi import analysis
+    from ..lmi import analysis
 
     kw = {} if not solvers else {"solvers": tuple(solvers)}
     return analysis.analyse(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), int(d_M), criterion, **kw)
@@ -115,7 +115,7 @@ def certify(gs: GainSet, d_M: int, criterion: str, solvers: tuple[str, ...] | No
 
 def rho_curve(gs: GainSet, d_cap: int) -> tuple[np.ndarray, np.ndarray]:
     """(d, rho(Phi(d))) for d = 0 .. d_cap (spectra.rho_phi, structured method)."""
-    from .spectra import rho_phi
+    from ..lti.spectra import rho_phi
 
     d = np.arange(0, int(d_cap) + 1)
     rho = np.array([rho_phi(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.G, int(k)) for k in d])
@@ -149,7 +149,7 @@ def compute_margins(
     search: when the certificate fails at d_M, look for the largest verified d_M below it
     (lmi.analysis.max_certified_dM, a bisection of SDPs: slower).
     """
-    from .lmi import analysis
+    from ..lmi import analysis
 
     d_M = int(gs.d_M if d_M is None else d_M)
     if d_M < gs.d_m:

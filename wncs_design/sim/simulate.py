@@ -52,9 +52,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DataError, InputError
-from .runtime.controller import LAWS, Arrival, Controller
-from .runtime.predictor import OraclePredictor, PersistencePredictor, RttPredictor
+from ..errors import DataError, InputError
+from ..runtime.controller import LAWS, Arrival, Controller
+from ..runtime.predictor import OraclePredictor, PersistencePredictor, RttPredictor
 
 SCHEMA = "wncs-run/1"
 DEG = math.pi / 180.0
@@ -118,10 +118,10 @@ class LinkDelays:
         """From a Trace (``wncs_design.network.traces``) on the h clock with >= 2 columns
         (rtt1 = Sensor1 link, rtt2 = Sensor2 link); a 1-column trace is used for both links.
         Tiled (repeated) when shorter than n ticks."""
-        from .network.traces import quantise
+        from ..network.traces import quantise
 
         if trace.h is not None and abs(trace.h - h) > 1e-9:
-            from .network.traces import resample_trace
+            from ..network.traces import resample_trace
 
             trace = resample_trace(trace, h)
         r = np.asarray(trace.rtt_ms, dtype=float)
@@ -357,7 +357,7 @@ def make_predictors(kind: str, h: float, delays: LinkDelays | None = None) -> li
         q1 = np.where(delays.ca >= 0, delays.ca + delays.sc1, 0)
         q2 = np.where(delays.sc2 >= 0, delays.cs2 + delays.sc2, 0)
         return [OraclePredictor(q1), OraclePredictor(q2)]
-    from .runtime.predictor import load_predictor
+    from ..runtime.predictor import load_predictor
 
     paths = kind.split(",")
     if len(paths) == 1:
@@ -416,7 +416,7 @@ class _SharedProxy:
 
 def default_predictor_kind() -> str:
     """The shipped GRU predictor if present ("gru"), else "persistence"."""
-    from .runtime.predictor import default_predictor_path
+    from ..runtime.predictor import default_predictor_path
 
     return "gru" if default_predictor_path() else "persistence"
 
@@ -492,8 +492,8 @@ def simulate(
     diverge_deg: float = 30.0,
 ) -> SimResult:
     """`wncs simulate`: read a gain file and a trace, run the chosen controllers side by side."""
-    from .gainfile import read_gains
-    from .network.traces import read_trace
+    from ..formats.gainfile import read_gains
+    from ..network.traces import read_trace
 
     gs = read_gains(gains_path)
     tr = read_trace(trace_path)
@@ -515,8 +515,8 @@ def write_run(path: str | Path, res: SimResult) -> Path:
     """Write RUN.h5 (schema "wncs-run/1", layout in the module docstring), atomically."""
     import h5py
 
-    from . import __version__
-    from .atomic import atomic_path
+    from .. import __version__
+    from .._util.atomic import atomic_path
 
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["schema"] = SCHEMA
@@ -635,7 +635,7 @@ def plot_run(res: SimResult | dict, path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import atomic_path
+    from .._util.atomic import atomic_path
 
     if isinstance(res, SimResult):
         t, ref, h = res.t, res.reference, res.h
@@ -682,7 +682,7 @@ def write_output(path: str | Path, res: SimResult | None, mc: dict | None) -> Pa
     ``montecarlo`` (attr ``results``: JSON of the table, settings and per-run summaries)."""
     import h5py
 
-    from .atomic import atomic_path
+    from .._util.atomic import atomic_path
 
     if res is not None:
         write_run(path, res)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from .errors import InputError
-from .plant import delay_augmented, zoh
+from ..errors import InputError
+from ..lti.plant import delay_augmented, zoh
 
 SIGNALS = ("prbs", "chirp", "steps")
 

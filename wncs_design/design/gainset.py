@@ -1,4 +1,4 @@
-"""Assemble a complete :class:`~wncs_design.gainfile.GainSet` from a spec and a state feedback.
+"""Assemble a complete :class:`~wncs_design.formats.gainfile.GainSet` from a spec and a state feedback.
 
 ``gainset_from_F0`` is the one place where F1, H0 (10)-(11), the nominal G (9) and the Kalman
 gain K (16) are derived for a given F0; synth-lmi, tune-g and the nominal design all use it.
@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from .gainfile import GainSet, provenance
-from .kalman import steady_state_kalman
-from .servo import design_servo
-from .specs import SystemSpec
+from ..formats.gainfile import GainSet, provenance
+from ..lti.kalman import steady_state_kalman
+from ..lti.servo import design_servo
+from ..spec.loader import SystemSpec
 
 
 def gainset_from_F0(

@@ -2,18 +2,18 @@
 
 API (numpy only; no torch)::
 
-    from wncs_design.rtt import RttPredictor
-    pred = RttPredictor.from_file("predictor.h5")        # every node in the file, in order
-    pred = RttPredictor.from_default()                   # the shipped predictor (2 nodes)
+    from wncs_design.runtime.gru import GruPredictor
+    pred = GruPredictor.from_file("predictor.h5")        # every node in the file, in order
+    pred = GruPredictor.from_default()                   # the shipped predictor (2 nodes)
     H = pred.update([rtt1_ms, rtt2_ms])  # once per control tick -> int64 array (nodes,)
-    one = RttPredictor.from_file(path, nodes=["sensor2"])   # a single node:
+    one = GruPredictor.from_file(path, nodes=["sensor2"])   # a single node:
     h2 = one.update(rtt2_ms)            # -> int (satisfies wncs_design.runtime.predictor's
     one.reset()                         #    RttPredictor protocol: update(float) -> int, reset())
 
 ``update`` takes, per node, the RTT the controller sees this tick in ms (the hold rule of
 eq. (3): age of the newest echoed timestamp, d_k * h; for node 1 the *doubled* RTT1 when the
 model says ``rtt_doubled``, Section V-D: the network traces already hold it doubled). It runs
-the H-step rollout (default H = 7, :class:`wncs_design.rtt.rollout.FastRollout`), smooths
+the H-step rollout (default H = 7, :class:`wncs_design.runtime.gru_rollout.FastRollout`), smooths
 y_GRU[k+H] with (27)-(29) (r = 0.05, q = 20), and returns H^_k = max(5, Round(yhat / h)) (30),
 floored at the constant delay of 5 samples (Section V-C; ``floor=None`` turns the floor off).
 A non-finite sample is replaced by the node's previous one (hold). After an update,
@@ -25,8 +25,8 @@ later updates cost one batched GRU step for the tau chains plus H small steps.
 the literal loop's numbers to ~1e-13 at about twice the cost (figures in
 ``benchmarks/bench_rtt.py``). The smoother and the rounding are float64 either way.
 ``engine``: ``"auto"`` (default) runs the float32 rollout in the compiled kernel
-(:class:`wncs_design.rtt.rollout.CompiledRollout`, built at install when a C compiler is there)
-and otherwise in numpy (:class:`~wncs_design.rtt.rollout.FastRollout`); ``"numpy"`` or
+(:class:`wncs_design.runtime.gru_rollout.CompiledRollout`, built at install when a C compiler is there)
+and otherwise in numpy (:class:`~wncs_design.runtime.gru_rollout.FastRollout`); ``"numpy"`` or
 ``"compiled"`` force one (``"compiled"`` raises ImportError when it was not built). The
 environment variable ``WNCS_ROLLOUT=numpy`` makes ``"auto"`` pick numpy. ``self.engine`` says
 which one runs.
@@ -41,8 +41,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import DTypeLike
 
-from .model import NodeModel, PredictorFile, default_predictor_path, read_predictor
-from .rollout import DEFAULT_HORIZON, CompiledRollout, FastRollout, compiled_available
+from ..formats.predictor import NodeModel, PredictorFile, default_predictor_path, read_predictor
+from .gru_rollout import DEFAULT_HORIZON, CompiledRollout, FastRollout, compiled_available
 from .smoother import FLOOR_SAMPLES, Q_PAPER, R_PAPER
 
 # Arithmetic of the runtime rollout. float32: about half the per-tick cost of float64, within
@@ -51,7 +51,7 @@ from .smoother import FLOOR_SAMPLES, Q_PAPER, R_PAPER
 DEFAULT_DTYPE = np.float32
 
 
-class RttPredictor:
+class GruPredictor:
     """Streaming H-step GRU RTT predictor for one or more nodes (see the module docstring)."""
 
     def __init__(self, models: Sequence[NodeModel], horizon: int = DEFAULT_HORIZON,
@@ -95,18 +95,18 @@ class RttPredictor:
 
     @classmethod
     def from_file(cls, path: str | os.PathLike, nodes: Sequence[str] | None = None,
-                  **kw) -> RttPredictor:
+                  **kw) -> GruPredictor:
         pf = read_predictor(path)
         return cls.from_predictor_file(pf, nodes, **kw)
 
     @classmethod
     def from_predictor_file(cls, pf: PredictorFile, nodes: Sequence[str] | None = None,
-                            **kw) -> RttPredictor:
+                            **kw) -> GruPredictor:
         models = pf.nodes if nodes is None else [pf.node(n) for n in nodes]
         return cls(models, **kw)
 
     @classmethod
-    def from_default(cls, nodes: Sequence[str] | None = None, **kw) -> RttPredictor:
+    def from_default(cls, nodes: Sequence[str] | None = None, **kw) -> GruPredictor:
         return cls.from_file(default_predictor_path(), nodes, **kw)
 
     @property

@@ -1,6 +1,6 @@
 """H-step-ahead RTT rollout of Section IV-B: a literal reference and the fast streaming engine.
 
-Paper procedure at time k (all values scaled, see :mod:`wncs_design.rtt.cell`): a buffer holds
+Paper procedure at time k (all values scaled, see :mod:`wncs_design.runtime.gru_cell`): a buffer holds
 the tau + 4 newest RTT measurements RTT[k-tau-4] .. RTT[k-1]; the GRU runs from h = 0 over the tau
 input vectors R[k-tau+1] .. R[k] (R[j] = [RTT[j-1], .., RTT[j-5]]) and gives y_GRU[k], the
 prediction of RTT[k]. That prediction is appended to the buffer as the newest lag (the input
@@ -36,7 +36,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import DTypeLike
 
-from .cell import GruParams, gru_window, lag_matrix
+from .gru_cell import GruParams, gru_window, lag_matrix
 
 DEFAULT_HORIZON = 7
 
@@ -258,7 +258,7 @@ def _zeros64(shape: tuple[int, ...]) -> np.ndarray:
 
 
 def compiled_available() -> bool:
-    """Whether the compiled rollout ``wncs_design.rtt._gru`` was built (see ``setup.py``)."""
+    """Whether the compiled rollout ``wncs_design.runtime._gru`` was built (see ``setup.py``)."""
     try:
         from . import _gru  # noqa: F401
     except ImportError:

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .errors import SpecError
-from .plant import Plant, pendulum_manipulator_AB, zoh
+from ..errors import SpecError
+from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
 
 PENDULUM_STATES = ("alpha", "alpha_dot", "theta", "theta_dot")
 PENDULUM_PARAMS = ("m1", "l1", "J1", "D", "L0", "a1", "a2", "b1", "g")

@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DataError, SpecError
-from .gainfile import GainSet, check_gainset, provenance
-from .servo import servo_F1_H0
-from .specs import _check_keys, _Ctx, _integer, _matrix, load_spec, read_yaml
+from ..errors import DataError, SpecError
+from ..formats.gainfile import GainSet, check_gainset, provenance
+from ..lti.servo import servo_F1_H0
+from ..spec.loader import _check_keys, _Ctx, _integer, _matrix, load_spec, read_yaml
 
 GAINS_YAML_KEYS = {"source", "plant_spec", "d_m", "d_M", "F0", "F1", "G", "H0", "K", "note"}
 

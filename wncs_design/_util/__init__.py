@@ -1,0 +1,1 @@
+"""Private helpers: atomic durable writes, hashing, JSON, the executor."""

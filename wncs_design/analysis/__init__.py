@@ -1,0 +1,1 @@
+"""Margins of a gain file: (d, H) sweeps and the CI check."""

@@ -1,0 +1,1 @@
+"""spec -> GainSet: the delay-robust synthesis, G tuning, nominal design, import."""

@@ -1,0 +1,1 @@
+"""Every file schema wncs reads or writes (numpy and h5py only)."""

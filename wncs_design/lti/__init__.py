@@ -1,0 +1,1 @@
+"""LTI building blocks: plant and ZOH, the two-DOF servo, Kalman, the spectra of Phi."""

@@ -1,0 +1,1 @@
+"""The whole pipeline: stages, manifest, `wncs run`."""

@@ -1,0 +1,1 @@
+"""Closed-loop simulation, Monte Carlo and hardware-in-the-loop over UDP."""

@@ -1,0 +1,1 @@
+"""The YAML system spec: load and validate with file:line: field errors."""
