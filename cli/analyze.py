@@ -1,4 +1,4 @@
-"""``wncs tune-g`` (G minimising rho(Phi(d)), eq. (15)) and ``wncs analyze`` (the (d, H) sweep of
+"""``wncs tune-g`` (G minimizing rho(Phi(d)), eq. (15)) and ``wncs analyze`` (the (d, H) sweep of
 rho(Phi(d)) (15) and rho(Phi'(d, H)) (41) into a sweep file, schema wncs-sweep/1)."""
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def _load_input(path: str):
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | None,
                n_scan: int, output: str, as_json: bool) -> None:
-    """Choose G minimising rho(Phi(d)) of eq. (15) (d = d_M by default); write it to a gain file.
+    """Choose G minimizing rho(Phi(d)) of eq. (15) (d = d_M by default); write it to a gain file.
 
     One G entry: coarse scan of the bracket then bounded Brent search; several: scan then
     bounded Nelder-Mead. The previous G and its rho are reported and kept in the tuning group.

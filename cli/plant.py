@@ -13,7 +13,7 @@ from .common import echo_json
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 @click.option("--augmented", is_flag=True, help="Also print the input-delay-augmented model.")
 def plant_cmd(spec: str, as_json: bool, augmented: bool) -> None:
-    """Continuous model and its zero-order-hold discretisation (eq. 5, 35) of SPEC."""
+    """Continuous model and its zero-order-hold discretization (eq. 5, 35) of SPEC."""
     from wncs_design.lti.plant import delay_augmented
     from wncs_design.spec.loader import load_spec
 

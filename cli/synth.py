@@ -47,7 +47,7 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | N
               no_scan: bool, max_iters: int, method: str, time_budget: float | None,
               no_scale: bool,
               max_time_constant: float | None, as_json: bool, quiet: bool) -> None:
-    """Synthesize F0 maximising the certified d_M of eq. (14) and write a gain file."""
+    """Synthesize F0 maximizing the certified d_M of eq. (14) and write a gain file."""
     import numpy as np
 
     from wncs_design.design import synthesis

@@ -154,7 +154,7 @@ BASELINE = Path(__file__).parent / "data" / "baseline_default.h5"
 
 def test_committed_baseline_holds_its_margins(default_spec_file):
     """The CI baseline (tests/data/baseline_default.h5, the final gains of `wncs run` on the
-    default spec: LMI-synthesised F0 certified for d in [5, 36], G tuned) still verifies with
+    default spec: LMI-synthesized F0 certified for d in [5, 36], G tuned) still verifies with
     the current code and meets the default spec's requirements (min_d_M = 17, max_rho = 1)."""
     from wncs_design.spec.loader import load_spec
 

@@ -135,14 +135,14 @@ def test_estimates_other_delays(L):
 
 
 def test_casadi_and_scipy_agree():
-    # two independent optimisers of the same output-error cost reach the same minimiser
+    # two independent optimizers of the same output-error cost reach the same minimizer
     e = _exp(PARAM_SETS[1], seed=5)
     a = I.identify([e], 5, method="casadi")
     b = I.identify([e], 5, method="scipy")
     assert a.method != b.method
     for k in I.PARAMS:
-        # both converge to ~1e-8 relative; the minimiser is determined to far better than its
-        # 1e-3 standard error, so 1e-6 separates "same minimiser" from "different"
+        # both converge to ~1e-8 relative; the minimizer is determined to far better than its
+        # 1e-3 standard error, so 1e-6 separates "same minimizer" from "different"
         assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-6)
         assert a.stderr[k] == pytest.approx(b.stderr[k], rel=1e-4)
 

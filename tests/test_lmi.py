@@ -132,7 +132,7 @@ def test_constant_delay_bound_caps_certificate():
 
 
 def test_tampered_certificate_is_rejected():
-    c = analysis.analyse(EX1_A, EX1_AD, 2, 8, "wirtinger")
+    c = analysis.analyze(EX1_A, EX1_AD, 2, 8, "wirtinger")
     assert c.certified
     Az, Adz = scaling.to_balanced(EX1_A, EX1_AD, c.scales)
     bs = c.block_scales
@@ -160,7 +160,7 @@ def test_balancing_is_exact_power_of_two():
 
 
 def test_scs_fallback_result_is_verified_or_not_claimed():
-    c = analysis.analyse(EX1_A, EX1_AD, 2, 6, "jensen", solvers=("SCS",))
+    c = analysis.analyze(EX1_A, EX1_AD, 2, 6, "jensen", solvers=("SCS",))
     assert c.solver == "SCS"
     if c.certified:
         assert c.verification.ok and c.verification.min_slack >= 0
@@ -187,7 +187,7 @@ def test_paper_plant_lqr_gain_certified_to_25():
     spec = load_spec(default_spec_path())
     p = spec.plant.build()
     F0 = lqr_F0(p.Ad, p.Bd, np.diag([10.0, 1, 10, 1]), np.array([[1000.0]]))
-    c = analysis.analyse(p.Ad, p.Bd @ F0, 5, 25, "wirtinger")  # issue 3: [5, 25]
+    c = analysis.analyze(p.Ad, p.Bd @ F0, 5, 25, "wirtinger")  # issue 3: [5, 25]
     assert c.certified and c.verification.necessary_ok
     # equilibrated SDP: an accurate solve, and a relative margin (measured 1.2e-6; the former
     # plain form gave 2.5e-8 with "optimal_inaccurate") well above the 1e-9 + rounding required
@@ -199,7 +199,7 @@ def test_paper_plant_lqr_gain_certified_to_25():
 
 def test_static_gain_stable_for_constant_delays_past_40():
     """Measured counterpoint to issue 3's "no static feedback stabilises constant delays >= 40":
-    this F0 (found by minimising the worst constant-delay spectral radius over d in [5, 38],
+    this F0 (found by minimizing the worst constant-delay spectral radius over d in [5, 38],
     Nelder-Mead) keeps every constant delay in [5, 42] stable on the spec plant (lifted
     eigenvalues). It is NOT certified for time-varying delays (see the issue-3 report)."""
     from wncs_design.spec.loader import default_spec_path, load_spec
@@ -213,9 +213,9 @@ def test_static_gain_stable_for_constant_delays_past_40():
 
 # ------------------------------------------------------------------ equilibrated SDP, synthesis
 def test_equilibrated_margin_negative_when_infeasible():
-    # the trace normalisation excludes v = 0: beyond the certified range t* is clearly < 0
-    # (with the former "<= I" normalisation t* -> 0 there and carried no information)
-    c = analysis.analyse(EX1_A, EX1_AD, 2, 40, "jensen", check_necessary=False)
+    # the trace normalization excludes v = 0: beyond the certified range t* is clearly < 0
+    # (with the former "<= I" normalization t* -> 0 there and carried no information)
+    c = analysis.analyze(EX1_A, EX1_AD, 2, 40, "jensen", check_necessary=False)
     assert not c.certified
     assert c.t < -1e-6 and c.status == "optimal"
 
@@ -265,7 +265,7 @@ def test_nelder_mead_improvement_is_verified_afresh():
     assert r0.d_M == 21  # measured; the constant-delay bound 22 caps it from above
     F2, D, hist = synthesis.improve_nelder_mead(A, B, F, 1, r0.d_M, "jensen", time_budget_s=3)
     assert D > r0.d_M and hist
-    c = analysis.analyse(A, B @ F2, 1, D, "jensen")
+    c = analysis.analyze(A, B @ F2, 1, D, "jensen")
     assert c.certified and c.verification.necessary_ok and c.status == "optimal"
 
 
@@ -297,7 +297,7 @@ def test_paper_plant_synthesised_gain_certified_to_34():
     p = load_spec(default_spec_path()).plant.build()
     F0 = np.array([[1.0758405734715384, 0.21080393993832527, 1.3524800588249544,
                     0.4207820031922791]])
-    c = analysis.analyse(p.Ad, p.Bd @ F0, 5, 34, "wirtinger")
+    c = analysis.analyze(p.Ad, p.Bd @ F0, 5, 34, "wirtinger")
     assert c.certified and c.verification.necessary_ok and c.status == "optimal"
     assert c.margin > 1e-7  # measured 2.1e-6 (relative, equilibrated blocks)
     assert verify.constant_delay_max_stable(p.Ad, p.Bd @ F0, 5, 60) == 36
@@ -316,7 +316,7 @@ def test_from_top_and_known_give_the_bisection_result():
     assert plain.d_M == top.d_M == 21
     assert max(top.tried) == top.constant_delay_max_stable == 22   # started at the bound
     assert len(top.tried) < len(plain.tried)
-    c = analysis.analyse(A, B @ F, 1, 15, "jensen")
+    c = analysis.analyze(A, B @ F, 1, 15, "jensen")
     known = analysis.max_certified_dM(A, B @ F, 1, "jensen", d_cap=40, known=c)
     assert known.d_M == 21 and 15 in known.tried and min(known.tried) == 15
     assert known.certificate.certified and known.certificate.verification.necessary_ok
@@ -329,7 +329,7 @@ def test_from_top_and_known_give_the_bisection_result():
 def test_scale_search_prunes_by_bound_and_guard():
     # the double integrator again: smaller gains tolerate more delay; the search must raise the
     # certified d_M, test only gains whose constant-delay bound beats the best, and honour the
-    # time-constant guard (nothing slower than allowed is ever analysed or returned)
+    # time-constant guard (nothing slower than allowed is ever analyzed or returned)
     from wncs_design.design import synthesis
 
     A = np.array([[1.0, 0.1], [0.0, 1.0]])
@@ -377,7 +377,7 @@ def test_paper_plant_scale_search_certifies_34():
 
 def test_screen_margin_ranks_but_does_not_certify():
     # the scan's one-solve score: positive inside the certified range, negative past the
-    # constant-delay bound (no LKF exists there), and it agrees with analyse's margin sign
+    # constant-delay bound (no LKF exists there), and it agrees with analyze's margin sign
     from wncs_design.design import synthesis
 
     A = np.array([[1.0, 0.1], [0.0, 1.0]])
@@ -386,4 +386,4 @@ def test_screen_margin_ranks_but_does_not_certify():
     inside = analysis.screen_margin(A, B @ F, 1, 15, "jensen")
     past = analysis.screen_margin(A, B @ F, 1, 23, "jensen")
     assert inside > 0 > past
-    assert analysis.analyse(A, B @ F, 1, 15, "jensen").certified
+    assert analysis.analyze(A, B @ F, 1, 15, "jensen").certified

@@ -10,7 +10,7 @@ import pytest
 from wncs_design.errors import DataError
 from wncs_design.network.traces import (
     Trace,
-    quantise,
+    quantize,
     read_rtt_sequence,
     read_trace,
     resample_rtt_sequence,
@@ -86,7 +86,7 @@ def test_bad_h5(tmp_path):
 
 def test_quantise_is_ceil():
     # eq. (2): first control instant at or after arrival; exact multiples stay put
-    np.testing.assert_array_equal(quantise(np.array([0.0, 4.9, 5.0, 5.01, 10.0, 11.0]), H),
+    np.testing.assert_array_equal(quantize(np.array([0.0, 4.9, 5.0, 5.01, 10.0, 11.0]), H),
                                   [0, 1, 1, 2, 2, 3])
 
 

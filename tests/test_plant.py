@@ -1,4 +1,4 @@
-"""Plant model: eq. (33)-(35), the ZOH discretisation (5) and the delay-augmented model."""
+"""Plant model: eq. (33)-(35), the ZOH discretization (5) and the delay-augmented model."""
 
 import control
 import numpy as np

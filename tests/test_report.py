@@ -76,7 +76,7 @@ def test_pdf_pages_and_figures(report):
     assert set(r.metadata["/Keywords"].split()) == EXPECTED_FIGURES
     whole = "\n".join(texts)
     for title in ("rho(Phi(d)) of eq. (15)", "rho(Phi'(d, H)) of eq. (41)", "Margin summary",
-                  "LMI certificate", "Gains and provenance", "Plant and discretisation",
+                  "LMI certificate", "Gains and provenance", "Plant and discretization",
                   "RTT traces and predictions", "Simulation responses (A, B, C)"):
         assert title in whole, title
     assert "ALL MARGINS HOLD" in whole
@@ -84,7 +84,7 @@ def test_pdf_pages_and_figures(report):
 
 
 @pytest.mark.skipif(shutil.which("pdftoppm") is None,
-                    reason="pdftoppm (poppler-utils) not installed: PDF rasterisation skipped")
+                    reason="pdftoppm (poppler-utils) not installed: PDF rasterization skipped")
 def test_pdf_renders_with_pdftoppm(report, tmp_path):
     from matplotlib.image import imread
     from pypdf import PdfReader
@@ -181,7 +181,7 @@ def test_synthesis_section_from_a_synth_lmi_gain_file(tmp_path):
     items = dict(sec.tables[0].rows)
     assert items["reported F0: certified d_M"] == "36"
     ax = sec.figures[0].fig.axes[0]
-    assert len(ax.lines) >= 3                       # bound, analysed, guard, star
+    assert len(ax.lines) >= 3                       # bound, analyzed, guard, star
     bound = ax.lines[0].get_xdata()                 # only gains within the guard are drawn
     assert len(bound) > 0 and max(bound) <= gs.certificate["max_time_constant_s"]
     bare = B.section_synthesis(gs.replace(certificate={"certified": True}))

@@ -3,7 +3,7 @@
 ``compute_margins`` recomputes, from the gains alone (never trusting the file's own claims):
 
 - the delay certificate of (14), x[k+1] = Ad x[k] + Bd F0 x[k - d(k)], d(k) in [d_m, d_M], by
-  :func:`wncs_design.lmi.analysis.analyse` (SDP, then the numpy re-verification of
+  :func:`wncs_design.lmi.analysis.analyze` (SDP, then the numpy re-verification of
   :mod:`wncs_design.lmi.verify`: only a verified certificate counts);
 - rho(Phi(d)) of (15) for the constant loop delays d = d_m .. ``d_cap`` with
   :func:`wncs_design.lti.spectra.rho_phi`: rho at d_M, the largest rho over [d_m, d_M], and the
@@ -45,7 +45,7 @@ class Margins:
     """Recomputed margins of one gain set (delays in samples, include L).
 
     certified: the numpy re-verification of the certificate for d(k) in [d_m, d_M] passed;
-    cert_margin: smallest eigenvalue over the normalised LMI blocks (verify.Verification.margin);
+    cert_margin: smallest eigenvalue over the normalized LMI blocks (verify.Verification.margin);
     d_M_certified: largest verified d_M found by a search (None: no search ran);
     rho_dM: rho(Phi(d_M)) (15); rho_max: max over d in [d_m, d_M]; max_stable_delay: largest D
     with Phi(d) Schur for all d in [d_m, D] (d_m - 1 if Phi(d_m) is not, d_cap if all are);
@@ -110,7 +110,7 @@ def certify(gs: GainSet, d_M: int, criterion: str, solvers: tuple[str, ...] | No
     from ..lmi import analysis
 
     kw = {} if not solvers else {"solvers": tuple(solvers)}
-    return analysis.analyse(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), int(d_M), criterion, **kw)
+    return analysis.analyze(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), int(d_M), criterion, **kw)
 
 
 def rho_curve(gs: GainSet, d_cap: int) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +300,7 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
         items.append(CheckItem(
             "certificate margin", True, cur.cert_margin, baseline=b.cert_margin, kind="info",
             message=f"verified LMI margin {b.cert_margin:.3g} -> {cur.cert_margin:.3g} "
-                    "(normalised; informational)"))
+                    "(normalized; informational)"))
     return items
 
 

@@ -18,7 +18,7 @@ Sweep file layout (schema "wncs-sweep/1"; all delays and horizons in samples, d 
 /phi_pred/H_min_stable, H_max_stable (nd,) int64  smallest / largest stabilising H per d (-1: none)
 /phi_pred/n_stable (nd,) int64    number of stabilising H per d (all of them: stable[i] row)
 /phi_pred attrs       max_stable_d: largest d with some stabilising H for every d' <= d (-1: none)
-/gains                datasets Ad, Bd, F0, F1, G, H0 (as analysed); attrs h, L, d_m, d_M
+/gains                datasets Ad, Bd, F0, F1, G, H0 (as analyzed); attrs h, L, d_m, d_M
 /provenance           this analysis: tool, version, time, ...; subgroup gains/ = the gain
                       file's own provenance group, copied
 """

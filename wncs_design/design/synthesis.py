@@ -1,28 +1,28 @@
-"""Step 2 (synthesis): a state feedback F0 (u = F0 x, eq. 7/14) maximising the certified d_M.
+"""Step 2 (synthesis): a state feedback F0 (u = F0 x, eq. 7/14) maximizing the certified d_M.
 
 The closed loop x[k+1] = Ad x[k] + Bd F0 x[k - d(k)] is bilinear in (F0, LKF matrices), so we
 use an analysis-and-improve iteration, always closed by the step-1 analysis:
 
-1. **LQR-weight scan** (the baseline the result must beat): the spec's LQR gain is analysed
+1. **LQR-weight scan** (the baseline the result must beat): the spec's LQR gain is analyzed
    first (Jensen+RCC, then the criterion, by bisection); then discrete LQR gains for a grid of
    (Q, R) around the spec's weights are screened by the constant-delay bound (necessary),
    scored by one cheap Jensen+RCC SDP each (margin t at the start gain's Jensen d_M + 1), and
-   the best few analysed with the criterion by bisection (``analysis.max_certified_dM``).
+   the best few analyzed with the criterion by bisection (``analysis.max_certified_dM``).
 2. **Gain-scale search** (:func:`scale_search`): the certified d_M along alpha F for the best
    gain so far, alpha on a grid; each alpha screened by the constant-delay bound and by a
    performance guard (the delay-free loop Ad + Bd F0 no slower than ``max_time_constant``,
    default 5 x the LQR gain's), then asked with one SDP whether it beats the best, and only
    then bisected. This is the classical low-gain trade of delay robustness against speed.
 3. **Improve** (``method="nelder-mead"``, :func:`improve_nelder_mead`, within
-   ``time_budget_s``): at the target D = (best certified) + 1, maximise the equilibrated SDP
+   ``time_budget_s``): at the target D = (best certified) + 1, maximize the equilibrated SDP
    margin t*(F0) of the criterion over the gain by Nelder-Mead on log-multipliers of its
    entries; candidates that fail the constant-delay necessary condition on [d_m, D] or the
-   guard are rejected without an SDP; when t* > 0 the gain is analysed afresh and verified, and
+   guard are rejected without an SDP; when t* > 0 the gain is analyzed afresh and verified, and
    D grows. ``method="gradient"`` (:func:`improve`) ascends t* along its exact first-order
    sensitivity instead: by the envelope theorem dt*/dtheta = sum_b <Z_b, dY_b/dtheta> with Z_b
    the optimal duals of the (equilibrated) block constraints; t* is a max-min of eigenvalues,
    non-smooth, and the ascent zigzags (measured: t* at 26 from -2.9e-5 to -2.3e-5 in 40 s).
-4. **Final analysis**: the F0 found is analysed by bisection (the scale search's own analysis
+4. **Final analysis**: the F0 found is analyzed by bisection (the scale search's own analysis
    when nothing improved on it) and its verified certificate is what is reported; the LQR
    baseline is reported beside it.
 
@@ -32,7 +32,7 @@ gain-scale search certifies 0.625 x LQR = [0.9311, 0.1877, 1.2244, 0.3726] to 34
 1.2e-5, "optimal", delay-free time constant 0.91 s against 0.22 s for LQR and a 1.11 s guard);
 the whole default synthesis takes about 48 s. Nelder-Mead from the LQR gain alone had reached
 26 after ~130 s, 28 after ~300 s and 29 after ~510 s. Before the equilibration (trace
-normalisation) t* was 0 at v = 0 for every infeasible target, which is why the former
+normalization) t* was 0 at v = 0 for every infeasible target, which is why the former
 gradient ascent stalled at t* ~ -1e-9.
 
 theta are the gain entries in balanced coordinates (F0 T with T the balancing scales), so all
@@ -62,7 +62,7 @@ def lqr_gain(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
 @dataclass
 class ScanEntry:
     """One LQR gain of the scan: weights, gain, constant-delay bound, certified d_M (or None
-    when not analysed)."""
+    when not analyzed)."""
 
     q: tuple[float, ...]
     r: float
@@ -107,7 +107,7 @@ def lqr_scan(
 ) -> list[ScanEntry]:
     """LQR-weight scan: gains for a grid of (Q, R); each screened by the constant-delay bound
     (necessary), scored by the cheap Jensen+RCC SDP margin t at d_M = ``D_screen`` (one solve
-    per gain, :func:`analysis.screen_margin`), and the ``analyse_top`` best analysed with
+    per gain, :func:`analysis.screen_margin`), and the ``analyse_top`` best analyzed with
     ``criterion`` by bisection.
 
     (Ranking by the constant-delay bound alone is misleading: on the paper plant the gains
@@ -160,7 +160,7 @@ class ScaleEntry:
     alpha: float
     time_constant: float          # samples
     constant_delay_max_stable: int   # -1: excluded by the time-constant guard, not computed
-    d_M: int | None = None        # None: not analysed (pruned by the bound or the guard)
+    d_M: int | None = None        # None: not analyzed (pruned by the bound or the guard)
     tested: bool = False
 
     def as_dict(self) -> dict:
@@ -197,7 +197,7 @@ def scale_search(
     samples) and by the constant-delay bound (necessary, cheap: no certificate beyond the first
     unstable constant delay); the survivors are taken in decreasing order of that bound, each
     first asked with ONE SDP whether it beats the best certified d_M so far (``d_best``), and
-    only then analysed by bisection. Returns (best gain, its d_M, the table of every alpha, the
+    only then analyzed by bisection. Returns (best gain, its d_M, the table of every alpha, the
     best gain's :class:`analysis.MaxDelayResult`, None when nothing beat ``d_best``).
     Measured on the paper plant (wirtinger, d_m = 5): the LQR gain x 0.65 is certified to 34
     in about 30 s, against 26 after 120 s of Nelder-Mead from the LQR gain itself.
@@ -220,7 +220,7 @@ def scale_search(
             continue                    # the necessary condition already rules it out
         Fa = r.alpha * F
         r.tested = True
-        c = analysis.analyse(Ad, Bd @ Fa, d_m, best_D + 1, criterion, check_necessary=False)
+        c = analysis.analyze(Ad, Bd @ Fa, d_m, best_D + 1, criterion, check_necessary=False)
         if not c.certified:
             continue
         res = analysis.max_certified_dM(Ad, Bd @ Fa, d_m, criterion, d_cap=d_cap, known=c)
@@ -334,7 +334,7 @@ def improve(
             break
         if t_cur > t_accept:
             F_try = Fz / s[None, :]
-            cert = analysis.analyse(Ad, Bd @ F_try, d_m, target, criterion)
+            cert = analysis.analyze(Ad, Bd @ F_try, d_m, target, criterion)
             history.append({"iter": it, "d_M": target, "t": t_cur, "certified": cert.certified})
             if cert.certified:
                 best_F, best_D = F_try.copy(), target
@@ -370,7 +370,7 @@ class QuadraticMaps:
     polynomial in the entries of F: every block is at most quadratic in A_d (x[k+1]' P x[k+1]
     and y' W y terms), so 1 + 2k + k(k-1)/2 evaluations (k = F.size) give all coefficients and
     each later F costs a linear combination instead of a rebuild. Used for screening inside
-    the search only; every gain reported is analysed afresh from its own matrices."""
+    the search only; every gain reported is analyzed afresh from its own matrices."""
 
     def __init__(self, criterion: str, Az: np.ndarray, Bz: np.ndarray, F_ref: np.ndarray,
                  d_m: int, d_M: int) -> None:
@@ -423,11 +423,11 @@ def improve_nelder_mead(
     certificates: dict | None = None,
 ) -> tuple[np.ndarray, int, list[dict]]:
     """Derivative-free analysis-and-improve: Nelder-Mead on the log-multipliers x of the gain
-    entries (F = F0 * exp(x), balanced coordinates) maximising t*(F) of the equilibrated SDP at
+    entries (F = F0 * exp(x), balanced coordinates) maximizing t*(F) of the equilibrated SDP at
     the target D = d_M + 1 (Jacobi scales fixed at the start gain's solution, so t* values are
     comparable). t* is a max-min of eigenvalues (non-smooth), where the dual gradient of
     :func:`improve` zigzags; the simplex does not need a gradient. Whenever t* > 0 the gain is
-    analysed afresh (``analysis.analyse``, numpy-verified); a verified gain raises the target.
+    analyzed afresh (``analysis.analyze``, numpy-verified); a verified gain raises the target.
     Candidates that are not constant-delay stable on [d_m, D], or whose delay-free loop is
     slower than ``max_time_constant`` samples, are rejected without an SDP.
     ``certificates``: if given, receives the verified certificate of every improvement (d_M ->
@@ -471,7 +471,7 @@ def improve_nelder_mead(
             history.append({"d_M": target, "t": t, "x": x.tolist(), "status": st})
             if t > 0:
                 F_try = Fz / s[None, :]
-                cert = analysis.analyse(Ad, Bd @ F_try, d_m, target, criterion)
+                cert = analysis.analyze(Ad, Bd @ F_try, d_m, target, criterion)
                 history[-1]["certified"] = cert.certified
                 if cert.certified:
                     found["F"], found["x"] = F_try, x.copy()
@@ -514,10 +514,10 @@ def synthesize(
     scale: bool = True,
     max_time_constant: float | None = None,
 ) -> SynthesisResult:
-    """Find F0 maximising the certified d_M for d(k) in [d_m, d_M] (eq. 14).
+    """Find F0 maximizing the certified d_M for d(k) in [d_m, d_M] (eq. 14).
 
     Stages: the start gain and the LQR scan (baseline: the ``analyse_top`` best-screened scan
-    gains are analysed with ``criterion``), the gain-scale search
+    gains are analyzed with ``criterion``), the gain-scale search
     (:func:`scale_search`, ``scale``), then the improvement (``method``, ``time_budget_s``),
     then the final analysis. ``max_time_constant`` [samples] bounds the slowest mode of the
     delay-free loop Ad + Bd F0 for every gain the scale search and Nelder-Mead may return
@@ -608,7 +608,7 @@ def synthesize_gainset(
     scale: bool = True,
     max_time_constant_s: float | None = None,
 ):
-    """``wncs synth-lmi`` as a library call: F0 maximising the certified d_M for ``spec``
+    """``wncs synth-lmi`` as a library call: F0 maximizing the certified d_M for ``spec``
     (:func:`synthesize` from the spec's LQR gain, with the LQR-weight scan), its verified
     certificate, and the servo gains F1, H0, G and K derived for that F0
     (:func:`wncs_design.design.gainset.gainset_from_F0`). Returns a GainSet whose ``certificate`` group

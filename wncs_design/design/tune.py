@@ -1,4 +1,4 @@
-"""Choice of the servo gain G (Section III-B): G minimising rho(Phi(d)) of eq. (15) at d = d_M.
+"""Choice of the servo gain G (Section III-B): G minimizing rho(Phi(d)) of eq. (15) at d = d_M.
 
 The paper chose G = -0.002 by hand so that Phi(d_M) is Schur; ``tune_g`` searches it: F0, F1
 (and H0) do not depend on G, so only Phi's last block column changes.
@@ -94,7 +94,7 @@ def tune_g(
     seed: int = 0,
     method: str = "structured",
 ) -> TuneResult:
-    """G (m, q) minimising rho(Phi(d)) of eq. (15), each entry of G within ``bracket``.
+    """G (m, q) minimizing rho(Phi(d)) of eq. (15), each entry of G within ``bracket``.
 
     Ad (n, n), Bd (n, m), F0 (m, n), F1 (q, n); d loop delay [samples] (includes L; usually
     d_M). G0: the current G, evaluated and kept as a candidate. n_scan: coarse scan size.

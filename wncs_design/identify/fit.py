@@ -3,21 +3,21 @@
 Method (Section V-B says a1, a2, b1 "were identified experimentally using the input and output
 sequences"; this module is one way to do that):
 
-1. ARX initialisation: linear least squares on the sampled model
+1. ARX initialization: linear least squares on the sampled model
    theta[k] = -c1 theta[k-1] - c2 theta[k-2] + n1 u[k-1-L] + n2 u[k-2-L], refined by
    Steiglitz-McBride iterations (output noise biases plain ARX), mapped back to (a1, a2) through
    the discrete poles (s = ln z / h) and to b1 (and the initial states) by a linear fit with
    (a1, a2) fixed; the spec's values and, last, a coarse (omega_n, zeta) grid are other starts.
-2. Output-error fit of the *sampled continuous* model: the exact ZOH discretisation (5) of
+2. Output-error fit of the *sampled continuous* model: the exact ZOH discretization (5) of
    A = [[0, 1], [-a2, -a1]], B = [0, b1]^T with the input delayed by L samples is simulated from a
-   free initial state per experiment and the sum of squared output errors is minimised, with
+   free initial state per experiment and the sum of squared output errors is minimized, with
    casadi + IPOPT (symbolic ZOH by scaling-and-squaring of the augmented exponential) or with
    scipy.optimize.least_squares (the fallback, and an independent second method).
    With --estimate-delay every integer L in 0..max_delay is scored on a common set of samples
    and the output-error minimum wins.
 3. Standard errors from the output-error Jacobian, cov = s^2 (J^T J)^-1, s^2 = RSS / (N - n_p);
    held-out NRMSE (%), residual whiteness (autocorrelation bounds + Ljung-Box) and the input /
-   residual cross-correlation; excitation check by the condition number of the normalised
+   residual cross-correlation; excitation check by the condition number of the normalized
    sensitivity matrix.
 
 Units: h [s], L [samples], a1 [1/s], a2 [1/s^2], b1 [1/s^2], u and theta [rad].
@@ -39,7 +39,7 @@ from ..formats.iolog import Experiment
 
 PARAMS = ("a1", "a2", "b1")
 
-#: Limit on the condition number of the column-normalised sensitivity matrix dtheta/dln(p) of
+#: Limit on the condition number of the column-normalized sensitivity matrix dtheta/dln(p) of
 #: (a1, a2, b1), initial states projected out. Measured at 0.5 % noise: PRBS / chirp / random
 #: steps give 3-60, a single step 230 (relative standard errors 0.8 %), a steady-state single
 #: sine 1.5e4 (relative standard errors ~180 %: one frequency fixes only gain and phase).
@@ -201,7 +201,7 @@ def _fit_b1_x0(a1: float, a2: float, segs, h: float) -> tuple[float, np.ndarray,
 
 
 # --------------------------------------------------------------------------------------------
-# ARX initialisation
+# ARX initialization
 # --------------------------------------------------------------------------------------------
 
 
@@ -212,7 +212,7 @@ class ArxFit:
     c: np.ndarray          # (c1, c2) denominator z^2 + c1 z + c2
     n: np.ndarray          # (n1, n2) numerator n1 z + n2
     rss: float             # equation-error residual sum of squares (same rows for every L)
-    cond: float            # condition number of the column-normalised regressor
+    cond: float            # condition number of the column-normalized regressor
     p: np.ndarray | None   # (a1, a2, b1) or None when the discrete poles have no real log
 
 
@@ -229,7 +229,7 @@ def _arx_ls(us: list[np.ndarray], ys: list[np.ndarray], L: int, k0: int):
     if np.any(scale == 0) or not np.all(np.isfinite(scale)):
         return None
     Pn = Phi / scale
-    G = Pn.T @ Pn  # normal equations of the column-normalised regressor (4 x 4, cond ~ kappa^2)
+    G = Pn.T @ Pn  # normal equations of the column-normalized regressor (4 x 4, cond ~ kappa^2)
     ev = np.linalg.eigvalsh(G)
     kappa = float(math.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else math.inf
     if not kappa < 1e7:
@@ -339,7 +339,7 @@ def _oe_casadi(p0: np.ndarray, x00: np.ndarray, segs, h: float, tol: float,
     of ``block`` samples chained by mapaccum (fast to build and to evaluate). The objective is
     sum_j (y[j] - x[j][0])^2 / (N ysc^2); IPOPT gets the exact gradient and the Gauss-Newton
     Hessian 2 J^T J of the residual Jacobian J (forward mode), the standard choice for
-    least-squares fits (same minimiser, no second derivatives through the recursion).
+    least-squares fits (same minimizer, no second derivatives through the recursion).
     """
     import casadi as ca
 
@@ -450,7 +450,7 @@ def _jacobian(p: np.ndarray, x0s: np.ndarray, segs, h: float) -> np.ndarray:
 
 
 def sensitivity_cond(p: np.ndarray, x0s: np.ndarray, segs, h: float) -> float:
-    """Condition number of the normalised sensitivity d theta_hat / d ln(a1, a2, b1).
+    """Condition number of the normalized sensitivity d theta_hat / d ln(a1, a2, b1).
 
     The initial-state directions are projected out first (they are nuisance parameters), and
     each column is scaled to unit norm: a large value means the log cannot tell the three
@@ -476,7 +476,7 @@ def sensitivity_cond(p: np.ndarray, x0s: np.ndarray, segs, h: float) -> float:
 
 def whiteness(res: list[np.ndarray], u: list[np.ndarray] | None = None, lags: int = 25,
               alpha: float = 0.01) -> dict:
-    """Residual whiteness: normalised autocorrelation r(tau)/r(0), tau = 1..lags, against the
+    """Residual whiteness: normalized autocorrelation r(tau)/r(0), tau = 1..lags, against the
     +-z_{1-alpha/2}/sqrt(N) bounds, and the Ljung-Box statistic Q = N(N+2) sum r^2/(N-tau) ~
     chi2(lags). Optionally the input/residual cross-correlation at tau = 0..lags (same bounds).
 
@@ -707,7 +707,7 @@ def identify(
     cond0 = sensitivity_cond(p0, x00, segs, h)
     if not np.isfinite(cond0) or cond0 > cond_limit:
         raise DataError(f"not exciting enough to identify a1, a2, b1: condition number "
-                        f"{cond0:.3g} of the normalised sensitivity matrix exceeds "
+                        f"{cond0:.3g} of the normalized sensitivity matrix exceeds "
                         f"{cond_limit:.0e}; use a richer input (PRBS, chirp) or a longer log",
                         file=", ".join(e.name for e in exps))
 
@@ -747,7 +747,7 @@ def identify(
     cond = sensitivity_cond(p, x0s, segs, h)
     if not np.isfinite(cond) or cond > cond_limit:
         raise DataError(f"not exciting enough to identify a1, a2, b1: condition number "
-                        f"{cond:.3g} of the normalised sensitivity matrix at the fit exceeds "
+                        f"{cond:.3g} of the normalized sensitivity matrix at the fit exceeds "
                         f"{cond_limit:.0e}; use a richer input (PRBS, chirp) or a longer log",
                         file=", ".join(e.name for e in exps))
 

@@ -1,17 +1,17 @@
 """Step 1 (analysis): is x[k+1] = A x[k] + A_d x[k-d(k)], d(k) in [d_m, d_M], certified stable?
 
-``CertProblem`` builds one small cvxpy problem maximising a margin t. ``analyse`` solves it in
+``CertProblem`` builds one small cvxpy problem maximizing a margin t. ``analyze`` solves it in
 the EQUILIBRATED form: every block M_b of the criterion enters as Y_b = D_b T_b' M_b T_b D_b >=
 t I, where T_b is the 0/1 difference basis for P and -Phi (x[k], x[k-d], window means are nearly
 collinear for a sampled slow plant; in w = [x; z_i - x] they separate) and D_b a power-of-two
 Jacobi scaling (D_ii = |Y_ii|^-1/2 at a previous solution); the decision vector is column-scaled
-(powers of two) and the LKF blocks are normalised by their total trace (an equality, so t* < 0
+(powers of two) and the LKF blocks are normalized by their total trace (an equality, so t* < 0
 when infeasible instead of t* = 0 at v = 0). Congruence preserves definiteness, so this is the
 same LMI; ``verify`` checks exactly the equilibrated blocks in float64, with a bound on the
-rounding of T' M T, and the reported margin is relative (blocks normalised to max eigenvalue 1
+rounding of T' M T, and the reported margin is relative (blocks normalized to max eigenvalue 1
 over the LKF blocks). Measured on the paper plant (LQR gain, [5, 25], wirtinger): the previous
 plain form gave margin 2.5e-8 with Clarabel "optimal_inaccurate"; the equilibrated form gives
-1.2e-6, "optimal" (one Jacobi re-solve, which ``analyse`` does when |t| < 1e-5).
+1.2e-6, "optimal" (one Jacobi re-solve, which ``analyze`` does when |t| < 1e-5).
 t > 0 is the solver's claim, which ``verify.verify_certificate`` then checks in numpy.
 Clarabel is the default; SCS is tried if Clarabel fails, or claims t > 0 with matrices that do
 not verify; SCS's answer must pass the same numpy verification. ``optimal_inaccurate`` is never
@@ -150,11 +150,11 @@ def equilibration(
 
 
 class CertProblem:
-    """Margin-maximisation SDP for one (criterion, A, A_d, d_m, d_M) with numeric matrices.
+    """Margin-maximization SDP for one (criterion, A, A_d, d_m, d_M) with numeric matrices.
 
-    Plain form (``block_scales=None``): maximise t s.t. the -Phi blocks (and P if
+    Plain form (``block_scales=None``): maximize t s.t. the -Phi blocks (and P if
     ``margin_on_P``) >= t I, the other blocks >= 0, LKF matrices <= I, t <= 1.
-    Equilibrated form (``block_scales`` from :func:`equilibration`): maximise t s.t.
+    Equilibrated form (``block_scales`` from :func:`equilibration`): maximize t s.t.
     D_b M_b D_b >= t I for EVERY block, scaled LKF blocks <= I, t <= 1: the same feasible set
     (congruence), but all blocks on one scale, so the interior-point solve is accurate and t is
     a relative margin (``verify`` checks exactly this form).
@@ -215,11 +215,11 @@ class CertProblem:
                 cons.append(M >> 0)
             if name.endswith(">0") and name[:-2] in positive:
                 if block_scales is None:
-                    extra.append(np.eye(N) - M >> 0)  # normalisation: LKF matrices <= I
+                    extra.append(np.eye(N) - M >> 0)  # normalization: LKF matrices <= I
                 else:
                     traces.append((cp.trace(M), N))
         if traces:
-            # normalisation by the total trace of the scaled LKF blocks (an equality): unlike
+            # normalization by the total trace of the scaled LKF blocks (an equality): unlike
             # "<= I" it excludes v = 0, so t* < 0 when the LMI is infeasible and t* is a
             # continuous measure through 0 (the synthesis ascends it)
             extra.append(sum(tr for tr, _ in traces) == float(sum(N for _, N in traces)))
@@ -250,7 +250,7 @@ class CertProblem:
         return status, float(self.t.value), vals
 
 
-def analyse(
+def analyze(
     A: np.ndarray,
     A_d: np.ndarray,
     d_m: int,
@@ -407,7 +407,7 @@ def screen_margin(A: np.ndarray, A_d: np.ndarray, d_m: int, d_M: int,
     """The criterion's SDP margin t* from ONE equilibrated solve in balanced coordinates, no
     re-equilibration and no verification: a ranking score (e.g. for the LQR-weight scan), never
     a certificate. -inf when the solve fails. Measured on the paper plant's scan: 0.14 s per
-    gain instead of 0.46 s for ``analyse``, with the same top-3 ranking."""
+    gain instead of 0.46 s for ``analyze``, with the same top-3 ranking."""
     A = np.asarray(A, dtype=float)
     A_d = np.asarray(A_d, dtype=float)
     s = scaling.balancing_scales(A, A_d)
@@ -432,7 +432,7 @@ def max_certified_dM(
     The upper end is the constant-delay bound: no certificate exists beyond the first constant
     delay that destabilises the loop. ``start``: a d_M hint to test first (e.g. a previous result).
     ``known``: a verified certificate for this very (A, A_d, d_m, criterion) at some d_M, from
-    :func:`analyse`: the bisection starts above it instead of solving it again.
+    :func:`analyze`: the bisection starts above it instead of solving it again.
     ``from_top``: first gallop down from the constant-delay bound (cmax, cmax - 1, cmax - 3,
     cmax - 7, ...) to the first certified value, then bisect: 2-4 SDPs instead of ~6 when the
     answer is near the bound (a good gain), more when it is far below it.
@@ -446,7 +446,7 @@ def max_certified_dM(
         return MaxDelayResult(criterion, d_m, None, None, cmax, tried)
 
     def test(D: int) -> bool:
-        c = analyse(A, A_d, d_m, D, criterion, solvers, check_necessary=False)
+        c = analyze(A, A_d, d_m, D, criterion, solvers, check_necessary=False)
         tried[D] = c.certified
         if c.certified:
             certs[D] = c

@@ -1,14 +1,14 @@
 """Numpy re-verification of delay-LMI certificates, and the constant-delay necessary condition.
 
 An SDP solver's answer is evidence, not proof. ``verify_certificate`` takes the solver's matrices,
-symmetrises them, normalises them so that the largest eigenvalue over the LKF matrices is 1,
+symmetrises them, normalizes them so that the largest eigenvalue over the LKF matrices is 1,
 rebuilds every block of the criterion in float64 with the numpy backend of ``criteria.blocks``
 and requires, for each block M,
 
     lambda_min(M) >= delta(M) = MARGIN_ABS + 64 * size(M) * eps * ||M||_2   (-Phi blocks),
     lambda_min(M) >= 64 * size(M) * eps * ||M||_2                           (P, S, R, RCC),
 
-i.e. a fixed absolute margin (the problem is normalised, so it is meaningful) plus a bound on
+i.e. a fixed absolute margin (the problem is normalized, so it is meaningful) plus a bound on
 the eigenvalue rounding error of a symmetric eigensolver (|dlambda| <= c n eps ||M||). The
 solver keeps P, S, R >= 0 (the margin t sits on -Phi only); before checking, the verification
 shifts P, S1, S2, R1, R2 by ``shift`` * I, which makes those blocks strictly positive, and then
@@ -27,7 +27,7 @@ import numpy as np
 
 from . import criteria
 
-#: absolute eigenvalue margin required of every normalised block (see module docstring)
+#: absolute eigenvalue margin required of every normalized block (see module docstring)
 MARGIN_ABS = 1e-9
 
 
@@ -35,7 +35,7 @@ MARGIN_ABS = 1e-9
 class Verification:
     """Result of a numpy re-verification.
 
-    ok: every block passed; margin: min over blocks of lambda_min (normalised);
+    ok: every block passed; margin: min over blocks of lambda_min (normalized);
     min_slack: min over blocks of lambda_min - delta (>= 0 iff ok); blocks: per block
     {lambda_min, delta, size}; necessary_ok / constant_delay: the constant-delay check.
     """
@@ -59,7 +59,7 @@ class Verification:
             "margin_abs_required": MARGIN_ABS,
             "necessary_ok": bool(self.necessary_ok),
             "constant_delay_max_radius": float(self.constant_delay_max_radius),
-            "normalisation_scale": float(self.scale),
+            "normalization_scale": float(self.scale),
             "shift_S_R": float(self.shift),
             "equilibrated": bool(self.equilibrated),
             "message": self.message,
@@ -73,7 +73,7 @@ def default_shift(t: float, d_M: int) -> float:
     return max(float(t), 0.0) / (1000.0 * (d_M + 1) ** 2)
 
 
-def normalise(values: dict[str, np.ndarray], positive: list[str]) -> tuple[dict, float]:
+def normalize(values: dict[str, np.ndarray], positive: list[str]) -> tuple[dict, float]:
     """Symmetrise the symmetric variables and divide all by the largest eigenvalue among the
     LKF matrices (every block is homogeneous of degree 1 in the variables)."""
     V = {}
@@ -107,7 +107,7 @@ def verify_certificate(
     basis for P and -Phi, identity otherwise; D scaling is exact), which is positive definite
     iff M is (congruence); the rounding of T' M T is bounded and added to the required margin
     (``transform_block``). Every block is then strict (margin required on all), the
-    normalisation divides by the largest eigenvalue of the scaled LKF blocks, and the reported
+    normalization divides by the largest eigenvalue of the scaled LKF blocks, and the reported
     margin is relative: min_b lambda_min(D_b M_b D_b) / max_LKF lambda_max(D_b M_b D_b).
     """
     if block_scales is not None:
@@ -118,7 +118,7 @@ def verify_certificate(
     missing = [v.name for v in criteria.variables(criterion, n, d_m) if v.name not in values]
     if missing:
         return Verification(False, float("-inf"), float("-inf"), message=f"missing {missing}")
-    V, scale = normalise(values, positive)
+    V, scale = normalize(values, positive)
     if not np.isfinite(scale) or any(not np.all(np.isfinite(M)) for M in V.values()):
         return Verification(False, float("-inf"), float("-inf"), message="non-finite matrices")
     for k in ("P", "S1", "S2", "R1", "R2"):

@@ -1,4 +1,4 @@
-"""Plant models: the continuous LTI plant (1), its zero-order-hold discretisation (5), the
+"""Plant models: the continuous LTI plant (1), its zero-order-hold discretization (5), the
 pendulum-on-manipulator matrices (33)-(34), and the input-delay-augmented discrete model.
 
 State convention for the paper's plant: x = [alpha, alpha_dot, theta, theta_dot] (rad, rad/s),
@@ -71,7 +71,7 @@ def pendulum_manipulator_AB(
 
 
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation (5): Ad = e^{Ah}, Bd = int_0^h e^{At} dt B.
+    """Zero-order-hold discretization (5): Ad = e^{Ah}, Bd = int_0^h e^{At} dt B.
 
     Computed exactly as the blocks of expm([[A, B], [0, 0]] h) (Van Loan).
     """

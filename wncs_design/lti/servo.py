@@ -43,7 +43,7 @@ class ServoGains:
 
 
 def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Discrete LQR gain K (m, n) minimising sum x'Qx + u'Ru for u = -K x (DARE solution)."""
+    """Discrete LQR gain K (m, n) minimizing sum x'Qx + u'Ru for u = -K x (DARE solution)."""
     A = np.atleast_2d(A)
     B = np.atleast_2d(B)
     try:
@@ -57,7 +57,7 @@ def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarr
 
 
 def lqr_F0(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Nominal F0 (m, n) minimising J1 (8) on x[k+1] = Ad x + Bd u, with the paper's sign u = F0 x."""
+    """Nominal F0 (m, n) minimizing J1 (8) on x[k+1] = Ad x + Bd u, with the paper's sign u = F0 x."""
     return -dlqr(Ad, Bd, Q, R)
 
 
@@ -83,7 +83,7 @@ def lqr_G(
     Ad: np.ndarray, Bd: np.ndarray, F0: np.ndarray, F1: np.ndarray,
     Omega: np.ndarray, Theta: np.ndarray,
 ) -> np.ndarray:
-    """Nominal G (m, q) minimising J2 (9) on zeta[k+1] = zeta[k] + (F1 Bd) v[k], v = G zeta."""
+    """Nominal G (m, q) minimizing J2 (9) on zeta[k+1] = zeta[k] + (F1 Bd) v[k], v = G zeta."""
     q = F1.shape[0]
     return -dlqr(np.eye(q), F1 @ Bd, Omega, Theta)
 

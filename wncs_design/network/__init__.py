@@ -11,7 +11,7 @@ from .models import DEFAULT_PRESET, PRESETS, SEVERITY, GEParams, episode_trace, 
 from .netspec import Network, Node, load_network, preset_network
 from .traces import (
     Trace,
-    quantise,
+    quantize,
     read_rtt_sequence,
     read_trace,
     resample_rtt_sequence,
@@ -35,7 +35,7 @@ __all__ = [
     "preset",
     "preset_network",
     "sequence_as_packets",
-    "quantise",
+    "quantize",
     "read_rtt_sequence",
     "read_trace",
     "resample_rtt_sequence",

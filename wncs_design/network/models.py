@@ -14,7 +14,7 @@ Model (per node; all RTTs in ms, one packet sent per control step, ``send``-inde
   (scale ``tail_scale_ms``, shape ``tail_alpha``). All RTTs are capped at ``max_ms`` (250 ms).
 - **Loss**: i.i.d. with probability ``loss_normal`` / ``loss_congested`` by state (NaN).
 
-Quantisation to multiples of h is eq. (2) (:func:`wncs_design.network.traces.quantise`); the
+Quantization to multiples of h is eq. (2) (:func:`wncs_design.network.traces.quantize`); the
 hold rule of eq. (3) is :func:`wncs_design.network.traces.to_samples`.
 
 Python API used by the simulator: :func:`generate` (network spec -> Trace) and
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SpecError
-from .traces import Trace, quantise
+from .traces import Trace, quantize
 
 
 @dataclass(frozen=True)
@@ -293,4 +293,4 @@ def episode_trace(severity: str | tuple[int, int] = "moderate", *, h: float = 0.
 
 def delays_in_samples(rtt_ms: np.ndarray, h: float) -> np.ndarray:
     """Eq. (2) per packet (ceil); NaN stays NaN. Re-exported for the simulator."""
-    return quantise(rtt_ms, h)
+    return quantize(rtt_ms, h)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .traces import Trace, quantise, to_samples
+from .traces import Trace, quantize, to_samples
 
 DEFAULT_THRESHOLD_MS = 50.0
 DEFAULT_MERGE_S = 0.25
@@ -61,7 +61,7 @@ def column_summary(x: np.ndarray, h: float, *, threshold_ms: float = DEFAULT_THR
     rr = runs(cong)
     durs = np.array([(b - a) * h for a, b in rr])
     interior = np.array([(b - a) * h for a, b in rr if a > 0 and b < n])
-    d = quantise(x, h)
+    d = quantize(x, h)
     xf = x[fin]
     out: dict[str, Any] = {
         "samples": int(n),

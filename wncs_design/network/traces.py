@@ -406,7 +406,7 @@ def _json_default(o: Any) -> Any:
 # ----------------------------------------------------------------------------- delays in samples
 
 
-def quantise(rtt_ms: np.ndarray, h: float) -> np.ndarray:
+def quantize(rtt_ms: np.ndarray, h: float) -> np.ndarray:
     """Eq. (2): the smallest integer d with d*h >= RTT (ceil), i.e. the first control instant at
     which the packet is available. NaN stays NaN (float array). A 1e-6 relative guard keeps an
     RTT of exactly d*h at d despite float rounding."""
@@ -417,7 +417,7 @@ def quantise(rtt_ms: np.ndarray, h: float) -> np.ndarray:
 def to_samples(trace: Trace, h: float | None = None) -> np.ndarray:
     """Delays seen by the controller, in samples, with the hold rule of eq. (3). (N, nodes) int64.
 
-    Quantisation is ceil (:func:`quantise`): a packet whose RTT is 11 ms at h = 5 ms is first
+    Quantization is ceil (:func:`quantize`): a packet whose RTT is 11 ms at h = 5 ms is first
     usable 3 samples after it was sent.
 
     - ``indexing == "send"``: packet k (sent at step k) has ``d_k = ceil(rtt_k / h)`` and arrives
@@ -442,7 +442,7 @@ def to_samples(trace: Trace, h: float | None = None) -> np.ndarray:
     if trace.h is None:
         validate_trace(Trace(trace.t, trace.rtt_ms, trace.names, h, trace.meta))
     n, m = trace.rtt_ms.shape
-    d = quantise(trace.rtt_ms, h)
+    d = quantize(trace.rtt_ms, h)
     out = np.empty((n, m), dtype=np.int64)
     k = np.arange(n)
     for c in range(m):

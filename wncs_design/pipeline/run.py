@@ -7,7 +7,7 @@ stage         does                                                 writes (in OU
 ============  ===================================================  ==========================
 identify      fit (31) from the spec's ``logs`` (only when named)   spec_identified.yaml
 synth         delay-robust F0 by LMIs, certified d_M, F1, H0, G, K  gains_lmi.h5
-tune          G minimising rho(Phi(d_M)) of (15)                    gains_tuned.h5
+tune          G minimizing rho(Phi(d_M)) of (15)                    gains_tuned.h5
 kalman        steady-state Kalman gain K of (16) from the spec      gains.h5 (final)
 analyze       (d, H) sweep of rho(Phi) (15) and rho(Phi') (41)      sweep.h5
 simulate      controllers A, B, C on a trace of the spec's network  trace.h5, run.h5
@@ -390,7 +390,7 @@ class Pipeline:
             write_gains(self.path("gains_lmi.h5"), gs)
             return {"source": str(self.opts.gains), "d_M": gs.d_M,
                     "certified_claim": bool((gs.certificate or {}).get("certified", False))}
-        gs = synthesise(spec, solvers=self.opts.solvers, progress=self.opts.progress,
+        gs = synthesize(spec, solvers=self.opts.solvers, progress=self.opts.progress,
                         echo=self.echo)
         write_gains(self.path("gains_lmi.h5"), gs)
         cert = gs.certificate or {}
@@ -520,10 +520,10 @@ def _jsonable(o: Any) -> Any:
     return o
 
 
-def synthesise(spec: Any, solvers: tuple[str, ...] | None = None,
+def synthesize(spec: Any, solvers: tuple[str, ...] | None = None,
                progress: bool | None = None, echo: Callable[[str], None] | None = None):
     """What ``wncs synth-lmi SPEC`` computes (wncs_design.design.synthesis.synthesize_gainset):
-    F0 maximising the certified d_M, its numpy-verified certificate, and F1, H0, G, K."""
+    F0 maximizing the certified d_M, its numpy-verified certificate, and F1, H0, G, K."""
     from ..design import synthesis
 
     return synthesis.synthesize_gainset(spec, progress=echo if progress is not False else None,

@@ -1,7 +1,7 @@
 """The margin report: one self-contained HTML file and a multi-page PDF.
 
 ``make_report(gains, sweep=None, runs=(), out="reports/NAME")`` writes ``NAME.html`` and
-``NAME.pdf`` (atomically): plant and discretisation, gains with provenance, the LMI certificate
+``NAME.pdf`` (atomically): plant and discretization, gains with provenance, the LMI certificate
 (recomputed and numpy-verified through :mod:`wncs_design.analysis.check`), rho(Phi(d)) of (15) with the
 stability limit, the (d, H) map of rho(Phi') of (41) with its boundary, RTT traces and
 predictions and the responses of controllers A, B, C (from RUN.h5 files), and the margin

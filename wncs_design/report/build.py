@@ -81,7 +81,7 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any) -> Section:
 
 
 def section_plant(gs: GainSet, spec: Any) -> Section:
-    sec = Section("plant", "Plant and discretisation")
+    sec = Section("plant", "Plant and discretization")
     rows = [["h", f"{gs.h:g} s"], ["L (constant input delay)", f"{gs.L} samples"],
             ["n states, m inputs", f"{gs.n}, {gs.m}"],
             ["p measured outputs, q tracked", f"{gs.C.shape[0]}, {gs.C_track.shape[0]}"]]
@@ -99,7 +99,7 @@ def section_plant(gs: GainSet, spec: Any) -> Section:
         sec.blocks.append(("Continuous A of (1)/(33)", fmt_matrix(spec.plant.A)))
         sec.blocks.append(("Continuous B of (1)/(34)", fmt_matrix(spec.plant.B)))
         dA = float(np.max(np.abs(spec.plant.Ad - gs.Ad)))
-        sec.paragraphs.append(f"Zero-order-hold discretisation (5) at h = {gs.h:g} s; the gain "
+        sec.paragraphs.append(f"Zero-order-hold discretization (5) at h = {gs.h:g} s; the gain "
                               f"file's Ad differs from the spec's ZOH by {dA:.2e} (max abs).")
     sec.blocks.append(("Ad of (4)-(5), (35)", fmt_matrix(gs.Ad)))
     sec.blocks.append(("Bd of (4)-(5), (35)", fmt_matrix(gs.Bd)))
@@ -149,7 +149,7 @@ def section_certificate(gs: GainSet, check: CheckResult) -> Section:
            else "NOT certified (the numpy re-verification of the solver's answer fails)."))
     rows = [["criterion", m.criterion], ["d_m .. d_M", f"{m.d_m} .. {m.d_M}"],
             ["certified (numpy-verified)", fmt(m.certified)],
-            ["verified margin (min eigenvalue of the normalised blocks)", fmt(m.cert_margin)],
+            ["verified margin (min eigenvalue of the normalized blocks)", fmt(m.cert_margin)],
             ["required margin", fmt(ver.get("margin_abs_required"))],
             ["min slack (margin - rounding bound)", fmt(ver.get("min_slack"))],
             ["solver / status", f"{cert.get('solver', '')} / {cert.get('solver_status', '')}"],
@@ -192,11 +192,11 @@ def section_synthesis(gs: GainSet) -> Section:
         return sec
     tc_F0 = cert.get("nominal_time_constant_s")
     sec.paragraphs.append(
-        "The gain-scale search analyses alpha F for the best gain F found so far: a smaller "
+        "The gain-scale search analyzes alpha F for the best gain F found so far: a smaller "
         "gain tolerates longer delays until the delay-free loop Ad + Bd F0 becomes too slow. "
-        "Gains slower than the guard are never analysed; the constant-delay bound is a "
+        "Gains slower than the guard are never analyzed; the constant-delay bound is a "
         "necessary condition (no certificate beyond it), so only gains whose bound beats the "
-        "best so far are analysed.")
+        "best so far are analyzed.")
     rows = [["reported F0: certified d_M", fmt(gs.d_M)],
             ["reported F0: delay-free time constant [s]", fmt(tc_F0)],
             ["LQR start gain: delay-free time constant [s]",

@@ -86,7 +86,7 @@ def fig_gain_scale(
 ) -> Figure:
     """The synthesis trade-off of the gain-scale search: for each alpha F0, the delay-free time
     constant [s] against the constant-delay bound (an upper bound on any certified d_M) and,
-    where analysed, the certified d_M; the time-constant guard as a vertical line, the reported
+    where analyzed, the certified d_M; the time-constant guard as a vertical line, the reported
     gain as a star."""
     fig, ax = _new(title)
     ax = ax[0, 0]
@@ -96,9 +96,9 @@ def fig_gain_scale(
             label="constant-delay bound (upper bound on d_M)")
     an = ok & (d_M >= 0)
     if an.any():
-        ax.plot(tc_s[an], d_M[an], "s", ms=7, color="tab:blue", label="certified d_M (analysed)")
+        ax.plot(tc_s[an], d_M[an], "s", ms=7, color="tab:blue", label="certified d_M (analyzed)")
     ax.axvline(guard_s, color="tab:red", ls="--", lw=1.2,
-               label=f"time-constant guard {guard_s:.3g} s (slower gains not analysed)")
+               label=f"time-constant guard {guard_s:.3g} s (slower gains not analyzed)")
     if chosen is not None:
         ax.plot([chosen[0]], [chosen[1]], "k*", ms=12, label="reported gain")
     _axes(ax, "delay-free loop time constant of Ad + Bd F0 [s]", "delay d [samples]")

@@ -13,7 +13,7 @@ from .figures import Figure
 @dataclass
 class Table:
     """A table: ``header`` and ``rows`` of strings; ``status[i]`` in {"pass", "fail", "info",
-    "unstable", None} colours row i ("fail": a margin fails; "unstable": an informative row
+    "unstable", None} colors row i ("fail": a margin fails; "unstable": an informative row
     beyond the margins, e.g. a delay where Phi is not Schur)."""
 
     caption: str

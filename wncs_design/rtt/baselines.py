@@ -86,8 +86,8 @@ class MarkovChain:
         self.P = C / C.sum(axis=1, keepdims=True)
         cnt = np.bincount(s, minlength=S).astype(float)
         tot = np.bincount(s, weights=x, minlength=S)
-        centre = np.arange(S) * self.h_ms
-        self.mean = np.where(cnt > 0, tot / np.maximum(cnt, 1), centre)
+        center = np.arange(S) * self.h_ms
+        self.mean = np.where(cnt > 0, tot / np.maximum(cnt, 1), center)
         return self
 
     def predict(self, x: np.ndarray, lead: int) -> np.ndarray:

@@ -10,7 +10,7 @@ denominator (the text calls r the measurement and q the process covariance; the 
 what is implemented). Only the ratio r/q sets the gain: the steady state is K = 0.0488.
 Section V-C: the horizon is floored at the constant delay of 5 samples (H^_k = 5 when smaller).
 
-Initialisation: yhat starts at the first prediction, p at 0. Round is half-up (floor(x + 0.5)).
+Initialization: yhat starts at the first prediction, p at 0. Round is half-up (floor(x + 0.5)).
 Values in ms, h in ms; the smoother is vectorised over nodes.
 """
 

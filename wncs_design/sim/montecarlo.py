@@ -27,9 +27,9 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
         return (0.0, 1.0)
     p = k / n
     den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
+    center = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    return (max(0.0, center - half), min(1.0, center + half))
 
 
 def make_trace(severity: str, seed: int, duration_s: float, h: float, start_s: float):

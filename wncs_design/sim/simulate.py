@@ -11,7 +11,7 @@ its L-sample delay line and x[k+1] = Ad x[k] + Bd u_plant[k - L] (35). A hop wit
 delivered in the same tick (computation is instantaneous); the loop delay of law (A) is
 d = d_sc1 + d_ca + L (+1 for the predictor-form filter (16)).
 
-Trace -> per-packet delays (``LinkDelays.from_trace``), RTTs quantised by ceil (eq. (2)):
+Trace -> per-packet delays (``LinkDelays.from_trace``), RTTs quantized by ceil (eq. (2)):
 - link 1 (controller <-> plant/Sensor1): q1[k] = the round trip of packets sent at k, split
   d_ca = floor(q1/2) down, d_sc1 = q1 - d_ca up: both directions congest together (Section V-D,
   RTT1 = 2D, the rtt1_doubled rule);
@@ -118,7 +118,7 @@ class LinkDelays:
         """From a Trace (``wncs_design.network.traces``) on the h clock with >= 2 columns
         (rtt1 = Sensor1 link, rtt2 = Sensor2 link); a 1-column trace is used for both links.
         Tiled (repeated) when shorter than n ticks."""
-        from ..network.traces import quantise
+        from ..network.traces import quantize
 
         if trace.h is not None and abs(trace.h - h) > 1e-9:
             from ..network.traces import resample_trace
@@ -134,7 +134,7 @@ class LinkDelays:
             r = np.tile(r, (int(math.ceil(n / len(r))), 1))
         if n is not None:
             r = r[:n]
-        q = quantise(r, h)
+        q = quantize(r, h)
         return cls.from_samples(q[:, 0], q[:, 1], split2, r)
 
 

@@ -322,7 +322,7 @@ class DesignSpec:
     kalman_W (n, n), kalman_V (p, p): process and measurement noise covariances of (16);
     kalman_W already includes ``input_noise * Bd Bd'`` (noise entering with the input).
     max_time_constant_s: slowest mode allowed for the delay-free loop Ad + Bd F0 of a
-    synthesised gain (None: 5 x that of the LQR gain), so that delay robustness is not bought
+    synthesized gain (None: 5 x that of the LQR gain), so that delay robustness is not bought
     with a needlessly sluggish loop.
     """
 
