@@ -120,7 +120,8 @@ def analyze_cmd(gains_file: str, delays: str, horizons: str | None, scheduler: s
                 workers: int | None, method: str, progress: bool | None, output: str,
                 as_json: bool) -> None:
     """rho(Phi(d)) (15) and rho(Phi'(d, H)) (41) over the (d, H) grid, into a sweep file."""
-    from wncs_design.analysis.sweep import file_sha256, parse_span, run_sweep, write_sweep
+    from wncs_design._util.hashing import sha256_file
+    from wncs_design.analysis.sweep import parse_span, run_sweep, write_sweep
     from wncs_design.formats.gainfile import provenance, read_gains
 
     gs = read_gains(gains_file)
@@ -128,7 +129,7 @@ def analyze_cmd(gains_file: str, delays: str, horizons: str | None, scheduler: s
     H = parse_span(horizons, "--horizons") if horizons else parse_span(f"0:{int(d.max())}")
     sw = run_sweep(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.G, d, H, method=method, scheduler=scheduler,
                    workers=workers, progress=progress)
-    sha = file_sha256(gains_file)
+    sha = sha256_file(gains_file)
     sw.gains = {"Ad": gs.Ad, "Bd": gs.Bd, "F0": gs.F0, "F1": gs.F1, "G": gs.G, "H0": gs.H0,
                 "h": float(gs.h), "L": int(gs.L), "d_m": int(gs.d_m), "d_M": int(gs.d_M)}
     sw.attrs = {"gains_file": str(gains_file), "gains_sha256": sha}

@@ -17,7 +17,6 @@ constant input delay L (d_m defaults to L).
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -28,6 +27,8 @@ from xml.sax.saxutils import escape, quoteattr
 import numpy as np
 
 from .._util.atomic import write_text
+from .._util.hashing import sha256_file
+from .._util.jsonio import jsonable
 from ..errors import InputError
 from ..formats.gainfile import GainSet, read_gains
 
@@ -96,7 +97,7 @@ class CheckItem:
 def _sha256(path: str | os.PathLike | None) -> str | None:
     if path is None or not Path(path).is_file():
         return None
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return sha256_file(path)
 
 
 def gain_criterion(gs: GainSet, default: str = DEFAULT_CRITERION) -> str:
@@ -162,7 +163,7 @@ def compute_margins(
     m = Margins(
         file=None if file is None else str(file), sha256=_sha256(file), criterion=crit,
         d_m=int(gs.d_m), d_M=d_M, certified=bool(cert.certified),
-        cert_margin=float(cert.margin), certificate=_jsonable(cert.summary()),
+        cert_margin=float(cert.margin), certificate=jsonable(cert.summary()),
         rho_dM=float(rho[d == d_M][0]), rho_max=float(rho[rng].max()),
         max_stable_delay=max_stable_prefix(d, rho, gs.d_m), d_cap=cap, d=d, rho=rho,
     )
@@ -173,20 +174,8 @@ def compute_margins(
         res = analysis.max_certified_dM(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), crit, d_cap=d_M - 1,
                                         start=d_M - 1, **kw)
         m.d_M_certified = res.d_M
-        m.search = _jsonable(res.summary())
+        m.search = jsonable(res.summary())
     return m
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    return o
 
 
 # ----------------------------------------------------------------------------- judgement

@@ -25,7 +25,6 @@ Sweep file layout (schema "wncs-sweep/1"; all delays and horizons in samples, d 
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -191,10 +190,6 @@ def run_sweep(
     rho_pred = np.vstack([o[1] for o in out]).astype(float)
     gains = dict(zip(("Ad", "Bd", "F0", "F1", "G"), mats, strict=True))
     return Sweep(d=d, H=H, rho_phi=rho_phi_, rho_pred=rho_pred, method=method, gains=gains)
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def write_sweep(path: str | os.PathLike, sw: Sweep) -> Path:

@@ -15,7 +15,6 @@ non-numeric values, logs too short.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .._util.atomic import atomic_path
+from .._util.hashing import sha256_bytes
 from ..errors import DataError
 
 #: Relative tolerance on each time step against the sample time before a log counts as
@@ -83,10 +83,6 @@ class Experiment:
         """Estimation part (first 1 - holdout of the samples) and the index where it ends."""
         n_est = self.N if holdout <= 0 else int(round(self.N * (1.0 - holdout)))
         return Experiment(self.u[:n_est], self.theta[:n_est], self.h, self.name), n_est
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
 
 
 def _check_columns(path: str, names: Sequence[str], required: Sequence[str],
@@ -266,7 +262,7 @@ def read_log(
         if t.size < min_samples:
             raise DataError(f"too short after resampling: {t.size} samples, need at least "
                             f"{min_samples}", file=spath)
-    return IOLog(path=spath, t=t, u=u, outputs=cols, h=h_use, sha256=_sha256(data),
+    return IOLog(path=spath, t=t, u=u, outputs=cols, h=h_use, sha256=sha256_bytes(data),
                  resampled=resampled, notes=notes)
 
 

@@ -37,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from .._util.atomic import write_text
+from .._util.hashing import sha256_file, sha256_obj
+from .._util.jsonio import jsonable
 from ..errors import DataError, InputError, WncsError
 
 SCHEMA = "wncs-pipeline/1"
@@ -123,19 +125,6 @@ class PipelineResult:
 
 
 # ----------------------------------------------------------------------------- hashing
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def sha256_obj(obj: Any) -> str:
-    """SHA-256 of a JSON-serialisable object (keys sorted; numpy and paths as strings)."""
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
 _code_cache: dict[str, str] = {}
 
 
@@ -436,7 +425,7 @@ class Pipeline:
         return {"K_max_abs_change": change}
 
     def _analyze(self) -> dict:
-        from ..analysis.sweep import file_sha256, parse_span, run_sweep, write_sweep
+        from ..analysis.sweep import parse_span, run_sweep, write_sweep
         from ..formats.gainfile import provenance, read_gains
 
         gp = self.path("gains.h5")
@@ -447,7 +436,7 @@ class Pipeline:
         H = parse_span(horizons, "--horizons")
         sw = run_sweep(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.G, d, H, scheduler=self.opts.scheduler,
                        workers=self.opts.workers, progress=self.opts.progress)
-        sha = file_sha256(gp)
+        sha = sha256_file(gp)
         sw.gains = {"Ad": gs.Ad, "Bd": gs.Bd, "F0": gs.F0, "F1": gs.F1, "G": gs.G, "H0": gs.H0,
                     "h": float(gs.h), "L": int(gs.L), "d_m": int(gs.d_m), "d_M": int(gs.d_M)}
         sw.attrs = {"gains_file": str(gp), "gains_sha256": sha}
@@ -494,30 +483,12 @@ class Pipeline:
         gp = self.path("gains.h5")
         chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
                         solvers=self.opts.solvers)
-        write_text(self.path("check.json"), json.dumps(_jsonable(chk.as_dict()), indent=2) + "\n")
+        write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
         write_junit(self.path("check.xml"), chk)
         res = make_report(gp, self.path("sweep.h5"), [run] if run else [],
                           out=self.path("report"), spec=spec, check=chk)
         return {"margins_ok": res.ok, "failed": [i.name for i in chk.failed],
                 "figures": res.figures, "sections": res.sections}
-
-
-def _jsonable(o: Any) -> Any:
-    import math
-
-    import numpy as np
-
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
 
 
 def synthesize(spec: Any, solvers: tuple[str, ...] | None = None,

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from .._util.jsonio import jsonable
 from ..errors import DataError, InputError
 from ..runtime.controller import LAWS, Arrival, Controller
 from ..runtime.predictor import OraclePredictor, PersistencePredictor, RttPredictor
@@ -703,17 +704,5 @@ def write_output(path: str | Path, res: SimResult | None, mc: dict | None) -> Pa
                 f.create_group("delays")
                 f.create_group("controllers")
             g = f.require_group("montecarlo")
-            g.attrs["results"] = json.dumps(_jsonable(mc))
+            g.attrs["results"] = json.dumps(jsonable(mc))
     return Path(path)
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o

@@ -539,8 +539,3 @@ def load_spec(path: str | Path) -> SystemSpec:
 def default_spec_path() -> Path:
     """The packaged default spec: the paper's pendulum-on-manipulator system."""
     return Path(str(resources.files("wncs_design") / "data" / "pendulum_manipulator.yaml"))
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes (provenance)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
