@@ -7,7 +7,10 @@ root datasets  Ad (n, n), Bd (n, m), C (p, n) measured outputs, C_track (q, n),
 root attrs     schema = "wncs-gains/1", h [s], L [samples], d_m, d_M [samples]
 groups         certificate/ (criterion, d_m, d_M, certified, margin, solver facts ...),
                tuning/ (G search result), provenance/ (spec file and SHA-256, tool version,
-               solver and status, time)
+               solver and status, time), running_loop/ (one subgroup per law "A".."D": the
+               certificate of the loop the runtime runs, in the network's terms: certified (bool,
+               numpy re-verified), rtt_min_samples / rtt_max_samples (per node, the certified box),
+               the criterion, its margin and the matrices needed to re-verify it)
 Inside the groups: str/int/float/bool values are attributes, arrays are datasets, dicts are
 subgroups. Writes are atomic; reads check the schema, the shapes and finiteness.
 
@@ -33,7 +36,7 @@ from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
 MATRICES = ("Ad", "Bd", "C", "C_track", "F0", "F1", "G", "H0", "K")
-GROUPS = ("certificate", "tuning", "provenance")
+GROUPS = ("certificate", "tuning", "provenance", "running_loop")
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,7 @@ class GainSet:
     certificate: dict = field(default_factory=dict)
     tuning: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    running_loop: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
