@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from wncs_design.formats.iolog import write_log_csv
+from wncs_design.formats.iolog import Experiment, write_log_csv
 from wncs_design.identify import fit as I
 from wncs_design.identify.excite import gen_joint_log
+from wncs_design.identify.joint import PARAMS
 
 ROOT = Path(__file__).resolve().parents[1]
 P = (35.18, 361.7, 361.7)  # Table 1
@@ -43,11 +44,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     g = gen_joint_log(*P, H, L, duration=60.0, noise="0.5%", seed=0)
-    e = I.Experiment(g.u, g.outputs["theta"], H, "bench")
+    e = Experiment(g.u, g.outputs["theta"], H, "bench")
     print(f"log: {e.N} samples (60 s at {H * 1e3:g} ms), PRBS, noise 0.5 % of range, L = {L}")
     for method in ("casadi", "scipy"):
         med, best, r = _time(lambda m=method: I.identify([e], L, method=m), args.repeat)
-        err = [100 * (getattr(r, k) / v - 1) for k, v in zip(I.PARAMS, P, strict=True)]
+        err = [100 * (getattr(r, k) / v - 1) for k, v in zip(PARAMS, P, strict=True)]
         print(f"identify --method {method:6s}: median {med:.2f} s (best {best:.2f} s, "
               f"{args.repeat} runs)  errors % a1 {err[0]:+.3f} a2 {err[1]:+.3f} b1 {err[2]:+.3f}"
               f"  NRMSE {r.nrmse_percent:.2f} %  [{'PASS' if med < 5 else 'FAIL'} < 5 s]")

@@ -35,7 +35,7 @@ def identify_cmd(logs: tuple[str, ...], spec_path: str, output: str | None,
     LOGS are CSV (header t,u,theta[,alpha]) or HDF5 files, one experiment each; without LOGS the
     spec's logs: list is used.
     """
-    from wncs_design.identify.fit import identify_spec, read_spec_logs, write_identified_spec
+    from wncs_design.identify.spec_io import identify_spec, read_spec_logs, write_identified_spec
     from wncs_design.spec.loader import load_spec
 
     spec = load_spec(spec_path)

@@ -1,4 +1,5 @@
-"""Identification of the joint model (31) (wncs_design.identify.fit, excite; wncs identify, gen-io).
+"""Identification of the joint model (31) (wncs_design.identify: joint, arx, fit, spec_io, excite;
+wncs identify, gen-io).
 
 Acceptance (issue 5): logs from known parameters, noise std 0.5 % of the output range, 5-sample
 delay -> a1, a2, b1 within 1 % and L exactly, for several parameter sets.
@@ -13,8 +14,12 @@ import pytest
 from conftest import PAPER_AD, PAPER_BD, SPECS
 
 from wncs_design.errors import DataError
+from wncs_design.formats.iolog import Experiment
 from wncs_design.identify import fit as I
+from wncs_design.identify import joint as J
+from wncs_design.identify.arx import arx_fit
 from wncs_design.identify.excite import gen_joint_log, make_signal, noise_std
+from wncs_design.identify.spec_io import write_identified_spec
 from wncs_design.lti.plant import zoh
 
 H = 0.005
@@ -33,19 +38,19 @@ PARAM_SETS = [
 
 def _exp(p, L=5, kind="prbs", duration=30.0, seed=7, noise="0.5%"):
     g = gen_joint_log(*p, H, L, kind=kind, duration=duration, noise=noise, seed=seed)
-    return I.Experiment(g.u, g.outputs["theta"], H, f"{kind}-{seed}")
+    return Experiment(g.u, g.outputs["theta"], H, f"{kind}-{seed}")
 
 
 def _rel_err(res, p):
-    return np.array([getattr(res, k) / v - 1.0 for k, v in zip(I.PARAMS, p, strict=True)])
+    return np.array([getattr(res, k) / v - 1.0 for k, v in zip(J.PARAMS, p, strict=True)])
 
 
 # ---------------------------------------------------------------------------- the sampled model
 @pytest.mark.parametrize("p", PARAM_SETS + [(20.0, 100.0, 50.0)])  # last: critically damped
 def test_joint_zoh_matches_scipy_expm(p):
     # the fast Taylor/squaring ZOH against plant.zoh (scipy expm, Pade): agree to rounding
-    Ad, Bd = I.joint_zoh(*p, H)
-    Ar, Br = I.joint_zoh_reference(*p, H)
+    Ad, Bd = J.joint_zoh(*p, H)
+    Ar, Br = J.joint_zoh_reference(*p, H)
     np.testing.assert_allclose(Ad, Ar, rtol=0, atol=1e-13)
     np.testing.assert_allclose(Bd, Br, rtol=0, atol=1e-13)
 
@@ -55,7 +60,7 @@ def test_casadi_symbolic_expm_matches_scipy():
 
     p = np.array([35.18, 361.7, 361.7])
     M = np.array([[0.0, 1.0, 0.0], [-p[1], -p[0], p[2]], [0.0, 0.0, 0.0]]) * H
-    E = np.array(I._ca_expm(ca.DM(M), squarings=I._squarings(p, H)))
+    E = np.array(I.casadi_expm(ca.DM(M), squarings=J.expm_squarings(p, H)))
     Ad, Bd = zoh(M[:2, :2] / H, M[:2, 2:] / H, H)
     np.testing.assert_allclose(E[:2, :2], Ad, atol=1e-13)
     np.testing.assert_allclose(E[:2, 2:], Bd, atol=1e-13)
@@ -63,7 +68,7 @@ def test_casadi_symbolic_expm_matches_scipy():
 
 def test_joint_model_is_the_theta_block_of_eq35(paper_spec):
     # (33)-(34): the joint rows do not involve alpha, so the theta block of (35) IS model (31)
-    Ad, Bd = I.joint_zoh(35.18, 361.7, 361.7, H)
+    Ad, Bd = J.joint_zoh(35.18, 361.7, 361.7, H)
     np.testing.assert_allclose(Ad, PAPER_AD[2:, 2:], atol=5e-5)  # (35) printed to 4 decimals
     np.testing.assert_allclose(Bd, PAPER_BD[2:, 0], atol=5e-5)
     np.testing.assert_allclose(Ad, paper_spec.plant.Ad[2:, 2:], atol=1e-13)
@@ -73,8 +78,8 @@ def test_simulate_joint_matches_a_plain_loop():
     rng = np.random.default_rng(1)
     u = rng.normal(size=300)
     L, x0 = 5, np.array([0.1, -2.0])
-    y = I.simulate_joint(12.0, 150.0, 90.0, H, L, u, x0=x0)
-    Ad, Bd = I.joint_zoh_reference(12.0, 150.0, 90.0, H)
+    y = J.simulate_joint(12.0, 150.0, 90.0, H, L, u, x0=x0)
+    Ad, Bd = J.joint_zoh_reference(12.0, 150.0, 90.0, H)
     x, ref = x0.copy(), []
     for k in range(u.size):  # x[k+1] = Ad x[k] + Bd u[k-L], u[k<0] = 0
         ref.append(x[0])
@@ -107,9 +112,9 @@ def test_recovers_parameters_within_1_percent(p):
     assert np.all(np.abs(err) < 0.01), err  # issue 5 acceptance: within 1 %
     assert res.L == 5 and res.method.endswith("casadi+IPOPT")
     # the standard errors are honest: the errors are within 4.5 of them (deterministic seed)
-    z = [(getattr(res, k) - v) / res.stderr[k] for k, v in zip(I.PARAMS, p, strict=True)]
+    z = [(getattr(res, k) - v) / res.stderr[k] for k, v in zip(J.PARAMS, p, strict=True)]
     assert np.all(np.abs(z) < 4.5), z
-    for k, v in zip(I.PARAMS, p, strict=True):
+    for k, v in zip(J.PARAMS, p, strict=True):
         lo, hi = res.ci95[k]
         assert lo < getattr(res, k) < hi and hi - lo < 0.02 * v
     assert res.whiteness["white"]  # right model: white residuals
@@ -140,7 +145,7 @@ def test_casadi_and_scipy_agree():
     a = I.identify([e], 5, method="casadi")
     b = I.identify([e], 5, method="scipy")
     assert a.method != b.method
-    for k in I.PARAMS:
+    for k in J.PARAMS:
         # both converge to ~1e-8 relative; the minimizer is determined to far better than its
         # 1e-3 standard error, so 1e-6 separates "same minimizer" from "different"
         assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-6)
@@ -159,8 +164,8 @@ def test_arx_start_and_steiglitz_mcbride_reduce_bias():
     # plain ARX is biased by output noise; SM iterations bring the start close to the truth
     p = PARAM_SETS[0]
     e = _exp(p, seed=2)
-    plain = I.arx_fit([e], 5)
-    sm = I.arx_fit([e], 5, sm_iters=20)
+    plain = arx_fit([e], 5)
+    sm = arx_fit([e], 5, sm_iters=20)
     assert sm.p is not None
     err_sm = abs(sm.p[0] / p[0] - 1)
     assert err_sm < 0.05
@@ -196,7 +201,7 @@ def test_whiteness_on_known_sequences():
 
 # ---------------------------------------------------------------------------- bad logs
 def test_constant_input_is_not_exciting():
-    e = I.Experiment(np.full(2000, 0.1), np.random.default_rng(0).normal(size=2000), H, "c.csv")
+    e = Experiment(np.full(2000, 0.1), np.random.default_rng(0).normal(size=2000), H, "c.csv")
     with pytest.raises(DataError, match=r"c\.csv.*not exciting enough.*constant"):
         I.identify([e], 5)
 
@@ -204,10 +209,10 @@ def test_constant_input_is_not_exciting():
 def test_single_sine_is_not_exciting_enough_with_condition_number():
     t = np.arange(8000) * H
     u = 0.2 * np.sin(2 * np.pi * 2 * t)
-    y = I.simulate_joint(35.18, 361.7, 361.7, H, 5, u)
+    y = J.simulate_joint(35.18, 361.7, 361.7, H, 5, u)
     u, y = u[3000:], y[3000:] + np.random.default_rng(0).normal(0, 2e-3, 5000)  # steady state
     with pytest.raises(DataError, match=r"sine\.csv: not exciting enough.*condition number"):
-        I.identify([I.Experiment(u, y, H, "sine.csv")], 5)
+        I.identify([Experiment(u, y, H, "sine.csv")], 5)
 
 
 def test_too_short():
@@ -254,11 +259,11 @@ def test_identify_cli_writes_a_spec_that_loads_and_designs(capsys, gen_log, tmp_
     code, stdout, err = _cli(capsys, "identify", gen_log, "--spec", SPEC, "-o", out, "--json")
     assert code == 0, err
     d = json.loads(stdout)
-    for k, v in zip(I.PARAMS, PARAM_SETS[0], strict=True):
+    for k, v in zip(J.PARAMS, PARAM_SETS[0], strict=True):
         assert d[k] == pytest.approx(v, rel=0.01)
     assert d["L"] == 5 and d["whiteness"]["white"] and d["output"] == str(out)
     s = load_spec(out)
-    assert [s.plant.params[k] for k in I.PARAMS] == pytest.approx([d[k] for k in I.PARAMS],
+    assert [s.plant.params[k] for k in J.PARAMS] == pytest.approx([d[k] for k in J.PARAMS],
                                                                   rel=1e-9)
     prov = s.plant.raw["provenance"]["identify"]
     import hashlib
@@ -345,7 +350,7 @@ def test_gen_io_h5_and_identify(capsys, tmp_path):
     code, out, err = _cli(capsys, "identify", log, "--spec", SPEC, "--json")
     assert code == 0, err
     d = json.loads(out)
-    for k, v in zip(I.PARAMS, PARAM_SETS[0], strict=True):
+    for k, v in zip(J.PARAMS, PARAM_SETS[0], strict=True):
         assert d[k] == pytest.approx(v, rel=0.01)
 
 
@@ -366,7 +371,7 @@ def test_identify_uses_the_specs_logs_and_resamples_when_told(capsys, tmp_path):
     assert code == 0, err
     d = json.loads(out)
     assert d["logs"] == [str(tmp_path / "run.csv")]
-    for k, v in zip(I.PARAMS, PARAM_SETS[1], strict=True):
+    for k, v in zip(J.PARAMS, PARAM_SETS[1], strict=True):
         assert d[k] == pytest.approx(v, rel=0.01)
 
 
@@ -380,7 +385,7 @@ def test_banded_lfilter_matches_scipy_signal(num, den):
     ref = signal.lfilter(num, den, x)
     # the same recursion in another order of operations: rounding only (grows with the
     # impulse response's length near the unit circle)
-    np.testing.assert_allclose(I.lfilter(num, den, x), ref, rtol=0,
+    np.testing.assert_allclose(J.lfilter(num, den, x), ref, rtol=0,
                                atol=1e-10 * np.abs(ref).max())
 
 
@@ -404,14 +409,14 @@ def test_identified_spec_from_a_flow_style_spec(tmp_path):
                    "design: {d_m: 5, d_M_range: [5, 20]}\n")
     spec = load_spec(src)
     g = gen_joint_log(*PARAM_SETS[1], H, 7, duration=20.0, seed=8)
-    e = I.Experiment(g.u, g.outputs["theta"], H, "x.csv")
+    e = Experiment(g.u, g.outputs["theta"], H, "x.csv")
     res = I.identify([e], None, estimate_delay=True, max_delay=10, method="scipy")
     assert res.L == 7
 
     class _Log:  # the fields write_identified_spec records from an IOLog
         path, sha256, N, resampled = "x.csv", "0" * 64, e.N, False
 
-    out = I.write_identified_spec(spec, res, [_Log()], tmp_path / "out.yaml")
+    out = write_identified_spec(spec, res, [_Log()], tmp_path / "out.yaml")
     back = load_spec(out)
     assert back.plant.L == 7 and back.design.d_m == 7  # d_m follows L (it equalled the old L)
     assert back.design.d_M_range == (7, 20)
@@ -452,10 +457,7 @@ def test_delay_search_agrees_with_brute_force():
     k0 = 7 + 2
     brute = {}
     for d in range(8):
-        (_, p0, x00, _, _), _ = I._init_params(est, d, k0, np.array(p), grid=False)
-        segs = I._segments(est, d, k0)
-        fit = I._oe_scipy(p0, x00, segs, H, 1e-8)
-        brute[d] = float(np.sum(I._oe_residual(fit["p"], segs, H, fit["x0s"]) ** 2))
+        brute[d] = I.delay_cost(est, d, k0, np.array(p), max_nfev=500)
     assert res.L == min(brute, key=brute.get) == 5
     for d, c in res.delay_costs.items():
         assert c == pytest.approx(brute[d], rel=1e-6)
@@ -468,8 +470,8 @@ def test_standard_errors_match_monte_carlo_spread():
     est, se = [], []
     for seed in range(12):
         r = I.identify([_exp(p, duration=15.0, seed=200 + seed)], 5, method="scipy")
-        est.append([getattr(r, k) for k in I.PARAMS])
-        se.append([r.stderr[k] for k in I.PARAMS])
+        est.append([getattr(r, k) for k in J.PARAMS])
+        se.append([r.stderr[k] for k in J.PARAMS])
     ratio = np.std(est, axis=0, ddof=1) / np.mean(se, axis=0)
     assert np.all((ratio > 0.4) & (ratio < 1.7)), ratio
     # and no bias beyond 3 standard errors of the mean

@@ -28,16 +28,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy import special
-from scipy.linalg import lapack
 
-from ..errors import DataError, SolverError, SpecError
+from ..errors import DataError, SolverError
 from ..formats.iolog import Experiment
-
-PARAMS = ("a1", "a2", "b1")
+from .arx import _grid_init, arx_fit
+from .joint import PARAMS, _fit_b1_x0, _oe_residual, _segments, _sim, expm_squarings, joint_zoh
 
 #: Limit on the condition number of the column-normalized sensitivity matrix dtheta/dln(p) of
 #: (a1, a2, b1), initial states projected out. Measured at 0.5 % noise: PRBS / chirp / random
@@ -50,263 +48,13 @@ MIN_SAMPLES = 50
 
 
 # --------------------------------------------------------------------------------------------
-# model (31) and its exact ZOH sampling
-# --------------------------------------------------------------------------------------------
-
-
-def joint_AB(a1: float, a2: float, b1: float) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous state space of (31) with x = [theta, theta_dot]: A (2, 2), B (2, 1)."""
-    A = np.array([[0.0, 1.0], [-a2, -a1]])
-    B = np.array([[0.0], [b1]])
-    return A, B
-
-
-def joint_zoh(a1: float, a2: float, b1: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH (5) of (31) at sample time h [s]: Ad (2, 2), Bd (2,).
-
-    exp([[A, B], [0, 0]] h) by scaling-and-squaring of a 12-term Taylor series (the same
-    algorithm as the symbolic casadi model; agrees with scipy's expm / plant.zoh to ~1e-15 and
-    is ~10x faster for 3x3, which matters inside the fit loops).
-    """
-    M = np.array([[0.0, 1.0, 0.0], [-a2, -a1, b1], [0.0, 0.0, 0.0]]) * h
-    sq = _squarings(np.array([a1, a2, b1]), h)
-    Ms = M / (2.0**sq)
-    E = np.eye(3)
-    T = np.eye(3)
-    for k in range(1, 13):
-        T = T @ Ms / k
-        E = E + T
-    for _ in range(sq):
-        E = E @ E
-    return E[:2, :2].copy(), E[:2, 2].copy()
-
-
-def joint_zoh_reference(a1: float, a2: float, b1: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """The same ZOH through wncs_design.lti.plant.zoh (scipy expm): the independent reference."""
-    from ..lti.plant import zoh
-
-    A, B = joint_AB(a1, a2, b1)
-    Ad, Bd = zoh(A, B, h)
-    return Ad, Bd[:, 0]
-
-
-def _tf_coeffs(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete transfer function theta(z)/v(z) = (n1 z + n2)/(z^2 + c1 z + c2), v = u[k-L]."""
-    c1 = -np.trace(Ad)
-    c2 = np.linalg.det(Ad)
-    h1 = Bd[0]
-    h2 = Ad[0] @ Bd
-    return np.array([0.0, h1, h2 + c1 * h1]), np.array([1.0, c1, c2])
-
-
-def simulate_joint(
-    a1: float, a2: float, b1: float, h: float, L: int, u: np.ndarray,
-    x0: np.ndarray | None = None, u_before: float = 0.0,
-) -> np.ndarray:
-    """Sampled response of (31): x[k+1] = Ad x[k] + Bd u[k-L], theta[k] = x[k][0], k = 0..N-1.
-
-    u (N,) [rad] is held constant over each sample (ZOH); u[k] for k < 0 is ``u_before``;
-    x0 = [theta, theta_dot] at k = 0 (default rest). Returns theta (N,) [rad].
-    """
-    u = np.asarray(u, dtype=float)
-    N = u.size
-    Ad, Bd = joint_zoh(a1, a2, b1, h)
-    v = np.concatenate([np.full(L, u_before), u])[:N]
-    x = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
-    return _sim(Ad, Bd, v, x)
-
-
-def lfilter(num, den, x: np.ndarray) -> np.ndarray:
-    """Zero-initial-condition filter y = num(q^-1) / (1 + d1 q^-1 + d2 q^-2) x, (N,) -> (N,).
-
-    The recursion is the forward substitution of the banded lower-triangular Toeplitz system
-    (LAPACK dtbtrs, O(N)); same output as scipy.signal.lfilter (tested), without importing
-    scipy.signal (which pulls in scipy.stats: seconds of start-up on a loaded machine).
-    """
-    x = np.asarray(x, dtype=float)
-    n = x.size
-    num = np.asarray(num, dtype=float)
-    rhs = np.convolve(x, num)[:n] if num.size > 1 else x * num[0]
-    ab = np.empty((3, n))
-    ab[0], ab[1], ab[2] = den[0], den[1], den[2]
-    y, info = lapack.dtbtrs(ab, rhs[:, None], uplo="L")
-    if info != 0:  # pragma: no cover - den[0] = 1 is never singular
-        raise SolverError(f"dtbtrs failed (info {info})")
-    return y[:, 0]
-
-
-def _sim(Ad: np.ndarray, Bd: np.ndarray, v: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """theta[j] = C x[j], x[0] = x0, x[j+1] = Ad x[j] + Bd v[j], by lfilter (C speed)."""
-    num, den = _tf_coeffs(Ad, Bd)
-    y = lfilter(num, den, v)
-    return y + _free(Ad, x0, v.size, den)
-
-
-def _free(Ad: np.ndarray, x0: np.ndarray, n: int, den: np.ndarray) -> np.ndarray:
-    """Free response C Ad^j x0, j = 0..n-1 (homogeneous recurrence with the same poles)."""
-    y0 = x0[0]
-    y1 = Ad[0] @ x0
-    imp = np.zeros(n)
-    imp[0] = 1.0
-    return lfilter([y0, y1 + den[1] * y0], den, imp)
-
-
-def _free_basis(Ad: np.ndarray, n: int, den: np.ndarray) -> np.ndarray:
-    """(n, 2) free responses to x0 = e1 and x0 = e2."""
-    return np.column_stack([_free(Ad, np.array([1.0, 0.0]), n, den),
-                            _free(Ad, np.array([0.0, 1.0]), n, den)])
-
-
-# --------------------------------------------------------------------------------------------
-# experiments and the output-error residual
-# --------------------------------------------------------------------------------------------
-
-
-def _segments(exps: list[Experiment], L: int, k0: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per experiment: v[j] = u[k0 + j - L] and y[j] = theta[k0 + j], j = 0..N-k0-1."""
-    out = []
-    for e in exps:
-        v = e.u[k0 - L: e.N - L]
-        out.append((v, e.theta[k0:]))
-    return out
-
-
-def _oe_residual(p: np.ndarray, segs, h: float, x0s: np.ndarray) -> np.ndarray:
-    """Stacked output errors y - theta_hat for parameters p = (a1, a2, b1), x0s (n_exp, 2)."""
-    Ad, Bd = joint_zoh(p[0], p[1], p[2], h)
-    return np.concatenate([y - _sim(Ad, Bd, v, x0) for (v, y), x0 in zip(segs, x0s, strict=True)])
-
-
-def _fit_b1_x0(a1: float, a2: float, segs, h: float) -> tuple[float, np.ndarray, float]:
-    """With (a1, a2) fixed the output is linear in (b1, x0 per experiment): solve it exactly.
-
-    Returns b1, x0s (n_exp, 2) and the residual sum of squares (variable projection).
-    """
-    Ad, Bd1 = joint_zoh(a1, a2, 1.0, h)
-    num, den = _tf_coeffs(Ad, Bd1)
-    n_exp = len(segs)
-    rows, ys = [], []
-    for i, (v, y) in enumerate(segs):
-        n = y.size
-        block = np.zeros((n, 1 + 2 * n_exp))
-        block[:, 0] = lfilter(num, den, v)
-        block[:, 1 + 2 * i: 3 + 2 * i] = _free_basis(Ad, n, den)
-        rows.append(block)
-        ys.append(y)
-    Phi = np.vstack(rows)
-    Y = np.concatenate(ys)
-    sol, *_ = np.linalg.lstsq(Phi, Y, rcond=None)
-    rss = float(np.sum((Y - Phi @ sol) ** 2))
-    return float(sol[0]), sol[1:].reshape(n_exp, 2), rss
-
-
-# --------------------------------------------------------------------------------------------
-# ARX initialization
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class ArxFit:
-    """Equation-error fit of the sampled model and its continuous-time reading."""
-
-    c: np.ndarray          # (c1, c2) denominator z^2 + c1 z + c2
-    n: np.ndarray          # (n1, n2) numerator n1 z + n2
-    rss: float             # equation-error residual sum of squares (same rows for every L)
-    cond: float            # condition number of the column-normalized regressor
-    p: np.ndarray | None   # (a1, a2, b1) or None when the discrete poles have no real log
-
-
-def _arx_ls(us: list[np.ndarray], ys: list[np.ndarray], L: int, k0: int):
-    """Least squares of y[k] = -c1 y[k-1] - c2 y[k-2] + n1 u[k-1-L] + n2 u[k-2-L], k >= k0."""
-    Phis, Ys = [], []
-    for u, th in zip(us, ys, strict=True):
-        k = np.arange(k0, th.size)
-        Phis.append(np.column_stack([-th[k - 1], -th[k - 2], u[k - 1 - L], u[k - 2 - L]]))
-        Ys.append(th[k])
-    Phi = np.vstack(Phis)
-    Y = np.concatenate(Ys)
-    scale = np.linalg.norm(Phi, axis=0)
-    if np.any(scale == 0) or not np.all(np.isfinite(scale)):
-        return None
-    Pn = Phi / scale
-    G = Pn.T @ Pn  # normal equations of the column-normalized regressor (4 x 4, cond ~ kappa^2)
-    ev = np.linalg.eigvalsh(G)
-    kappa = float(math.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else math.inf
-    if not kappa < 1e7:
-        return None
-    sol = np.linalg.solve(G, Pn.T @ Y) / scale
-    return sol[:2], sol[2:], float(np.sum((Y - Phi @ sol) ** 2)), kappa
-
-
-def arx_fit(exps: list[Experiment], L: int, k0: int | None = None, sm_iters: int = 0,
-            sm_rtol: float = 1e-9) -> ArxFit:
-    """Linear least squares on theta[k] = -c1 th[k-1] - c2 th[k-2] + n1 u[k-1-L] + n2 u[k-2-L].
-
-    Rows k = k0..N-1 with k0 = max(L + 2, 2) by default (a common k0 makes RSS comparable across
-    candidate delays). ``sm_iters`` Steiglitz-McBride iterations (ARX on u and theta prefiltered
-    by 1/A(q) of the previous estimate) remove most of the equation-error bias that output noise
-    causes. The poles z of z^2 + c1 z + c2 give s = ln(z) / h, a1 = -(s1 + s2), a2 = s1 s2; b1
-    is left NaN (it comes from the linear output-error fit with (a1, a2) fixed). ``rss`` is the
-    plain ARX equation error.
-    """
-    k0 = max(L + 2, 2) if k0 is None else k0
-    us = [e.u for e in exps]
-    ys = [e.theta for e in exps]
-    first = _arx_ls(us, ys, L, k0)
-    if first is None:
-        return ArxFit(np.zeros(2), np.zeros(2), math.inf, math.inf, None)
-    c, n, rss, cond = first
-    for _ in range(sm_iters):
-        if np.any(np.abs(np.roots([1.0, c[0], c[1]])) >= 1.0):
-            break
-        den = [1.0, c[0], c[1]]
-        nxt = _arx_ls([lfilter([1.0], den, u) for u in us],
-                      [lfilter([1.0], den, y) for y in ys], L, k0)
-        if nxt is None:
-            break
-        c_new = nxt[0]
-        done = np.allclose(c_new, c, rtol=sm_rtol, atol=1e-12)
-        c, n = c_new, nxt[1]
-        if done:
-            break
-    return ArxFit(c, n, rss, cond, _continuous_a(c, exps[0].h))
-
-
-def _continuous_a(c: np.ndarray, h: float) -> np.ndarray | None:
-    """(a1, a2, nan) from the discrete denominator z^2 + c1 z + c2, or None if not ZOH-like."""
-    z = np.roots([1.0, c[0], c[1]]).astype(complex)
-    if np.any(np.abs(z) == 0) or np.any((np.abs(z.imag) < 1e-12) & (z.real <= 0)):
-        return None
-    if np.all(np.abs(z.imag) < 1e-12):
-        s = np.log(z.real) / h
-    else:
-        s = np.log(z) / h
-    a1, a2 = float(-(s[0] + s[1]).real), float((s[0] * s[1]).real)
-    if not (np.isfinite(a1) and np.isfinite(a2)):
-        return None
-    return np.array([a1, a2, np.nan])
-
-
-def _grid_init(segs, h: float) -> tuple[float, float]:
-    """Coarse (omega_n, zeta) grid on the variable-projection cost: the last-resort start."""
-    wmax = 0.5 * math.pi / h
-    best = (math.inf, 1.0, 1.0)
-    for wn in np.geomspace(0.05, wmax, 40):
-        for zeta in (0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 3.0):
-            a1, a2 = 2 * zeta * wn, wn**2
-            rss = _fit_b1_x0(a1, a2, segs, h)[2]
-            if rss < best[0]:
-                best = (rss, a1, a2)
-    return best[1], best[2]
-
-
-# --------------------------------------------------------------------------------------------
 # output-error fit: casadi + IPOPT, and scipy least_squares
 # --------------------------------------------------------------------------------------------
 
 
-def _ca_expm(M, order: int = 12, squarings: int = 4):
-    """exp(M) of a small casadi matrix by scaling-and-squaring a Taylor series (smooth in M).
+def casadi_expm(M, order: int = 12, squarings: int = 4):
+    """exp(M) of a small (n, n) casadi matrix by scaling-and-squaring a Taylor series of ``order``
+    terms and ``squarings`` squarings (smooth in M: the symbolic ZOH (5) of the casadi fit).
 
     With ||M|| <= ~3 (a2 h ~ 2 for the paper) the truncation error is far below 1e-15.
     """
@@ -323,11 +71,6 @@ def _ca_expm(M, order: int = 12, squarings: int = 4):
         E = ca.mtimes(E, E)
     return E
 
-
-def _squarings(p: np.ndarray, h: float) -> int:
-    """Squarings so that ||M h|| / 2^s <= 0.25 around the expected parameters."""
-    nrm = h * (1.0 + abs(p[0]) + abs(p[1]) + abs(p[2]))
-    return max(2, int(math.ceil(math.log2(max(nrm, 1e-12) / 0.25))) + 2)
 
 
 def _oe_casadi(p0: np.ndarray, x00: np.ndarray, segs, h: float, tol: float,
@@ -354,7 +97,7 @@ def _oe_casadi(p0: np.ndarray, x00: np.ndarray, segs, h: float, tol: float,
     M[1, 0] = -p[1]
     M[1, 1] = -p[0]
     M[1, 2] = p[2]
-    E = _ca_expm(M * h, squarings=_squarings(p0, h))
+    E = casadi_expm(M * h, squarings=expm_squarings(p0, h))
     Ad, Bd = E[:2, :2], E[:2, 2]
 
     B = block
@@ -625,6 +368,23 @@ def _check_experiments(exps: list[Experiment], L: int) -> None:
                             file=e.name)
 
 
+def delay_cost(exps: list[Experiment], L: int, k0: int, prior: np.ndarray | None = None,
+               max_nfev: int = 100) -> float:
+    """Output-error cost of the input delay L [samples]: the sum of squared output errors of a
+    scipy least-squares fit of (31) from the best start (:func:`_init_params`) on the common
+    samples k >= k0 of the experiments (k0 >= L + 2, the same for every candidate L).
+
+    A delay longer than the true one drives the fit towards an ever faster joint (a degenerate
+    direction): ``max_nfev`` evaluations (100 in the delay search of :func:`identify`) bound that
+    cost, and its error is high.
+    """
+    h = exps[0].h
+    init, _ = _init_params(exps, L, k0, prior)
+    segs = _segments(exps, L, k0)
+    fit = _oe_scipy(init[1], init[2], segs, h, 1e-8, max_nfev=max_nfev)
+    return float(np.sum(_oe_residual(fit["p"], segs, h, fit["x0s"]) ** 2))
+
+
 def identify(
     exps: list[Experiment],
     L: int | None = None,
@@ -689,12 +449,7 @@ def identify(
             shortlist |= {int(L)}
         best_fit = None
         for d in sorted(shortlist):
-            init, _ = _init_params(est, d, k0, prior)
-            segs_d = _segments(est, d, k0)
-            # a delay longer than the true one drives the fit towards an ever faster joint
-            # (a degenerate direction): 100 evaluations bound that cost, and its error is high
-            fit = _oe_scipy(init[1], init[2], segs_d, h, 1e-8, max_nfev=100)
-            cost = float(np.sum(_oe_residual(fit["p"], segs_d, h, fit["x0s"]) ** 2))
+            cost = delay_cost(est, d, k0, prior)
             delay_costs[d] = cost
             if best_fit is None or cost < best_fit[0]:
                 best_fit = (cost, d)
@@ -790,256 +545,3 @@ def identify(
     )
 
 
-# --------------------------------------------------------------------------------------------
-# spec level: logs named on the command line or in the spec, and the identified spec copy
-# --------------------------------------------------------------------------------------------
-
-#: The joint-angle column of model (31) in logs (state ``theta`` of (32)).
-JOINT_OUTPUT = "theta"
-
-
-def _joint_plant(spec) -> None:
-    if spec.plant.kind != "pendulum_manipulator":
-        raise spec.error("plant.type", "identify fits the joint model (31) of the "
-                         "'pendulum_manipulator' template (plant.params a1, a2, b1); got "
-                         f"{spec.plant.kind!r}")
-
-
-def read_spec_logs(spec, paths: list | None = None, *, resample: bool = False) -> list:
-    """Read the logs (``paths``, else the spec's ``logs:``) against the spec's h and outputs."""
-    from ..formats.iolog import read_log
-
-    _joint_plant(spec)
-    paths = list(paths) if paths else list(spec.logs)
-    if not paths:
-        raise spec.error("logs", "no logs given: name LOG files or list them under logs:")
-    allowed = tuple(o for o in spec.plant.outputs if o != JOINT_OUTPUT)
-    return [read_log(p, required=(JOINT_OUTPUT,), allowed=allowed, h=spec.plant.h,
-                     resample=resample) for p in paths]
-
-
-def identify_spec(spec, logs: list, **kw) -> IdentResult:
-    """Identify (31) from validated :class:`~wncs_design.formats.iolog.IOLog` logs of ``spec``'s plant.
-
-    L defaults to plant.L; the spec's a1, a2, b1 serve as an alternative starting point.
-    Keyword arguments go to :func:`identify`.
-    """
-    _joint_plant(spec)
-    prm = spec.plant.params
-    kw.setdefault("prior", (prm["a1"], prm["a2"], prm["b1"]))
-    return identify([lg.experiment(JOINT_OUTPUT) for lg in logs], spec.plant.L, **kw)
-
-
-def _fmt(v: float) -> str:
-    return f"{float(v):.10g}"
-
-
-def _replace_scalar(lines: list[str], lineno: int | None, key: str, value: str) -> bool:
-    """Replace the scalar after ``key:`` on 1-based line ``lineno``, keeping its comment."""
-    import re
-
-    if lineno is None or not 1 <= lineno <= len(lines):
-        return False
-    m = re.match(rf"^(\s*{re.escape(key)}\s*:\s*)([^\s#{{\[][^#]*?)(\s*(#.*)?)$",
-                 lines[lineno - 1])
-    if not m:
-        return False
-    tail = m.group(3)
-    if tail.strip():  # keep the comment's column where there is room
-        comment = tail.lstrip()
-        width = len(m.group(2)) + len(tail) - len(comment)
-        tail = " " * max(width - len(value), 1) + comment
-    lines[lineno - 1] = m.group(1) + value + tail
-    return True
-
-
-def _indent(s: str) -> int:
-    return len(s) - len(s.lstrip(" "))
-
-
-def _key_line(lines: list[str], value_line: int | None, key: str) -> int | None:
-    """0-based line of ``key:`` whose value starts on 1-based ``value_line`` (the loader
-    records where a mapping's value begins, which is the key's own line or one after it)."""
-    import re
-
-    if value_line is None:
-        return None
-    pat = re.compile(rf"^\s*{re.escape(key)}\s*:")
-    for i in range(min(value_line, len(lines)) - 1, -1, -1):
-        if pat.match(lines[i]):
-            return i
-        if lines[i].strip() and not lines[i].lstrip().startswith("#") and i < value_line - 1:
-            return None
-    return None
-
-
-def _block_end(lines: list[str], start: int) -> int:
-    """0-based index one past the block that begins at 0-based line ``start``."""
-    ind = _indent(lines[start])
-    end = start + 1
-    last = start + 1
-    while end < len(lines):
-        s = lines[end]
-        if s.strip() and not s.lstrip().startswith("#"):
-            if _indent(s) <= ind:
-                break
-            last = end + 1
-        end += 1
-    return last
-
-
-def identified_provenance(spec, result: IdentResult, logs: list, holdout: float) -> dict:
-    """The provenance block written with the identified spec (plain YAML types only)."""
-    import datetime as _dt
-    import platform
-
-    from .. import __version__
-
-    prm = spec.plant.params
-    w = result.whiteness
-    return {
-        "identify": {
-            "tool": "wncs",
-            "tool_version": __version__,
-            "time_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "python": platform.python_version(),
-            "method": result.method + f" (start: {result.arx['source']})",
-            "model": "theta'' + a1 theta' + a2 theta = b1 u(t - L h), eq. (31), exact ZOH",
-            "source_spec": str(spec.path.resolve()),
-            "source_spec_sha256": spec.sha256,
-            "logs": [{"file": str(Path(lg.path).resolve()), "sha256": lg.sha256,
-                      "samples": int(lg.N), "resampled": bool(lg.resampled)} for lg in logs],
-            "L": int(result.L),
-            "L_estimated": bool(result.delay_estimated),
-            "estimates": {k: {"value": float(getattr(result, k)),
-                              "stderr": float(result.stderr[k]),
-                              "ci95": [float(x) for x in result.ci95[k]]} for k in PARAMS},
-            "nrmse_percent": float(result.nrmse_percent),
-            "nrmse_on": result.nrmse_on,
-            "holdout_fraction": float(holdout),
-            "ljung_box_p": float(w["ljung_box_p"]),
-            "residuals_white": bool(w["white"]),
-            "cond": float(result.cond),
-            "previous": {"a1": float(prm["a1"]), "a2": float(prm["a2"]),
-                         "b1": float(prm["b1"]), "L": int(spec.plant.L)},
-        }
-    }
-
-
-def _moved_paths(spec, out_dir: Path | None) -> dict[str, tuple[str, str]]:
-    """Relative file paths of the spec (logs, network trace files) re-expressed relative to
-    ``out_dir``, so the copy written there names the same files: field -> (old, new)."""
-    import os
-
-    moved: dict[str, tuple[str, str]] = {}
-    if out_dir is None:
-        return moved
-    base = spec.path.parent.resolve()
-    out_dir = out_dir.resolve()
-    if base == out_dir:
-        return moved
-    fields = [(f"logs[{i}]", v) for i, v in enumerate(spec.raw.get("logs") or [])]
-    net = spec.raw.get("network") or {}
-    for i, nd in enumerate(net.get("nodes") or []):
-        if isinstance(nd, dict) and isinstance(nd.get("trace"), dict):
-            fields.append((f"network.nodes[{i}].trace.file", nd["trace"].get("file")))
-    for f, v in fields:
-        if isinstance(v, str) and not Path(v).is_absolute():
-            moved[f] = (v, os.path.relpath(base / v, out_dir))
-    return moved
-
-
-def identified_spec_text(spec, result: IdentResult, prov: dict,
-                         out_dir: Path | None = None) -> str:
-    """The spec's text with plant.params a1, a2, b1, plant.L replaced and plant.provenance set.
-
-    Relative paths (logs, network trace files) are rewritten relative to ``out_dir`` when the
-    copy goes to another folder.
-
-    Edits the original lines (comments and layout kept); falls back to a plain YAML dump of the
-    edited document when the fields are not written one per line (flow style).
-    """
-    import yaml
-
-    text = spec.path.read_text()
-    lines = text.splitlines()
-    ok = True
-    for k in PARAMS:
-        ok &= _replace_scalar(lines, spec.lines.get(f"plant.params.{k}"), k,
-                              _fmt(getattr(result, k)))
-    ok &= _replace_scalar(lines, spec.lines.get("plant.L"), "L", str(int(result.L)))
-    # d_m defaults to L (the loop delay includes the plant's input delay): follow a new L
-    d_raw = spec.raw.get("design") or {}
-    move_dm = result.L != spec.plant.L and d_raw.get("d_m") == spec.plant.L
-    if move_dm:
-        ok &= _replace_scalar(lines, spec.lines.get("design.d_m"), "d_m", str(int(result.L)))
-        rng = d_raw.get("d_M_range")
-        if isinstance(rng, list) and len(rng) == 2 and rng[0] < result.L:
-            ok = False  # a flow-style pair: rewrite through the YAML fallback below
-    moved = _moved_paths(spec, out_dir)
-    for f, (old, new) in moved.items():
-        ln = spec.lines.get(f)
-        if ln is not None and lines[ln - 1].count(old) == 1:
-            lines[ln - 1] = lines[ln - 1].replace(old, new)
-        else:
-            ok = False
-    i_plant = _key_line(lines, spec.lines.get("plant"), "plant")
-    i_prov = _key_line(lines, spec.lines.get("plant.provenance"), "provenance")
-    if "plant.provenance" in spec.lines and i_prov is None:
-        ok = False
-    if ok and i_plant is not None and _indent(lines[i_plant]) == 0:
-        ind = _indent(lines[spec.lines["plant.h"] - 1]) if "plant.h" in spec.lines else 2
-        dumped = yaml.safe_dump({"provenance": prov}, sort_keys=False,
-                                default_flow_style=False, width=100)
-        block = [" " * ind + s for s in dumped.rstrip("\n").splitlines()]
-        if i_prov is not None:
-            lines[i_prov:_block_end(lines, i_prov)] = block
-        else:
-            i_end = _block_end(lines, i_plant)
-            lines[i_end:i_end] = block
-        return "\n".join(lines) + "\n"
-    raw = yaml.safe_load(text)
-    for f, (_, new) in moved.items():
-        if f.startswith("logs["):
-            raw["logs"][int(f[5:-1])] = new
-        else:
-            raw["network"]["nodes"][int(f.split("[")[1].split("]")[0])]["trace"]["file"] = new
-    raw["plant"]["params"].update({k: float(_fmt(getattr(result, k))) for k in PARAMS})
-    raw["plant"]["L"] = int(result.L)
-    raw["plant"]["provenance"] = prov
-    if move_dm:
-        raw["design"]["d_m"] = int(result.L)
-        rng = raw["design"].get("d_M_range")
-        if isinstance(rng, list) and len(rng) == 2 and rng[0] < result.L:
-            raw["design"]["d_M_range"] = [int(result.L), max(int(rng[1]), int(result.L))]
-    return yaml.safe_dump(raw, sort_keys=False, default_flow_style=False, width=100)
-
-
-def write_identified_spec(spec, result: IdentResult, logs: list, out: str | Path,
-                          holdout: float = 0.3) -> Path:
-    """Write a copy of ``spec`` with the identified parameters (atomically) and check it loads
-    with :func:`wncs_design.spec.loader.load_spec` with exactly the written values before it replaces
-    ``out``."""
-    from .._util.atomic import atomic_path
-    from ..spec.loader import load_spec
-
-    prov = identified_provenance(spec, result, logs, holdout)
-    out = Path(out)
-    text = identified_spec_text(spec, result, prov, out.parent)
-    with atomic_path(out, suffix=".yaml") as tmp:
-        tmp.write_text(text)
-        try:
-            back = load_spec(tmp)
-        except SpecError as e:
-            raise SpecError(f"the identified spec would not load: {e.message.replace(str(tmp), '')}",
-                            file=str(out)) from None
-        got = [back.plant.params[k] for k in PARAMS]
-        want = [float(_fmt(getattr(result, k))) for k in PARAMS]
-        if got != want or back.plant.L != result.L:
-            raise SolverError(f"internal: written spec reads back {got}, L={back.plant.L}; "
-                              f"expected {want}, L={result.L}")
-        # the copy names the same log files as the source (resolved from its own folder)
-        if [p.resolve() for p in back.logs] != [p.resolve() for p in spec.logs]:
-            raise SolverError(f"internal: written spec names logs {back.logs}, expected "
-                              f"{spec.logs}")
-    return out

@@ -358,7 +358,7 @@ class Pipeline:
 
     # each stage returns facts for the manifest
     def _identify(self) -> dict:
-        from ..identify.fit import identify_spec, read_spec_logs, write_identified_spec
+        from ..identify.spec_io import identify_spec, read_spec_logs, write_identified_spec
 
         logs = read_spec_logs(self.spec, [])
         res = identify_spec(self.spec, logs)
