@@ -45,7 +45,9 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
 
     from wncs_design.errors import InputError
     from wncs_design.formats.gainfile import read_gains
+    from wncs_design.formats.run import write_output
     from wncs_design.sim import simulate as sim
+    from wncs_design.sim.plots import plot_run
 
     ctrls = _split(controllers)
     out: dict = {}
@@ -67,9 +69,9 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
                          diverge_deg=diverge_deg, scheduler=scheduler, workers=workers)
         out["montecarlo"] = mc["table"]
     if output:
-        sim.write_output(output, res, mc)
+        write_output(output, res, mc)
     if plot and res is not None:
-        sim.plot_run(res, plot)
+        plot_run(res, plot)
     if as_json:
         echo_json(out)
     else:

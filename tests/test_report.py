@@ -26,7 +26,8 @@ EXPECTED_FIGURES = {"fig-rho-phi", "fig-dh-map", "fig-poles", "fig-rtt-0", "fig-
 @pytest.fixture(scope="module")
 def inputs(paper_gains_file, tmp_path_factory):
     from wncs_design.analysis.sweep import run_sweep, write_sweep
-    from wncs_design.sim.simulate import LinkDelays, run_simulation, write_run
+    from wncs_design.formats.run import write_run
+    from wncs_design.sim.simulate import LinkDelays, run_simulation
 
     tmp = tmp_path_factory.mktemp("report")
     gp = tmp / "gains.h5"

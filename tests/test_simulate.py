@@ -11,8 +11,9 @@ from click.testing import CliRunner
 from test_runtime import paper_gains  # tests/ is on sys.path (rootdir-relative import)
 
 from wncs_design.errors import DataError
+from wncs_design.formats.run import read_run, write_run
 from wncs_design.sim.montecarlo import make_trace, monte_carlo, wilson_interval
-from wncs_design.sim.simulate import LinkDelays, read_run, reference_profile, run_simulation, write_run
+from wncs_design.sim.simulate import LinkDelays, reference_profile, run_simulation
 
 
 def test_reference_profile_is_pm5_deg_with_ramps():

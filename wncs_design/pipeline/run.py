@@ -52,8 +52,8 @@ CODE = {
     "tune": ("wncs_design.design.tune", "wncs_design.lti.spectra"),
     "kalman": ("wncs_design.lti.kalman",),
     "analyze": ("wncs_design.analysis.sweep", "wncs_design.lti.spectra"),
-    "simulate": ("wncs_design.sim.simulate", "wncs_design.runtime", "wncs_design.network",
-                 "wncs_design.rtt"),
+    "simulate": ("wncs_design.sim.simulate", "wncs_design.formats.run", "wncs_design.runtime",
+                 "wncs_design.network", "wncs_design.rtt"),
     "report": ("wncs_design.report", "wncs_design.analysis.check", "wncs_design.lmi",
                "wncs_design.lti.spectra"),
 }
@@ -451,9 +451,10 @@ class Pipeline:
                 "horizons": horizons}
 
     def _simulate(self) -> dict:
+        from ..formats.run import write_run
         from ..network.generate import generate
         from ..network.traces import write_trace
-        from ..sim.simulate import default_predictor_kind, simulate, write_run
+        from ..sim.simulate import default_predictor_kind, simulate
 
         spec = self.design_spec
         sim = dict(spec.simulation or {})

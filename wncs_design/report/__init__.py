@@ -86,7 +86,7 @@ def make_report(
     """
     from ..analysis.check import run_check
     from ..analysis.sweep import read_sweep
-    from ..sim.simulate import read_run
+    from ..formats.run import read_run
     from .build import build_report
     from .html import write_html
     from .pdf import write_pdf

@@ -23,41 +23,23 @@ Divergence: a controller's run stops when |alpha| exceeds ``diverge_deg`` (the l
 meaningless beyond it and the real pendulum has fallen) or anything becomes non-finite; it is
 reported with the time, never as a NaN crash.
 
-RUN.h5 layout, schema "wncs-run/1" (``write_run`` / ``read_run``):
-  attrs: schema, h [s], L, duration_s, seed, n_ticks, controllers (JSON list), split2,
-         diverge_deg, noise_deg, trace (path or ""), gains (path or ""), predictors (JSON),
-         provenance (JSON: tool version, time)
-  t (N,) [s]; reference (N,) [rad] (theta reference)
-  delays/ca, sc1, cs2, sc2 (N,) int [samples], -1 = lost; delays/rtt_ms (N, 2) trace values
-  controllers/<name>/  (name = law letter, e.g. "A")
-      x (N, n) plant state [rad, rad/s] (x = [alpha, alpha_dot, theta, theta_dot]);
-      u (N,) command computed by the controller [rad]; u_plant (N,) command acting [rad];
-      alpha_meas (N,) Sensor2 measurement with noise [rad];
-      H (N,) horizon used [samples]; Hhat (N, 2) predicted horizons; rtt (N, 2) measured RTT
-      per node [samples] (eq. (3) age of the newest echo); xhat (N, n) estimate (16);
-      xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T)
-      attrs: law, stable (bool), diverged_at_s (NaN if stable), rms_tracking_deg,
-             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3))
-  Values after divergence are NaN.
+The result is written to RUN.h5 by :func:`wncs_design.formats.run.write_run` (the layout is
+there); :mod:`wncs_design.sim.plots` draws it.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._util.jsonio import jsonable
-from ..errors import DataError, InputError
+from ..errors import InputError
 from ..runtime.controller import LAWS, Arrival, Controller
 from ..runtime.predictor import OraclePredictor, PersistencePredictor, RttPredictor
 
-SCHEMA = "wncs-run/1"
 DEG = math.pi / 180.0
 
 
@@ -509,95 +491,6 @@ def simulate(
     return res
 
 
-# ----------------------------------------------------------------------------- RUN.h5
-
-
-def write_run(path: str | Path, res: SimResult) -> Path:
-    """Write RUN.h5 (schema "wncs-run/1", layout in the module docstring), atomically."""
-    import h5py
-
-    from .. import __version__
-    from .._util.atomic import atomic_path
-
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["schema"] = SCHEMA
-        f.attrs["h"] = res.h
-        f.attrs["L"] = res.L
-        f.attrs["n_ticks"] = len(res.t)
-        f.attrs["duration_s"] = len(res.t) * res.h
-        f.attrs["seed"] = res.seed
-        f.attrs["controllers"] = json.dumps(list(res.runs))
-        f.attrs["split2"] = res.delays.split2
-        f.attrs["diverge_deg"] = res.diverge_deg
-        f.attrs["noise_deg"] = res.noise_deg
-        f.attrs["trace"] = str(res.attrs.get("trace", ""))
-        f.attrs["gains"] = str(res.attrs.get("gains", ""))
-        f.attrs["predictors"] = json.dumps(res.attrs.get("predictors", ""))
-        import datetime
-
-        f.attrs["provenance"] = json.dumps({"tool": "wncs", "version": __version__, "time":
-                                            datetime.datetime.now(datetime.UTC).isoformat()})
-        f["t"] = res.t
-        f["reference"] = res.reference
-        g = f.create_group("delays")
-        for k in ("ca", "sc1", "cs2", "sc2", "rtt_ms"):
-            g[k] = getattr(res.delays, k)
-        cg = f.create_group("controllers")
-        for name, r in res.runs.items():
-            sg = cg.create_group(name)
-            for k in ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw"):
-                sg.create_dataset(k, data=getattr(r, k), compression="gzip", compression_opts=1)
-            for k, v in r.summary().items():
-                sg.attrs[k] = v
-    return Path(path)
-
-
-def read_run(path: str | Path) -> dict[str, Any]:
-    """Read RUN.h5 into a dict: attrs, t, reference, delays{...}, controllers{name: {arrays...,
-    "attrs": {...}}}. Raises DataError naming the file and field when it is not a wncs run."""
-    import h5py
-
-    file = str(path)
-    if not Path(path).exists():
-        raise DataError("no such file (expected a wncs run file, HDF5)", file=file)
-    try:
-        f = h5py.File(path, "r")
-    except OSError:
-        raise DataError("not an HDF5 file (expected a wncs run file)", file=file) from None
-    with f:
-        schema = f.attrs.get("schema")
-        if schema != SCHEMA:
-            raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=file,
-                            field="schema")
-        out: dict[str, Any] = {"attrs": {k: _attr(v) for k, v in f.attrs.items()}}
-        for k in ("controllers", "predictors", "provenance"):
-            try:
-                out["attrs"][k] = json.loads(out["attrs"][k])
-            except (KeyError, TypeError, ValueError):
-                pass
-        for k in ("t", "reference"):
-            if k not in f:
-                raise DataError("missing dataset", file=file, field=k)
-            out[k] = f[k][()]
-        out["delays"] = {k: v[()] for k, v in f["delays"].items()}
-        out["controllers"] = {}
-        for name, g in f["controllers"].items():
-            d = {k: v[()] for k, v in g.items()}
-            d["attrs"] = {k: _attr(v) for k, v in g.attrs.items()}
-            out["controllers"][name] = d
-        if "montecarlo" in f:
-            out["montecarlo"] = json.loads(f["montecarlo"].attrs["results"])
-    return out
-
-
-def _attr(v: Any) -> Any:
-    if isinstance(v, bytes):
-        return v.decode()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
 # ----------------------------------------------------------------------------- consistency
 
 
@@ -623,86 +516,3 @@ def run_constant_delay(ctrl: Controller, Ad: np.ndarray, Bd: np.ndarray, L: int,
         ua = uc[k - L] if k >= L else 0.0
         X[k + 1] = Ad @ X[k] + Bd @ np.atleast_1d(ua)
     return X
-
-
-# ----------------------------------------------------------------------------- plots
-
-
-def plot_run(res: SimResult | dict, path: str | Path) -> Path:
-    """Fig. 9b/10b-style figure: RTTs seen by the controller, alpha and theta (with the
-    reference) per controller, and u; written atomically (format from the suffix)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .._util.atomic import atomic_path
-
-    if isinstance(res, SimResult):
-        t, ref, h = res.t, res.reference, res.h
-        runs = {n: {"x": r.x, "u": r.u, "rtt": r.rtt, "H": r.H, "stable": r.stable}
-                for n, r in res.runs.items()}
-    else:
-        t, ref, h = res["t"], res["reference"], res["attrs"]["h"]
-        runs = {n: {"x": d["x"], "u": d["u"], "rtt": d["rtt"], "H": d["H"],
-                    "stable": d["attrs"]["stable"]} for n, d in res["controllers"].items()}
-    fig, ax = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
-    # RTTs as measured by the controller that ran longest (the others stop at divergence)
-    first = max(runs.values(), key=lambda r: int(np.sum(r["rtt"][:, 0] >= 0)))
-    mask = lambda a: np.where(np.asarray(a) >= 0, a, np.nan)  # noqa: E731
-    ax[0].plot(t, mask(first["rtt"][:, 0]), lw=0.8, label="RTT1 (measured)")
-    ax[0].plot(t, mask(first["rtt"][:, 1]), lw=0.8, label="RTT2 (measured)")
-    for n, r in runs.items():
-        if np.any(r["H"] > 0):
-            ax[0].plot(t, mask(r["H"]), lw=0.6, ls="--", label=f"horizon {n}")
-    ax[0].set_ylabel("samples")
-    ax[0].legend(fontsize=7, ncol=3)
-    for n, r in runs.items():
-        lab = f"{n}" + ("" if r["stable"] else " (diverged)")
-        ax[1].plot(t, r["x"][:, 0] / DEG, lw=0.8, label=lab)
-        ax[2].plot(t, r["x"][:, 2] / DEG, lw=0.8, label=lab)
-        ax[3].plot(t, r["u"] / DEG, lw=0.6, label=lab)
-    ax[2].plot(t, ref / DEG, "k--", lw=0.8, label="reference")
-    ax[1].set_ylabel("alpha [deg]")
-    ax[2].set_ylabel("theta [deg]")
-    ax[3].set_ylabel("u [deg]")
-    ax[3].set_xlabel("time [s]")
-    for a in ax[1:]:
-        a.legend(fontsize=7, ncol=5)
-        a.grid(alpha=0.3)
-    fig.suptitle(f"closed-loop WNCS simulation (h = {h * 1000:.0f} ms)")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-def write_output(path: str | Path, res: SimResult | None, mc: dict | None) -> Path:
-    """RUN.h5 with a single run (``write_run``) and/or Monte Carlo results in group
-    ``montecarlo`` (attr ``results``: JSON of the table, settings and per-run summaries)."""
-    import h5py
-
-    from .._util.atomic import atomic_path
-
-    if res is not None:
-        write_run(path, res)
-        if mc is None:
-            return Path(path)
-    with atomic_path(path) as tmp:
-        if res is not None:
-            import shutil
-
-            shutil.copyfile(path, tmp)
-        with h5py.File(tmp, "a") as f:
-            if "schema" not in f.attrs:
-                f.attrs["schema"] = SCHEMA
-                f.attrs["h"] = float("nan")
-                f.attrs["controllers"] = json.dumps(mc["settings"]["controllers"])
-                f["t"] = np.zeros(0)
-                f["reference"] = np.zeros(0)
-                f.create_group("delays")
-                f.create_group("controllers")
-            g = f.require_group("montecarlo")
-            g.attrs["results"] = json.dumps(jsonable(mc))
-    return Path(path)

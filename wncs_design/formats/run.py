@@ -1,0 +1,176 @@
+"""RUN.h5, the file of a closed-loop simulation (``wncs simulate``, ``wncs run``): schema "wncs-run/1".
+
+Layout (written by ``write_run`` / ``write_output``, read by ``read_run``):
+  attrs: schema, h [s], L, duration_s, seed, n_ticks, controllers (JSON list), split2,
+         diverge_deg, noise_deg, trace (path or ""), gains (path or ""), predictors (JSON),
+         provenance (JSON: tool version, time)
+  t (N,) [s]; reference (N,) [rad] (theta reference)
+  delays/ca, sc1, cs2, sc2 (N,) int [samples], -1 = lost; delays/rtt_ms (N, 2) trace values
+  controllers/<name>/  (name = law letter, e.g. "A")
+      x (N, n) plant state [rad, rad/s] (x = [alpha, alpha_dot, theta, theta_dot]);
+      u (N,) command computed by the controller [rad]; u_plant (N,) command acting [rad];
+      alpha_meas (N,) Sensor2 measurement with noise [rad];
+      H (N,) horizon used [samples]; Hhat (N, 2) predicted horizons; rtt (N, 2) measured RTT
+      per node [samples] (eq. (3) age of the newest echo); xhat (N, n) estimate (16);
+      xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T)
+      attrs: law, stable (bool), diverged_at_s (NaN if stable), rms_tracking_deg,
+             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3))
+  montecarlo/ (optional) attrs: results (JSON of the table, settings and per-run summaries)
+  Values after divergence are NaN.
+
+numpy and h5py only: the simulation's result (:class:`wncs_design.sim.simulate.SimResult`) is
+written through the attributes the :class:`RunLike` protocol names, so this module does not
+import the simulator.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from .._util.jsonio import jsonable
+from ..errors import DataError
+
+SCHEMA = "wncs-run/1"
+
+#: Per-controller datasets of controllers/<name>/.
+RUN_ARRAYS = ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw")
+#: Datasets of delays/.
+DELAY_ARRAYS = ("ca", "sc1", "cs2", "sc2", "rtt_ms")
+
+
+class RunLike(Protocol):
+    """What ``write_run`` reads of a run (as :class:`wncs_design.sim.simulate.SimResult` has it):
+    h [s], L [samples], t (N,), reference (N,), seed, diverge_deg, noise_deg, attrs (trace,
+    gains, predictors), delays (the DELAY_ARRAYS and split2) and runs {name: object with the
+    RUN_ARRAYS and ``summary()`` -> the controller's attrs}."""
+
+    h: float
+    L: int
+    t: np.ndarray
+    reference: np.ndarray
+    delays: Any
+    runs: Mapping[str, Any]
+    seed: int
+    diverge_deg: float
+    noise_deg: float
+    attrs: dict[str, Any]
+
+
+def write_run(path: str | Path, res: RunLike) -> Path:
+    """Write RUN.h5 (schema "wncs-run/1", layout in the module docstring) of ``res``, atomically."""
+    import h5py
+
+    from .. import __version__
+    from .._util.atomic import atomic_path
+
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["schema"] = SCHEMA
+        f.attrs["h"] = res.h
+        f.attrs["L"] = res.L
+        f.attrs["n_ticks"] = len(res.t)
+        f.attrs["duration_s"] = len(res.t) * res.h
+        f.attrs["seed"] = res.seed
+        f.attrs["controllers"] = json.dumps(list(res.runs))
+        f.attrs["split2"] = res.delays.split2
+        f.attrs["diverge_deg"] = res.diverge_deg
+        f.attrs["noise_deg"] = res.noise_deg
+        f.attrs["trace"] = str(res.attrs.get("trace", ""))
+        f.attrs["gains"] = str(res.attrs.get("gains", ""))
+        f.attrs["predictors"] = json.dumps(res.attrs.get("predictors", ""))
+        import datetime
+
+        f.attrs["provenance"] = json.dumps({"tool": "wncs", "version": __version__, "time":
+                                            datetime.datetime.now(datetime.UTC).isoformat()})
+        f["t"] = res.t
+        f["reference"] = res.reference
+        g = f.create_group("delays")
+        for k in DELAY_ARRAYS:
+            g[k] = getattr(res.delays, k)
+        cg = f.create_group("controllers")
+        for name, r in res.runs.items():
+            sg = cg.create_group(name)
+            for k in RUN_ARRAYS:
+                sg.create_dataset(k, data=getattr(r, k), compression="gzip", compression_opts=1)
+            for k, v in r.summary().items():
+                sg.attrs[k] = v
+    return Path(path)
+
+
+def read_run(path: str | Path) -> dict[str, Any]:
+    """Read RUN.h5 into a dict: attrs, t, reference, delays{...}, controllers{name: {arrays...,
+    "attrs": {...}}}. Raises DataError naming the file and field when it is not a wncs run."""
+    import h5py
+
+    file = str(path)
+    if not Path(path).exists():
+        raise DataError("no such file (expected a wncs run file, HDF5)", file=file)
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise DataError("not an HDF5 file (expected a wncs run file)", file=file) from None
+    with f:
+        schema = f.attrs.get("schema")
+        if schema != SCHEMA:
+            raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=file,
+                            field="schema")
+        out: dict[str, Any] = {"attrs": {k: _attr(v) for k, v in f.attrs.items()}}
+        for k in ("controllers", "predictors", "provenance"):
+            try:
+                out["attrs"][k] = json.loads(out["attrs"][k])
+            except (KeyError, TypeError, ValueError):
+                pass
+        for k in ("t", "reference"):
+            if k not in f:
+                raise DataError("missing dataset", file=file, field=k)
+            out[k] = f[k][()]
+        out["delays"] = {k: v[()] for k, v in f["delays"].items()}
+        out["controllers"] = {}
+        for name, g in f["controllers"].items():
+            d = {k: v[()] for k, v in g.items()}
+            d["attrs"] = {k: _attr(v) for k, v in g.attrs.items()}
+            out["controllers"][name] = d
+        if "montecarlo" in f:
+            out["montecarlo"] = json.loads(f["montecarlo"].attrs["results"])
+    return out
+
+
+def _attr(v: Any) -> Any:
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+def write_output(path: str | Path, res: RunLike | None, mc: dict | None) -> Path:
+    """RUN.h5 with a single run (``write_run``) and/or Monte Carlo results in group
+    ``montecarlo`` (attr ``results``: JSON of the table, settings and per-run summaries)."""
+    import h5py
+
+    from .._util.atomic import atomic_path
+
+    if res is not None:
+        write_run(path, res)
+        if mc is None:
+            return Path(path)
+    with atomic_path(path) as tmp:
+        if res is not None:
+            import shutil
+
+            shutil.copyfile(path, tmp)
+        with h5py.File(tmp, "a") as f:
+            if "schema" not in f.attrs:
+                f.attrs["schema"] = SCHEMA
+                f.attrs["h"] = float("nan")
+                f.attrs["controllers"] = json.dumps(mc["settings"]["controllers"])
+                f["t"] = np.zeros(0)
+                f["reference"] = np.zeros(0)
+                f.create_group("delays")
+                f.create_group("controllers")
+            g = f.require_group("montecarlo")
+            g.attrs["results"] = json.dumps(jsonable(mc))
+    return Path(path)
