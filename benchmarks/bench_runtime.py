@@ -40,12 +40,11 @@ from wncs_design.runtime import Arrival, Controller, PersistencePredictor  # noq
 
 
 def gru_predictor():
-    from wncs_design.formats.predictor import NodeModel
+    from wncs_design.formats.predictor import NodeModel, default_predictor_path
     from wncs_design.runtime.gru import GruPredictor
     from wncs_design.runtime.gru_cell import GruParams
-    from wncs_design.runtime.predictor import default_predictor_path
 
-    if default_predictor_path():
+    if default_predictor_path().exists():
         return GruPredictor.from_default(), "shipped GRU"
     models = [NodeModel(f"sensor{i + 1}", GruParams.random(120, 5, seed=i, scale=0.1), tau=50,
                         offset_ms=10.0, scale_ms=10.0, node=i) for i in range(2)]

@@ -240,7 +240,10 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
 
 
 def default_predictor_path() -> Path:
-    """The predictor shipped in the package (trained on the default network preset)."""
+    """Path of the predictor file shipped in the package, wncs_design/data/rtt_predictor_default.h5
+    (trained on the default network preset). The file may be absent (a tree without the data
+    file): ``sim.simulate.default_predictor_kind`` checks ``.exists()`` and falls back to the
+    persistence predictor."""
     from importlib import resources
 
     return Path(str(resources.files("wncs_design") / "data" / "rtt_predictor_default.h5"))

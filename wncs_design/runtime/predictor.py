@@ -100,11 +100,3 @@ def load_predictor(path: str, h: float, nodes: Sequence[str] | None = None) -> R
     if path == "gru":
         return GruPredictor.from_default(nodes)
     return GruPredictor.from_file(path, nodes)
-
-
-def default_predictor_path() -> str | None:
-    """Path of the shipped default GRU predictor in wncs_design/data, or None if absent."""
-    from pathlib import Path
-
-    p = Path(__file__).resolve().parent.parent / "data" / "rtt_predictor_default.h5"
-    return str(p) if p.exists() else None

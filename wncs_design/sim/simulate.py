@@ -399,9 +399,9 @@ class _SharedProxy:
 
 def default_predictor_kind() -> str:
     """The shipped GRU predictor if present ("gru"), else "persistence"."""
-    from ..runtime.predictor import default_predictor_path
+    from ..formats.predictor import default_predictor_path
 
-    return "gru" if default_predictor_path() else "persistence"
+    return "gru" if default_predictor_path().exists() else "persistence"
 
 
 # ----------------------------------------------------------------------------- top level
