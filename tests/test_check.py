@@ -128,7 +128,7 @@ def test_junit_xml(g_result, tmp_path):
 
 
 def test_ranges_helper():
-    assert C._ranges([3, 4, 5, 9, 11, 12]) == "3..5, 9, 11..12"
+    assert C.format_ranges([3, 4, 5, 9, 11, 12]) == "3..5, 9, 11..12"
 
 
 @pytest.mark.slow  # subprocesses: a fresh interpreter imports cvxpy and compiles the SDP

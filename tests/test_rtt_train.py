@@ -104,7 +104,7 @@ def test_missing_torch_gives_install_hint(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "torch", None)     # import torch -> ImportError
     with pytest.raises(DependencyError, match=r"pip install 'wncs\[rtt\]'"):
-        tr._torch()
+        tr.torch_window_predict(GruParams.random(4), np.zeros((1, 3, 1)))
 
 
 def test_numpy_runtime_does_not_import_torch():

@@ -125,13 +125,14 @@ def test_prediction_19_matches_brute_force():
     gs = paper_gains()
     c = Controller(gs, [ConstantPredictor(9), ConstantPredictor(3)], "C")
     rng = np.random.default_rng(1)
+    sent = {}  # the command step() returned at each tick
     for k in range(40):
-        c.step(k, [Arrival(0, max(k - 2, 0), rng.normal() * 0.01, None),
-                   Arrival(1, max(k - 2, 0), rng.normal() * 0.01, None)], 0.0)
+        sent[k] = c.step(k, [Arrival(0, max(k - 2, 0), rng.normal() * 0.01, None),
+                             Arrival(1, max(k - 2, 0), rng.normal() * 0.01, None)], 0.0)
     x = c.xhat.copy()
     H = c.H
     assert H == 9
-    U = [c._u_at(j)[0] for j in range(c.k - H, c.k)]
+    U = [sent[j][0] for j in range(c.k - H, c.k)]
     xp = np.linalg.matrix_power(AD, H) @ x
     for i, j in enumerate(range(c.k - H, c.k)):
         xp = xp + np.linalg.matrix_power(AD, c.k - j - 1) @ BD[:, 0] * U[i]

@@ -266,7 +266,7 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
         baseline=None if b is None else b.max_stable_delay,
         message=(f"Phi(d) Schur for every d in [{lo}, {hi}] (constant-delay stability up to "
                  f"d = {cur.max_stable_delay})" if not bad else
-                 f"Phi(d) not Schur at d = {_ranges(bad)} within [{lo}, {hi}] (largest rho "
+                 f"Phi(d) not Schur at d = {format_ranges(bad)} within [{lo}, {hi}] (largest rho "
                  f"{float(cur.rho[sel].max()):.6f})")))
     if b is not None:
         # 4. rho(Phi(d_M)) must not rise over the baseline's at the same d_M
@@ -293,8 +293,9 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
     return items
 
 
-def _ranges(ks: list[int]) -> str:
-    """[3, 4, 5, 9] -> '3..5, 9'."""
+def format_ranges(ks: list[int]) -> str:
+    """Ascending integers (delays [samples]) as runs, the notation of the check's messages:
+    [3, 4, 5, 9] -> '3..5, 9'."""
     out, start, prev = [], None, None
     for k in ks:
         if start is None:
