@@ -12,6 +12,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "specs"
 SHARED = ROOT.parent / "shared"
+#: The real WiFi round-trip trace (8,958 RTTs in ms, see ../shared/data/README.md), found only
+#: relative to the repository root. It is not copied into the repository (that README asks so, and
+#: it is GPL-3.0 data): the tests that read it are skipped, saying so, where it is absent.
+SHARED_WIFI = SHARED / "data" / "wifi_rtt_ros2_static.csv"
 
 # eq. (35), printed to 4 decimals
 PAPER_AD = np.array([[1.0003, 0.0050, 0.0091, 0.0009],

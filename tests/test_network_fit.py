@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import SHARED_WIFI
 
 from wncs_design.network.fit import ROUND_TRIP_TOL, fit_column, fit_trace, within_tolerance
 from wncs_design.network.generate import generate
@@ -14,7 +13,6 @@ from wncs_design.network.netspec import Network, Node, preset_network
 from wncs_design.network.traces import read_rtt_sequence, resample_rtt_sequence, sequence_as_packets
 
 H = 0.005
-SHARED = Path("/work/shared/data/wifi_rtt_ros2_static.csv")
 
 
 @pytest.mark.parametrize("name,seed", [("wifi-5ghz", 21), ("wifi-2.4ghz", 22)])
@@ -62,12 +60,12 @@ def test_held_trace_is_fitted_on_its_round_trips():
         assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-3)
 
 
-@pytest.mark.skipif(not SHARED.exists(), reason=f"shared real WiFi trace {SHARED} is absent: "
+@pytest.mark.skipif(not SHARED_WIFI.exists(), reason=f"shared real WiFi trace {SHARED_WIFI} is absent: "
                     "fit to real data not checked")
 def test_fit_real_wifi_trace_regenerates_its_quantiles():
     # each round trip of the ping-pong measurement weighs once (sequence_as_packets); its
     # spikes are isolated packets, so no merging of gaps between congested samples (merge_s=0)
-    x = read_rtt_sequence(SHARED)
+    x = read_rtt_sequence(SHARED_WIFI)
     p, diag = fit_trace(sequence_as_packets(x, H), merge_s=0.0)["rtt1"]
     net = Network([Node("sensor1", p, "fitted")], correlated=False, rtt1_doubled=False, seed=1)
     sim = generate(net, 50 * x.size * H, H).column("rtt1")

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import SHARED_WIFI
 
 from wncs_design.errors import DataError
 from wncs_design.network.traces import (
@@ -19,9 +18,6 @@ from wncs_design.network.traces import (
 )
 
 H = 0.005
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "wifi_rtt_ros2_static.csv"
-if not SHARED.exists():
-    SHARED = Path("/work/shared/data/wifi_rtt_ros2_static.csv")
 
 
 def _trace(rtt, indexing="send"):
@@ -134,10 +130,10 @@ def test_read_rtt_sequence_errors(tmp_path):
         read_rtt_sequence(p)
 
 
-@pytest.mark.skipif(not SHARED.exists(), reason=f"shared real WiFi trace {SHARED} is absent: "
+@pytest.mark.skipif(not SHARED_WIFI.exists(), reason=f"shared real WiFi trace {SHARED_WIFI} is absent: "
                     "real-data resampling not checked")
 def test_real_wifi_sequence_on_5ms_clock():
-    x = read_rtt_sequence(SHARED)
+    x = read_rtt_sequence(SHARED_WIFI)
     assert x.size == 8958  # data README: 8,958 round trips
     assert np.median(x) == pytest.approx(4.6, abs=0.1)  # README: median about 4.6 ms
     tr = resample_rtt_sequence(x, H)

@@ -5,17 +5,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_WIFI as REAL
 
 from wncs_design.errors import DependencyError
 from wncs_design.rtt.series import RttSeries
 from wncs_design.runtime.gru_cell import GruParams, gru_window_batch
-
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "wifi_rtt_ms_ros2_static.csv"
-REAL = REAL if REAL.exists() else REAL.with_name("wifi_rtt_ros2_static.csv")
 
 
 def _synthetic_series(n=3000, seed=0):
