@@ -5,17 +5,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_WIFI as REAL
 
 from wncs_design.errors import DependencyError
 from wncs_design.rtt.series import RttSeries
 from wncs_design.runtime.gru_cell import GruParams, gru_window_batch
-
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "wifi_rtt_ms_ros2_static.csv"
-REAL = REAL if REAL.exists() else REAL.with_name("wifi_rtt_ros2_static.csv")
 
 
 def _synthetic_series(n=3000, seed=0):
@@ -104,7 +101,7 @@ def test_missing_torch_gives_install_hint(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "torch", None)     # import torch -> ImportError
     with pytest.raises(DependencyError, match=r"pip install 'wncs\[rtt\]'"):
-        tr._torch()
+        tr.torch_window_predict(GruParams.random(4), np.zeros((1, 3, 1)))
 
 
 def test_numpy_runtime_does_not_import_torch():
