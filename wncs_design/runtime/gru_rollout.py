@@ -260,7 +260,7 @@ def _zeros64(shape: tuple[int, ...]) -> np.ndarray:
 def compiled_available() -> bool:
     """Whether the compiled rollout ``wncs_design.runtime._gru`` was built (see ``setup.py``)."""
     try:
-        from . import _gru  # noqa: F401
+        from ._gru import prepare, step  # noqa: F401
     except ImportError:
         return False
     return True
@@ -280,7 +280,9 @@ class CompiledRollout:
 
     def __init__(self, params: Sequence[GruParams], tau: int = 50,
                  horizon: int = DEFAULT_HORIZON) -> None:
-        from . import _gru
+        # names, not the module: ``from . import _gru`` reads (to grimp) as an import of this
+        # package's __init__, a false import cycle (tests/test_layers.py)
+        from ._gru import prepare, step
 
         if not params:
             raise ValueError("need at least one node")
@@ -320,7 +322,7 @@ class CompiledRollout:
         self._scratch = _zeros64((T * 3 * NP + 5 * NP + H * NP,))
         self._x = np.zeros(M)
         self._y = np.zeros((M, H + 1))
-        self._step, self._prepare = _gru.step, _gru.prepare
+        self._step, self._prepare = step, prepare
         self._args = (self._W, self._S, self._meta, self._x, self._y, self._scratch, *self._dims)
 
     @property
