@@ -1,6 +1,7 @@
 """The architecture, enforced: the import-linter contracts of pyproject.toml (the layers of
 docs/ARCHITECTURE.md, the runtime's forbidden list) and no import cycle between the modules of
-``wncs_design`` and ``wncs_cli``, lazy imports inside functions included."""
+``wncs_design`` and ``wncs_cli``, lazy imports inside functions included (imports under
+``if TYPE_CHECKING:``, which never run, excluded: the package root's typing-only imports)."""
 
 from __future__ import annotations
 
@@ -85,7 +86,7 @@ def test_import_cycles_are_found():
 
 
 def test_no_import_cycles():
-    graph = grimp.build_graph("wncs_design", "wncs_cli", cache_dir=None)
+    graph = grimp.build_graph("wncs_design", "wncs_cli", cache_dir=None, exclude_type_checking_imports=True)
     cycles = import_cycles(graph)
     report = "\n".join(line for comp in cycles for line in [f"cycle {comp}:", *_edges(graph, comp)])
     assert not cycles, f"import cycles between modules:\n{report}"
