@@ -12,6 +12,7 @@ import base64
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -186,3 +187,30 @@ def test_synthesis_section_from_a_synth_lmi_gain_file(tmp_path):
     assert len(bound) > 0 and max(bound) <= gs.certificate["max_time_constant_s"]
     bare = B.section_synthesis(gs.replace(certificate={"certified": True}))
     assert not bare.available and "no synthesis record" in bare.note
+
+
+def test_report_leaves_the_users_matplotlib_alone(tmp_path):
+    # a notebook user's backend, rcParams and pyplot figures are untouched by importing the
+    # report package and writing figures and a PDF (no matplotlib.use, no rcParams changes)
+    code = f"""
+import matplotlib
+matplotlib.use("svg")
+matplotlib.rcParams["lines.linewidth"] = 3.5
+import matplotlib.pyplot as plt
+mine = plt.figure()
+before = dict(matplotlib.rcParams)
+import wncs_design.report, wncs_design.report.figures as F, wncs_design.report.pdf as P
+import wncs_design.report.html
+from wncs_design.report.model import Report, Section
+f = F.fig_poles("fig-poles", "poles", {{"loop": [0.5 + 0.1j, 0.9]}})
+assert f.png()[:4] == b"\\x89PNG"
+P.write_pdf({str(tmp_path / "r.pdf")!r}, Report("t", "s", "now", [Section("k", "K", figures=[f])]))
+# the report's TrueType setting reached the PDF (type 42 fonts are FontFile2 streams)
+assert b"FontFile2" in open({str(tmp_path / "r.pdf")!r}, "rb").read()
+after = dict(matplotlib.rcParams)
+changed = sorted(k for k in before if before[k] != after[k])
+print(matplotlib.get_backend(), changed, plt.get_fignums() == [mine.number])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["svg", "[]", "True"], out.stdout

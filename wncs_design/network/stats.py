@@ -133,18 +133,15 @@ def summary(trace: Trace, h: float | None = None, *, threshold_ms: float = DEFAU
 def plot_trace(trace: Trace, path: str | os.PathLike, h: float | None = None,
                *, max_points: int = 200_000) -> None:
     """Save a figure (RTT [ms] vs time with the eq. (3) delays in samples, and a histogram)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
 
     from .._util.atomic import atomic_path
 
     h = float(h if h is not None else (trace.h or 0.005))
     dbar = to_samples(trace, h)
     m = len(trace.names)
-    fig, axes = plt.subplots(m, 2, figsize=(12, 3.2 * m), squeeze=False,
-                             gridspec_kw={"width_ratios": [3, 1]})
+    fig = Figure(figsize=(12, 3.2 * m))
+    axes = fig.subplots(m, 2, squeeze=False, gridspec_kw={"width_ratios": [3, 1]})
     step = max(1, trace.n // max_points)
     for i, name in enumerate(trace.names):
         ax, axh = axes[i]
@@ -163,4 +160,3 @@ def plot_trace(trace: Trace, path: str | os.PathLike, h: float | None = None,
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
-    plt.close(fig)

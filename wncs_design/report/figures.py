@@ -1,27 +1,39 @@
-"""Figures of the margin report (matplotlib, Agg backend: no display needed).
+"""Figures of the margin report (matplotlib ``Figure`` objects: no pyplot, no display needed).
 
 Every builder returns a :class:`Figure`: a stable ``name`` (used as the PNG's id in the HTML and
 in tests), a ``title`` (printed on the figure and on its PDF page, so a PDF text extractor finds
 it) and the matplotlib figure. The builders only plot: the numbers come from the analysis and
 simulation modules (``wncs_design.lti.spectra``, ``wncs_design.analysis.sweep``,
 ``wncs_design.sim.simulate``).
+
+The figures are plain :class:`matplotlib.figure.Figure` objects, rendered by their own canvas:
+importing or using the report neither selects a backend nor changes ``matplotlib.rcParams``,
+so a notebook user's backend and settings stay as they were. The report's own settings
+(:data:`RC`) apply only inside :func:`rendering`, while a figure is written.
 """
 
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 import matplotlib
-
-matplotlib.use("Agg")  # noqa: E402  (before pyplot: headless)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure as MplFigure
 
 # TrueType fonts in the PDF keep its text extractable (tests and users can search titles).
-matplotlib.rcParams["pdf.fonttype"] = 42
-matplotlib.rcParams["svg.fonttype"] = "none"
+RC = {"pdf.fonttype": 42, "svg.fonttype": "none"}
+
+
+@contextmanager
+def rendering() -> Iterator[None]:
+    """The report's rcParams (:data:`RC`) while figures are written; the caller's after."""
+    with matplotlib.rc_context(RC):
+        yield
+
 
 FIGSIZE = (8.27, 5.0)  # A4 width, landscape-ish panel [in]
 
@@ -38,15 +50,18 @@ class Figure:
     def png(self, dpi: int = 110) -> bytes:
         """The figure as PNG bytes."""
         buf = io.BytesIO()
-        self.fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+        with rendering():
+            self.fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
         return buf.getvalue()
 
     def close(self) -> None:
-        plt.close(self.fig)
+        """Free the figure's artists (not in pyplot's registry: nothing else holds it)."""
+        self.fig.clear()
 
 
 def _new(title: str, nrows: int = 1, ncols: int = 1, figsize=FIGSIZE, **kw):
-    fig, axes = plt.subplots(nrows, ncols, figsize=figsize, squeeze=False, **kw)
+    fig = MplFigure(figsize=figsize)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     fig.suptitle(title, fontsize=12)
     return fig, axes
 
@@ -239,7 +254,7 @@ def fig_responses(
 
 def fig_text(name: str, title: str, lines: list[str]) -> Figure:
     """A page of monospace text (tables of the PDF)."""
-    fig = plt.figure(figsize=(8.27, 11.69))
+    fig = MplFigure(figsize=(8.27, 11.69))
     fig.suptitle(title, fontsize=13, y=0.98)
     y = 0.94
     for line in lines:

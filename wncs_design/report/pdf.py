@@ -12,7 +12,7 @@ import textwrap
 from pathlib import Path
 
 from .._util.atomic import atomic_path
-from .figures import fig_text
+from .figures import fig_text, rendering
 from .model import Report, Section
 
 LINES_PER_PAGE = 54
@@ -47,7 +47,6 @@ def _pages(lines: list[str]) -> list[list[str]]:
 def write_pdf(path: str | os.PathLike, rep: Report) -> Path:
     """Write the PDF atomically: a title/contents page, then per section its text pages and
     figure pages. Returns the path."""
-    import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
     head = [rep.subtitle, f"created {rep.created_utc} UTC", "", "Contents:"]
@@ -58,7 +57,9 @@ def write_pdf(path: str | os.PathLike, rep: Report) -> Path:
     meta = {"Title": rep.title, "Subject": rep.subtitle, "Creator": "wncs report",
             "Keywords": " ".join(f.name for f in figs)}
     fig_no = 0
-    with atomic_path(path) as tmp, PdfPages(tmp, metadata=meta) as pdf:
+    # the report's rcParams (TrueType fonts) from the first page to the file's close, where the
+    # fonts are embedded; the caller's rcParams after
+    with rendering(), atomic_path(path) as tmp, PdfPages(tmp, metadata=meta) as pdf:
         first = fig_text("title", rep.title, head)
         pdf.savefig(first.fig)
         first.close()
@@ -74,5 +75,4 @@ def write_pdf(path: str | os.PathLike, rep: Report) -> Path:
                                   color="#555")
                 pdf.savefig(f.fig, bbox_inches="tight")
                 foot.remove()  # the same figure may be rendered to the HTML afterwards
-        plt.close("all")
     return Path(path)

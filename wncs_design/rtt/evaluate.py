@@ -116,14 +116,12 @@ def evaluate_files(predictors: list[str], trace: str, horizon: int = 7, node: in
 
 def plot_fig9a(results: list[dict[str, Any]], path: str, span_s: float = 20.0) -> None:
     """Measured RTT and the H-step predictions around the largest RTT (like Fig. 9a)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
 
     from .._util.atomic import atomic_path
 
-    fig, axes = plt.subplots(len(results), 1, figsize=(9, 3.2 * len(results)), squeeze=False)
+    fig = Figure(figsize=(9, 3.2 * len(results)))
+    axes = fig.subplots(len(results), 1, squeeze=False)
     for ax, r in zip(axes[:, 0], results, strict=True):
         p = r["_plot"]
         ts, meas = p["t_s"], p["measured"]
@@ -145,7 +143,6 @@ def plot_fig9a(results: list[dict[str, Any]], path: str, span_s: float = 20.0) -
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)
-    plt.close(fig)
 
 
 def format_report(res: dict[str, Any]) -> str:
