@@ -11,7 +11,13 @@ from __future__ import annotations
 
 
 class WncsError(Exception):
-    """Base of every error the CLI reports cleanly. ``exit_code`` is the process status."""
+    """Base of every error the CLI reports cleanly: one line, and ``exit_code`` as the status.
+
+    Parameters
+    ----------
+    message : str
+        The one-line message (what was wrong, what was expected).
+    """
 
     exit_code = 2
 
@@ -50,24 +56,66 @@ class LocatedError(InputError):
 
 
 class SpecError(LocatedError):
-    """A spec file is invalid. Message form: ``FILE:LINE: FIELD.PATH: what was expected``."""
+    """A spec file is invalid. Message form: ``FILE:LINE: FIELD.PATH: what was expected``.
+
+    Parameters
+    ----------
+    message : str
+        What was expected, and the allowed values.
+    file : str, optional
+        The file (message prefix ``FILE:`` or ``FILE:LINE:``).
+    line : int, optional
+        The line in the file, 1-based.
+    field : str, optional
+        The field path, e.g. ``design.lqr.Q``.
+    """
 
 
 class DataError(LocatedError):
-    """A data file (log, trace, gain file, predictor, packet) is invalid."""
+    """A data file (log, trace, gain file, predictor, packet) is invalid (exit status 2).
+
+    Parameters
+    ----------
+    message : str
+        What was expected, and the allowed values.
+    file : str, optional
+        The file (message prefix ``FILE:`` or ``FILE:LINE:``).
+    line : int, optional
+        The line in the file, 1-based.
+    field : str, optional
+        The field path, e.g. ``design.lqr.Q``.
+    """
 
 
 class DependencyError(InputError):
-    """An optional dependency is missing; the message says how to install it."""
+    """An optional dependency is missing (exit status 2).
+
+    Parameters
+    ----------
+    message : str
+        Which dependency, and how to install it.
+    """
 
 
 class SolverError(WncsError):
-    """A solver failed or returned an unusable status; the message says which, and what to try."""
+    """A solver failed or returned an unusable status (exit status 1).
+
+    Parameters
+    ----------
+    message : str
+        Which solver and status, and what to try.
+    """
 
     exit_code = 1
 
 
 class InfeasibleError(SolverError):
-    """No certified solution exists for the posed problem (not a crash: a result)."""
+    """No certified solution exists for the posed problem: a result, not a crash (exit 1).
+
+    Parameters
+    ----------
+    message : str
+        What was not certified, and what to relax.
+    """
 
     exit_code = 1

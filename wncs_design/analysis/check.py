@@ -106,12 +106,38 @@ def gain_criterion(gs: GainSet, default: str = DEFAULT_CRITERION) -> str:
     return str(c) if isinstance(c, str) and c else default
 
 
-def certify(gs: GainSet, d_M: int, criterion: str, solvers: tuple[str, ...] | None = None):
-    """Certificate of (14) for d(k) in [gs.d_m, d_M] with A = Ad, A_d = Bd F0 (lmi.analysis)."""
+def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
+            solvers: tuple[str, ...] | None = None):
+    """Certify a gain set's loop for every delay d(k) in [d_m, d_M] (LMI of (14)).
+
+    The loop x[k+1] = Ad x[k] + Bd F0 x[k - d(k)] (A = Ad, A_d = Bd F0) is analyzed by
+    ``wncs_design.lmi.analysis.analyze``: an SDP whose matrices are re-verified in numpy
+    with a stated margin; only a verified answer is ``certified``.
+
+    Parameters
+    ----------
+    gs : GainSet
+        The gains (Ad (n, n), Bd (n, m), F0 (m, n), d_m).
+    d_M : int, optional
+        Largest loop delay [samples] to certify (default: ``gs.d_M``).
+    criterion : str, optional
+        ``"jensen"`` or ``"wirtinger"`` (``wncs_design.lmi.criteria.CRITERIA``; default: the
+        gain file's certificate criterion, else wirtinger).
+    solvers : tuple of str, optional
+        SDP solvers tried in order until one verifies (default: CLARABEL, then SCS).
+
+    Returns
+    -------
+    Certificate
+        ``certified`` (numpy verification passed), ``margin``, the solver's matrices
+        ``values`` (balanced coordinates) and the verification's details.
+    """
     from ..lmi import analysis
 
+    d_M = int(gs.d_M if d_M is None else d_M)
+    criterion = criterion or gain_criterion(gs)
     kw = {} if not solvers else {"solvers": tuple(solvers)}
-    return analysis.analyze(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), int(d_M), criterion, **kw)
+    return analysis.analyze(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), d_M, criterion, **kw)
 
 
 def rho_curve(gs: GainSet, d_cap: int) -> tuple[np.ndarray, np.ndarray]:
@@ -354,11 +380,42 @@ def run_check(
     search: bool = False,
     d_cap: int | None = None,
 ) -> CheckResult:
-    """Recompute the margins of ``gains`` (and of ``baseline``) and judge them.
+    """Recompute the margins of a gain set (and of a baseline) and judge them (``wncs check``).
 
-    The certificate is checked at the required d_M (``required_d_M``). The baseline's margins
-    are recomputed at its own d_M (a baseline file identical to ``gains`` is not recomputed
-    twice; already computed baseline :class:`Margins` may be given instead of a file).
+    The certificate of (14) is checked at the required d_M (``required_d_M``), rho(Phi(d)) of
+    (15) on d = 0 .. d_cap. The baseline's margins are recomputed at its own d_M (a baseline
+    file identical to ``gains`` is not recomputed twice).
+
+    Parameters
+    ----------
+    gains : str, PathLike or GainSet
+        A gain file or a GainSet.
+    baseline : str, PathLike, GainSet or Margins, optional
+        Gains whose margins must not be lost (or their already computed :class:`Margins`).
+    requirements : dict, optional
+        A spec's ``requirements`` (min_d_M, max_rho, stable_delays).
+    min_d_M : int, optional
+        Certified d_M at least this [samples] (overrides the requirements).
+    max_rho : float, optional
+        rho(Phi(d_M)) below this (default 1).
+    rho_tol : float, optional
+        Allowed rise of rho(Phi(d_M)) over the baseline's.
+    stable_delays : (int, int), optional
+        Phi(d) Schur for every constant d in [lo, hi] [samples].
+    criterion : str, optional
+        LMI criterion (default: the gain file's).
+    solvers : tuple of str, optional
+        SDP solvers, in order.
+    search : bool
+        When the certificate fails at d_M, find the largest verified d_M below it (slower).
+    d_cap : int, optional
+        Largest delay of the rho(Phi(d)) curve [samples].
+
+    Returns
+    -------
+    CheckResult
+        ``ok``, the items (each margin with its threshold and pass/fail), the margins of the
+        gains and of the baseline.
     """
     import time
 

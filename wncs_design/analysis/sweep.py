@@ -166,9 +166,41 @@ def run_sweep(
     progress: bool | None = None,
     desc: str | None = "analyze (d, H)",
 ) -> Sweep:
-    """rho(Phi(d)) and rho(Phi'(d, H)) over delays x horizons (samples; d includes L).
+    """rho(Phi(d)) of (15) and rho(Phi'(d, H)) of (41) over a grid of delays and horizons.
 
     One task per delay through ``executor.map_tasks`` (local pool, or Dask at ``scheduler``).
+
+    Parameters
+    ----------
+    Ad : (n, n) array_like
+        Discrete plant matrix.
+    Bd : (n, m) array_like
+        Discrete input matrix.
+    F0 : (m, n) array_like
+        State feedback.
+    F1 : (q, n) array_like
+        Tracked-output map (10).
+    G : (m, q) array_like
+        Integral gain (9).
+    delays : iterable of int
+        Loop delays d [samples] (include L), >= 0.
+    horizons : iterable of int
+        Prediction horizons H [samples], >= 0; entries with H > d are NaN.
+    method : str
+        How the spectral radii are computed (``wncs_design.lti.spectra``).
+    scheduler : str, optional
+        A Dask scheduler address; None: a local process pool.
+    workers : int, optional
+        Local pool size (default: the CPUs).
+    progress : bool, optional
+        Show a progress bar (None: when on a terminal).
+    desc : str, optional
+        The progress bar's label.
+
+    Returns
+    -------
+    Sweep
+        d (D,), H (K,), rho_phi (D,), rho_pred (D, K), method and the gains.
     """
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")

@@ -45,5 +45,18 @@ def gainset_from_F0(
 
 
 def nominal_gainset(spec: SystemSpec) -> GainSet:
-    """The nominal (delay-unaware) two-DOF servo: LQR F0 (8), F1, H0 (10)-(11), LQR G (9), K."""
+    """The nominal (delay-unaware) two-DOF servo of a spec: no LMI, no delay certificate.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        A loaded spec (:func:`wncs_design.spec.loader.load_spec`): plant, LQR weights of
+        J1 (8) and J2 (9), Kalman covariances (16).
+
+    Returns
+    -------
+    GainSet
+        LQR F0 (8), F1 and H0 (10)-(11), LQR G (9), Kalman K (16); d_M = d_m (nothing
+        certified beyond the constant delay).
+    """
     return gainset_from_F0(spec, None, method="nominal LQR (J1, J2), no delay certificate")

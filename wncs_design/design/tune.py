@@ -96,8 +96,37 @@ def tune_g(
 ) -> TuneResult:
     """G (m, q) minimizing rho(Phi(d)) of eq. (15), each entry of G within ``bracket``.
 
-    Ad (n, n), Bd (n, m), F0 (m, n), F1 (q, n); d loop delay [samples] (includes L; usually
-    d_M). G0: the current G, evaluated and kept as a candidate. n_scan: coarse scan size.
+    A coarse scan, then a bounded local search (Brent for a scalar G, Nelder-Mead otherwise).
+
+    Parameters
+    ----------
+    Ad : (n, n) array_like
+        Discrete plant matrix.
+    Bd : (n, m) array_like
+        Discrete input matrix.
+    F0 : (m, n) array_like
+        State feedback.
+    F1 : (q, n) array_like
+        Tracked-output map (10).
+    d : int
+        Loop delay [samples] (includes L; usually d_M).
+    bracket : (float, float)
+        Interval of each entry of G.
+    G0 : (m, q) array_like or float, optional
+        The current G: evaluated and kept as a candidate.
+    n_scan : int
+        Coarse scan size (>= 3).
+    xatol : float
+        Tolerance of the local search on G.
+    seed : int
+        Seed of the random scan points (m q > 1).
+    method : str
+        How rho(Phi(d)) is computed (``wncs_design.lti.spectra.rho_phi``).
+
+    Returns
+    -------
+    TuneResult
+        G (m, q), rho = rho(Phi(d)) with it, the scan, and rho of G0 (``rho_ref``).
     """
     lo, hi = _check_bracket(bracket)
     if int(d) != d or d < 0:

@@ -38,7 +38,40 @@ GROUPS = ("certificate", "tuning", "provenance")
 
 @dataclass(frozen=True)
 class GainSet:
-    """Everything the runtime and the analyses need. Shapes as in the module docstring."""
+    """Everything the runtime and the analyses need: the gain file ``wncs-gains/1`` in memory.
+
+    n states, m inputs, p measured outputs, q tracked outputs. Frozen: change fields with
+    :meth:`replace`.
+
+    Parameters
+    ----------
+    Ad : (n, n) ndarray
+        Discrete plant matrix, ZOH (5) of period h.
+    Bd : (n, m) ndarray
+        Discrete input matrix.
+    C : (p, n) ndarray
+        Measured outputs, in node order (Sensor1, Sensor2, ...).
+    C_track : (q, n) ndarray
+        Tracked outputs of the servo.
+    F0 : (m, n) ndarray
+        State feedback, certified for loop delays d(k) in [d_m, d_M] (14).
+    F1 : (q, n) ndarray
+        F1 = C_track (Ad + Bd F0 - I)^-1 (10).
+    G : (m, q) ndarray
+        Integral gain of the two-DOF servo (9), tuned on rho(Phi(d)) (15).
+    H0 : (m, q) ndarray
+        Feed-forward gain (11).
+    K : (n, p) ndarray
+        Kalman gain of the estimator (16).
+    h : float
+        Sample time [s].
+    L : int
+        Constant input delay [samples].
+    d_m, d_M : int
+        Certified loop-delay interval [samples] (d includes L).
+    certificate, tuning, provenance : dict
+        The file's groups: the LMI certificate facts, the G search, where the gains came from.
+    """
 
     Ad: np.ndarray
     Bd: np.ndarray
@@ -192,7 +225,20 @@ def provenance(spec: Any = None, **facts: Any) -> dict:
 
 
 def write_gains(path: str | os.PathLike, gs: GainSet) -> Path:
-    """Validate and write ``gs`` atomically to ``path`` (HDF5). Returns the path."""
+    """Validate and write a gain set atomically to an HDF5 gain file (``wncs-gains/1``).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file to write (replaced atomically: readers never see a partial file).
+    gs : GainSet
+        The gains; shapes and finiteness are checked first.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     gs = check_gainset(gs)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
@@ -207,7 +253,23 @@ def write_gains(path: str | os.PathLike, gs: GainSet) -> Path:
 
 
 def read_gains(path: str | os.PathLike) -> GainSet:
-    """Read and validate a gain file. Raises DataError naming the file and the field."""
+    """Read and validate a gain file (``wncs-gains/1``).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        An HDF5 gain file (``wncs synth``, ``wncs run``, :func:`write_gains`).
+
+    Returns
+    -------
+    GainSet
+        The matrices (shapes as in :class:`GainSet`), h, L, d_m, d_M and the groups.
+
+    Raises
+    ------
+    DataError
+        Naming the file and the field: missing, wrong schema, shape or a non-finite entry.
+    """
     file = str(path)
     if not Path(path).exists():
         raise DataError("no such file (expected a wncs gain file, HDF5)", file=file)

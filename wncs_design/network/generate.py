@@ -17,15 +17,29 @@ def generate(network: Any, duration_s: float, h: float = 0.005,
              seed: int | None = None) -> Trace:
     """Generate a ``send``-indexed RTT trace for every node of a network spec.
 
-    network: a Network (:mod:`wncs_design.network.netspec`), a dict of the spec's
-      ``network`` section, a path to a YAML file (system spec or standalone network), or a
-      preset name. duration_s: length [s]; h: control period [s]; seed: overrides the spec's.
-    Returns Trace with columns ``rtt1, rtt2, ...`` (node i -> ``rtt{i+1}``), ``t = k*h``,
-    ``meta`` with nodes, params, seed, correlated, rtt1_doubled. Trace nodes (``trace:``) are
-    hold-resampled onto h. With ``correlated`` every model node follows the state path
-    (episode timing) drawn from the first model node's switching parameters; levels, jitter and
-    losses stay per node. With ``rtt1_doubled`` the Sensor1 column is doubled (Section V-D:
-    the worst case RTT1 = 2D). Deterministic for a given (network, duration, h, seed).
+    Trace nodes (``trace:``) are hold-resampled onto h. With ``correlated`` every model node
+    follows the state path (episode timing) drawn from the first model node's switching
+    parameters; levels, jitter and losses stay per node. With ``rtt1_doubled`` the Sensor1
+    column is doubled (Section V-D: the worst case RTT1 = 2D). Deterministic for a given
+    (network, duration, h, seed).
+
+    Parameters
+    ----------
+    network : Network, SystemSpec, dict, str or PathLike
+        Anything :func:`wncs_design.network.netspec.load_network` reads: a Network, a spec, a
+        dict of the ``network`` section, a YAML path, or a preset name.
+    duration_s : float
+        Length of the trace [s].
+    h : float
+        Control period [s]: the trace's clock, ``t = k h``.
+    seed : int, optional
+        Overrides the network's seed.
+
+    Returns
+    -------
+    Trace
+        Columns ``rtt1, rtt2, ...`` (node i -> ``rtt{i+1}``) [ms], N = duration_s / h rows;
+        ``meta`` with nodes, params, seed, correlated, rtt1_doubled.
     """
     spec = network if isinstance(network, Network) else load_network(network)
     if not (duration_s > 0 and h > 0):

@@ -118,9 +118,27 @@ def preset_network(name: str = DEFAULT_PRESET, nodes: int = 2, *, correlated: bo
 
 
 def load_network(src: Any) -> Network:
-    """Validate a network from a Network, a :class:`wncs_design.spec.loader.SystemSpec`, a
-    :class:`wncs_design.spec.loader.NetworkSpec`, a dict (``{"network": ...}`` or the section), a YAML
-    path (system spec or standalone) or a preset name. SpecError naming file, line and field."""
+    """Validate a network (the nodes' RTT models of Section II-A) from any of its sources.
+
+    Parameters
+    ----------
+    src : Network, SystemSpec, NetworkSpec, dict, str or PathLike
+        A Network (returned as is), a :class:`wncs_design.spec.loader.SystemSpec` or its
+        :class:`wncs_design.spec.loader.NetworkSpec`, a dict (``{"network": ...}`` or the
+        section), a YAML path (system spec or standalone network), or a preset name
+        (``wifi-5ghz``, ...).
+
+    Returns
+    -------
+    Network
+        Nodes (a Markov-modulated model or a trace each), ``correlated``, ``rtt1_doubled``,
+        ``seed``.
+
+    Raises
+    ------
+    SpecError
+        Naming file, line and field.
+    """
     from ..spec import loader as S
 
     if isinstance(src, Network):

@@ -155,7 +155,24 @@ def _infer_h(t: np.ndarray) -> float | None:
 
 
 def read_trace(path: str | os.PathLike) -> Trace:
-    """Read a CSV (``.csv``/``.txt``) or HDF5 (``.h5``/``.hdf5``) trace and validate it."""
+    """Read an RTT trace and validate it.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        A CSV (``.csv``/``.txt``: a time column [s] and one RTT column [ms] per node) or HDF5
+        (``.h5``/``.hdf5``) trace.
+
+    Returns
+    -------
+    Trace
+        t (N,) [s], rtt_ms (N, nodes) [ms] (NaN: lost), names, h [s] or None, meta.
+
+    Raises
+    ------
+    DataError
+        Naming the file and the line or field.
+    """
     p = Path(path)
     if not p.exists():
         raise DataError("no such file", file=str(p))
@@ -339,8 +356,21 @@ def read_rtt_sequence(path: str | os.PathLike) -> np.ndarray:
 # ----------------------------------------------------------------------------- writing
 
 
-def write_trace(path: str | os.PathLike, trace: Trace) -> None:
-    """Write a trace atomically; the format follows the suffix (.csv, or .h5/.hdf5)."""
+def write_trace(path: str | os.PathLike, trace: Trace) -> Path:
+    """Validate and write an RTT trace atomically; the format follows the suffix.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        ``.csv``/``.txt`` or ``.h5``/``.hdf5``.
+    trace : Trace
+        t (N,) [s], rtt_ms (N, nodes) [ms].
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     p = Path(path)
     validate_trace(trace)
     suffix = p.suffix.lower()
@@ -350,6 +380,7 @@ def write_trace(path: str | os.PathLike, trace: Trace) -> None:
         _write_csv(p, trace)
     else:
         raise DataError("unknown trace format; use a .csv or .h5 suffix", file=str(p))
+    return p
 
 
 def _write_csv(p: Path, trace: Trace) -> None:

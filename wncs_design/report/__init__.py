@@ -75,14 +75,41 @@ def make_report(
     title: str | None = None,
     map_delays: tuple[int, int] = (0, 60),
 ) -> ReportFiles:
-    """Write ``out``.html and ``out``.pdf for a gain file (path or GainSet).
+    """Write the margin report, ``out``.html and ``out``.pdf, for a gain set.
 
-    sweep: a sweep file (wncs analyze) or a read Sweep; None: the report computes rho(Phi) and
-    a default (d, H) grid itself. runs: RUN.h5 files (wncs simulate) or read_run dicts.
-    check: a precomputed :class:`wncs_design.analysis.check.CheckResult` (else recomputed here, with the
-    spec's requirements and the optional baseline). spec: a SystemSpec or path (default: the
-    gain file's provenance spec). map_delays: the delays (lo, hi) of the (d, H) map the
-    report computes itself when no sweep is given (H = lo..hi too).
+    Sections: plant, gains, the LMI certificate of (14), rho(Phi(d)) of (15), the (d, H) map of
+    rho(Phi'(d, H)) of (41), RTT traces and responses of the runs, the margin summary.
+
+    Parameters
+    ----------
+    gains : str, PathLike or GainSet
+        A gain file or a GainSet.
+    sweep : str, PathLike or Sweep, optional
+        A sweep file (``wncs analyze``) or a Sweep; None: the report computes rho(Phi) and a
+        (d, H) grid itself.
+    runs : sequence of str, PathLike or dict
+        RUN.h5 files (``wncs simulate``) or ``read_run`` dicts.
+    out : str or PathLike
+        Base name of the two files (a ``.html``/``.pdf`` suffix is dropped).
+    spec : SystemSpec, str or PathLike, optional
+        The spec whose requirements judge the margins (default: the gain file's provenance spec).
+    check : CheckResult, optional
+        A precomputed :func:`wncs_design.analysis.check.run_check` result (else computed here).
+    baseline : str or PathLike, optional
+        Baseline gain file of the check.
+    solvers : tuple of str, optional
+        SDP solvers of the check.
+    title : str, optional
+        The report's title.
+    map_delays : (int, int)
+        Delays (lo, hi) [samples] of the (d, H) map computed when no sweep is given
+        (H = lo .. hi too).
+
+    Returns
+    -------
+    ReportFiles
+        The two paths, ``ok`` (every margin passed), the figures' names, the sections and the
+        check.
     """
     from ..analysis.check import run_check
     from ..analysis.sweep import read_sweep

@@ -514,7 +514,26 @@ def read_yaml(path: str | Path) -> tuple[Any, _Ctx, bytes]:
 
 
 def load_spec(path: str | Path) -> SystemSpec:
-    """Load and validate a system spec file. Raises :class:`SpecError` (file:line: field: ...)."""
+    """Load and validate a system spec file (YAML: plant, design, network, requirements).
+
+    Parameters
+    ----------
+    path : str or Path
+        The spec file, e.g. ``specs/pendulum_manipulator.yaml`` (:func:`default_spec_path`:
+        the packaged paper system of Section V).
+
+    Returns
+    -------
+    SystemSpec
+        The validated spec: ``plant`` (its ``build()`` gives Ad, Bd of the ZOH (5)), ``design``
+        (d_m, LQR weights of (8)-(9), Kalman (16), criterion), ``network``, ``requirements``,
+        and the file's SHA-256.
+
+    Raises
+    ------
+    SpecError
+        ``FILE:LINE: FIELD.PATH: what was expected`` for a malformed or invalid field.
+    """
     p = Path(path)
     value, ctx, data = read_yaml(p)
     if not isinstance(value, dict):
