@@ -173,3 +173,32 @@ def test_numpydoc_docstring(name):
     assert set(doc_params) == set(sig_params), (
         f"{name}: undocumented {sorted(set(sig_params) - set(doc_params))}, "
         f"documented but not in the signature {sorted(set(doc_params) - set(sig_params))}")
+
+
+# ----------------------------------------------------------------------------- the example
+
+
+def test_example_script(tmp_path):
+    # docs/example_api.py end to end: spec -> synthesize -> tune G -> simulate -> margins
+    import importlib.util
+    from pathlib import Path
+
+    import numpy as np
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "example_api.py"
+    spec = importlib.util.spec_from_file_location("example_api", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.main(tmp_path)
+    gs, res, sim = out["gains"], out["check"], out["sim"]
+    # the synthesized certificate holds when re-verified, at the spec's required d_M (17)
+    assert gs.certificate["certified"] and gs.d_M >= 17
+    assert res.ok and res.margins.certified and res.margins.d_M == gs.d_M
+    # tuning G did not worsen rho(Phi(d_M)), and the check's recomputation agrees with it
+    assert gs.tuning["rho"] <= gs.tuning["rho_previous"]
+    assert abs(res.margins.rho_dM - gs.tuning["rho"]) < 1e-9
+    # the files the script wrote read back; every controller stayed stable on the trace
+    back = wncs.read_gains(tmp_path / "gains.h5")
+    assert np.array_equal(back.F0, gs.F0) and np.array_equal(back.G, gs.G)
+    assert wncs.read_trace(tmp_path / "trace.h5").n == out["trace"].n == 800
+    assert set(sim.runs) == {"A", "B", "C"} and all(r.stable for r in sim.runs.values())
