@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from wncs_design.pipeline.stages import DEFAULT_DELAYS, DEFAULT_N_SCAN
+
 from .common import echo_json
 
 
@@ -46,7 +48,7 @@ def _load_input(path: str):
 @click.option("--bracket", nargs=2, type=float, default=None, metavar="LO HI",
               help="Search interval for each entry of G (default: the spec's G_bracket, else "
                    "the gain file's previous tuning bracket, else -0.05 0.05).")
-@click.option("--scan", "n_scan", type=int, default=101, show_default=True,
+@click.option("--scan", "n_scan", type=int, default=DEFAULT_N_SCAN, show_default=True,
               help="Coarse scan points before the local search.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Gain file to write (G and the tuning group replaced).")
@@ -60,26 +62,14 @@ def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | No
     """
     import numpy as np
 
-    from wncs_design.design.tune import tune_g
-    from wncs_design.errors import InputError
-    from wncs_design.formats.gainfile import provenance, write_gains
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.pipeline import stages
 
     gs, spec = _load_input(source)
-    d = gs.d_M if delay is None else delay
-    if d < 0:
-        raise InputError(f"--delay must be >= 0 [samples], got {d}")
-    if bracket is None:
-        if spec is not None:
-            bracket = tuple(spec.design.G_bracket)
-        elif "bracket" in (gs.tuning or {}):
-            bracket = tuple(np.asarray(gs.tuning["bracket"], dtype=float).ravel()[:2])
-        else:
-            bracket = (-0.05, 0.05)
-    res = tune_g(gs.Ad, gs.Bd, gs.F0, gs.F1, d, bracket=bracket, G0=gs.G, n_scan=n_scan)
-    tuning = res.as_tuning() | {"source": str(source)}
-    prov = dict(gs.provenance or {})
-    prov["tune_g"] = provenance(spec, command="tune-g", source=str(source), d=int(d))
-    write_gains(output, gs.replace(G=res.G, tuning=tuning, provenance=prov))
+    gs_new, res = stages.tune(gs, spec, d=delay, bracket=bracket, n_scan=n_scan,
+                              source=str(source), command="tune-g")
+    write_gains(output, gs_new)
+    d, bracket = res.d, res.bracket
     out = {"G": res.G, "rho": res.rho, "d": res.d, "stable": res.stable,
            "at_bound": res.at_bound,
            "G_previous": res.G_ref, "rho_previous": res.rho_ref,
@@ -102,7 +92,7 @@ def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | No
 
 @click.command("analyze")
 @click.argument("gains_file", metavar="GAINS", type=click.Path(dir_okay=False))
-@click.option("--delays", default="1:60", show_default=True,
+@click.option("--delays", default=DEFAULT_DELAYS, show_default=True,
               help="Loop delays d [samples, includes L] as a:b (inclusive) or a:b:step.")
 @click.option("--horizons", default=None,
               help="Prediction horizons H as a:b (default: 0:max delay). H > d is left NaN.")
@@ -120,28 +110,19 @@ def analyze_cmd(gains_file: str, delays: str, horizons: str | None, scheduler: s
                 workers: int | None, method: str, progress: bool | None, output: str,
                 as_json: bool) -> None:
     """rho(Phi(d)) (15) and rho(Phi'(d, H)) (41) over the (d, H) grid, into a sweep file."""
-    from wncs_design._util.hashing import sha256_file
-    from wncs_design.analysis.sweep import parse_span, run_sweep, write_sweep
-    from wncs_design.formats.gainfile import provenance, read_gains
+    from wncs_design.analysis.sweep import write_sweep
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.pipeline import stages
 
-    gs = read_gains(gains_file)
-    d = parse_span(delays, "--delays")
-    H = parse_span(horizons, "--horizons") if horizons else parse_span(f"0:{int(d.max())}")
-    sw = run_sweep(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.G, d, H, method=method, scheduler=scheduler,
-                   workers=workers, progress=progress)
-    sha = sha256_file(gains_file)
-    sw.gains = {"Ad": gs.Ad, "Bd": gs.Bd, "F0": gs.F0, "F1": gs.F1, "G": gs.G, "H0": gs.H0,
-                "h": float(gs.h), "L": int(gs.L), "d_m": int(gs.d_m), "d_M": int(gs.d_M)}
-    sw.attrs = {"gains_file": str(gains_file), "gains_sha256": sha}
-    sw.provenance = provenance(None, command="analyze", gains_file=str(gains_file),
-                               gains_sha256=sha, delays=delays, horizons=horizons or "",
-                               method=method, scheduler=scheduler or "local",
-                               gains=dict(gs.provenance or {}))
+    sw = stages.analyze(read_gains(gains_file), gains_file, delays=delays, horizons=horizons,
+                        method=method, scheduler=scheduler, workers=workers, progress=progress,
+                        command="analyze")
     write_sweep(output, sw)
     if as_json:
         echo_json(sw.to_json() | {"output": output})
         return
     mp, mq = sw.max_stable_d_phi, sw.max_stable_d_pred
+    d = sw.d
     click.echo(f"Phi(d) (15): Schur for every d <= {mp} of {int(d.min())}..{int(d.max())}"
                if mp >= 0 else "Phi(d) (15): unstable at the smallest delay")
     click.echo(f"Phi'(d, H) (41): a stabilising H exists for every d <= {mq}"

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import click
 
+from wncs_design.pipeline.stages import DEFAULT_DELAYS
+
 from .common import echo_json
 
 
@@ -148,7 +150,7 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
               help="Stop after STAGE (identify, synth, tune, kalman, analyze, simulate, report).")
 @click.option("--duration", type=float, default=None,
               help="Simulated seconds (default: the spec's simulation.duration).")
-@click.option("--delays", default=None, help="Sweep delays a:b (default 0:60).")
+@click.option("--delays", default=None, help=f"Sweep delays a:b (default {DEFAULT_DELAYS}).")
 @click.option("--horizons", default=None, help="Sweep horizons a:b (default 0:<max delay>).")
 @click.option("--workers", type=int, default=None, help="Local pool size for the sweep.")
 @click.option("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address.")

@@ -130,3 +130,75 @@ def test_forced_stage_and_bad_stage_name(setup):
     assert st["kalman"] == "done" and st["tune"] == "skipped"
     with pytest.raises(InputError, match="unknown stage 'synthh'"):
         run_pipeline(setup["spec"], setup["out"], options=setup["opts"], force=("synthh",))
+
+
+# ----------------------------------------------------------------------------- the stage table
+def test_stage_table_is_consistent():
+    """Every stage's code modules exist, its function resolves, and each OUTDIR file it reads is
+    written by an earlier stage (the table is what the manifest hashes: a typo would silently
+    hash nothing)."""
+    import importlib.util
+
+    from wncs_design.pipeline import stages
+
+    assert STAGES == stages.NAMES == tuple(s.name for s in stages.STAGES)
+    written: set[str] = set()
+    for st in stages.STAGES:
+        assert callable(st.resolve()), st.name
+        for mod in st.code:
+            assert importlib.util.find_spec(mod) is not None, (st.name, mod)
+        for key, src in st.inputs.items():
+            if src in ("spec", "design_spec", "logs", "traces") or src.startswith("option:"):
+                continue
+            assert src.rstrip("?") in written, (st.name, key, src)
+        assert set(st.options) <= set(Options.__dataclass_fields__), st.name
+        written |= set(st.outputs)
+
+
+def test_cli_and_pipeline_share_stage_defaults():
+    """`wncs analyze` and `wncs run` sweep the same delays by default (they had drifted: 1:60
+    against 0:60), and `wncs tune-g`'s scan is the stage's."""
+    from wncs_cli.analyze import analyze_cmd, tune_g_cmd
+
+    from wncs_design.pipeline import stages
+
+    default = {p.name: p.default for p in analyze_cmd.params}
+    assert default["delays"] == stages.DEFAULT_DELAYS == stages.stage("analyze").options["delays"]
+    assert Options().get("delays", "analyze") == stages.DEFAULT_DELAYS
+    assert {p.name: p.default for p in tune_g_cmd.params}["n_scan"] == stages.DEFAULT_N_SCAN
+
+
+def test_tune_bracket_fallback(paper_gains_file, paper_spec):
+    """One fallback for the G bracket (CLI and pipeline): the spec's, else the gain file's
+    previous tuning bracket, else the default."""
+    from wncs_design.pipeline.stages import DEFAULT_G_BRACKET, tune_bracket
+
+    gs = read_gains(paper_gains_file)
+    assert tune_bracket(paper_spec, gs) == tuple(paper_spec.design.G_bracket)
+    assert tune_bracket(None, gs.replace(tuning={"bracket": [-0.2, 0.3]})) == (-0.2, 0.3)
+    assert tune_bracket(None, gs.replace(tuning={})) == DEFAULT_G_BRACKET
+
+
+def test_run_solver_option_reaches_the_synthesis(default_spec_file, tmp_path, monkeypatch):
+    """`wncs run --solver SCS` hands SCS to every SDP of the synthesis (it used to be dropped,
+    so the synthesis always ran CLARABEL first). The solver entry is replaced by a recorder
+    that fails every solve, so the synthesis stops at once and fails the stage."""
+    from click.testing import CliRunner
+    from wncs_cli.main import cli
+
+    from wncs_design.lmi import analysis
+
+    used: list[str] = []
+
+    def fake_solve(self, solver):
+        used.append(solver)
+        return "solver_error: recorded by the test", float("nan"), {}
+
+    monkeypatch.setattr(analysis.CertProblem, "solve", fake_solve)
+    r = CliRunner().invoke(cli, ["run", str(default_spec_file), "-o", str(tmp_path / "out"),
+                                 "--only", "synth", "--solver", "scs", "--no-progress"])
+    assert r.exit_code != 0
+    assert used and set(used) == {"SCS"}, used
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["stages"]["synth"]["status"] == "failed"
+    assert "SCS" in manifest["stages"]["synth"]["message"]

@@ -104,6 +104,7 @@ def lqr_scan(
     analyse_top: int = 2,
     d_cap: int = 200,
     progress: Callable[[str], None] | None = None,
+    solvers: tuple[str, ...] = analysis.DEFAULT_SOLVERS,
 ) -> list[ScanEntry]:
     """LQR-weight scan: gains for a grid of (Q, R); each screened by the constant-delay bound
     (necessary), scored by the cheap Jensen+RCC SDP margin t at d_M = ``D_screen`` (one solve
@@ -112,7 +113,8 @@ def lqr_scan(
 
     (Ranking by the constant-delay bound alone is misleading: on the paper plant the gains
     with the best constant-delay bound, 34, are certified only to 14.)
-    Sorted best first (certified d_M, then screen score)."""
+    Sorted best first (certified d_M, then screen score). ``solvers``: the SDP solvers, in
+    order (the screen uses the first)."""
     dq, dr = default_grid(Q, R)
     qs = qs if qs is not None else dq
     rs = rs if rs is not None else dr
@@ -131,11 +133,12 @@ def lqr_scan(
         if e.constant_delay_max_stable < D_screen:
             e.score = float("-inf")
             continue
-        e.score = analysis.screen_margin(Ad, Bd @ e.F0, d_m, D_screen, "jensen")
+        e.score = analysis.screen_margin(Ad, Bd @ e.F0, d_m, D_screen, "jensen",
+                                         solver=solvers[0])
     entries.sort(key=lambda e: -e.score)
     for e in entries[:analyse_top]:
         # the screened gains are good ones: their d_M is near their constant-delay bound
-        res = analysis.max_certified_dM(Ad, Bd @ e.F0, d_m, criterion, d_cap=d_cap,
+        res = analysis.max_certified_dM(Ad, Bd @ e.F0, d_m, criterion, d_cap=d_cap, solvers=solvers,
                                         from_top=True)
         e.d_M = res.d_M
         if progress:
@@ -189,6 +192,7 @@ def scale_search(
     d_cap: int = 200,
     time_budget_s: float = 60.0,
     progress: Callable[[str], None] | None = None,
+    solvers: tuple[str, ...] = analysis.DEFAULT_SOLVERS,
 ) -> tuple[np.ndarray, int, list[ScaleEntry], analysis.MaxDelayResult | None]:
     """Certified d_M along the gain direction alpha F (the classical low-gain trade: a smaller
     gain tolerates more delay until the delay-free loop becomes too slow or unstable).
@@ -220,10 +224,12 @@ def scale_search(
             continue                    # the necessary condition already rules it out
         Fa = r.alpha * F
         r.tested = True
-        c = analysis.analyze(Ad, Bd @ Fa, d_m, best_D + 1, criterion, check_necessary=False)
+        c = analysis.analyze(Ad, Bd @ Fa, d_m, best_D + 1, criterion, solvers,
+                             check_necessary=False)
         if not c.certified:
             continue
-        res = analysis.max_certified_dM(Ad, Bd @ Fa, d_m, criterion, d_cap=d_cap, known=c)
+        res = analysis.max_certified_dM(Ad, Bd @ Fa, d_m, criterion, d_cap=d_cap, solvers=solvers,
+                                        known=c)
         r.d_M = res.d_M
         if res.d_M is not None and res.d_M > best_D:
             best_F, best_D, best_res = Fa, res.d_M, res
@@ -306,6 +312,7 @@ def improve(
     time_budget_s: float = 300.0,
     t_accept: float = 1e-8,
     progress: Callable[[str], None] | None = None,
+    solvers: tuple[str, ...] = analysis.DEFAULT_SOLVERS,
 ) -> tuple[np.ndarray, int, list[dict]]:
     """Analysis-and-improve from a gain certified up to ``d_M``: raise the target d_M + 1 by
     gradient ascent on the SDP margin t*(F0). Returns (best F0, its certified d_M, history)."""
@@ -319,7 +326,8 @@ def improve(
     t0 = time.perf_counter()
     history: list[dict] = []
     def mg(F: np.ndarray, D: int, bs: dict | None) -> tuple:
-        return margin_and_gradient(criterion, Az, Bz, F, d_m, D, block_scales=bs)
+        return margin_and_gradient(criterion, Az, Bz, F, d_m, D, solver=solvers[0],
+                                   block_scales=bs)
 
     def rescale(D: int) -> tuple:
         # Jacobi scales at the current gain's solution, kept fixed while F moves (any scales
@@ -334,7 +342,7 @@ def improve(
             break
         if t_cur > t_accept:
             F_try = Fz / s[None, :]
-            cert = analysis.analyze(Ad, Bd @ F_try, d_m, target, criterion)
+            cert = analysis.analyze(Ad, Bd @ F_try, d_m, target, criterion, solvers)
             history.append({"iter": it, "d_M": target, "t": t_cur, "certified": cert.certified})
             if cert.certified:
                 best_F, best_D = F_try.copy(), target
@@ -421,6 +429,7 @@ def improve_nelder_mead(
     progress: Callable[[str], None] | None = None,
     max_time_constant: float = float("inf"),
     certificates: dict | None = None,
+    solvers: tuple[str, ...] = analysis.DEFAULT_SOLVERS,
 ) -> tuple[np.ndarray, int, list[dict]]:
     """Derivative-free analysis-and-improve: Nelder-Mead on the log-multipliers x of the gain
     entries (F = F0 * exp(x), balanced coordinates) maximizing t*(F) of the equilibrated SDP at
@@ -445,7 +454,7 @@ def improve_nelder_mead(
     while time.perf_counter() - t0 < time_budget_s:
         target = best_D + 1
         _, _, vals, _ = margin_and_gradient(criterion, Az, Bz, F_ref * np.exp(x0).reshape(
-            F_ref.shape), d_m, target)
+            F_ref.shape), d_m, target, solver=solvers[0])
         if not vals:
             break
         bs = analysis.equilibration(criterion, Az, Bz @ (F_ref * np.exp(x0).reshape(
@@ -466,12 +475,13 @@ def improve_nelder_mead(
             if nominal_time_constant(Az, Bz, Fz) > max_time_constant:
                 return 1.0  # too sluggish without delay (the performance guard)
             t, _, _, st = margin_and_gradient(criterion, Az, Bz, Fz, d_m, target,
-                                              block_scales=bs, maps=qm(Fz), gradient=False)
+                                              solver=solvers[0], block_scales=bs, maps=qm(Fz),
+                                              gradient=False)
             t = t if np.isfinite(t) else -1.0
             history.append({"d_M": target, "t": t, "x": x.tolist(), "status": st})
             if t > 0:
                 F_try = Fz / s[None, :]
-                cert = analysis.analyze(Ad, Bd @ F_try, d_m, target, criterion)
+                cert = analysis.analyze(Ad, Bd @ F_try, d_m, target, criterion, solvers)
                 history[-1]["certified"] = cert.certified
                 if cert.certified:
                     found["F"], found["x"] = F_try, x.copy()
@@ -513,6 +523,7 @@ def synthesize(
     method: str = "nelder-mead",
     scale: bool = True,
     max_time_constant: float | None = None,
+    solvers: tuple[str, ...] = analysis.DEFAULT_SOLVERS,
 ) -> SynthesisResult:
     """Find F0 maximizing the certified d_M for d(k) in [d_m, d_M] (eq. 14).
 
@@ -521,7 +532,8 @@ def synthesize(
     (:func:`scale_search`, ``scale``), then the improvement (``method``, ``time_budget_s``),
     then the final analysis. ``max_time_constant`` [samples] bounds the slowest mode of the
     delay-free loop Ad + Bd F0 for every gain the scale search and Nelder-Mead may return
-    (default: 5 x that of the start gain, or of the best baseline gain).
+    (default: 5 x that of the start gain, or of the best baseline gain). ``solvers``: the SDP
+    solvers of every analysis, in order (the search's single solves use the first).
     Raises InfeasibleError if no gain (scan or start) is certified for even [d_m, d_m + 1].
     """
     t0 = time.perf_counter()
@@ -532,8 +544,8 @@ def synthesize(
     D_screen = d_m + 1
     if F_start is not None:
         F_start = np.atleast_2d(np.asarray(F_start, dtype=float))
-        rj = analysis.max_certified_dM(Ad, Bd @ F_start, d_m, "jensen", d_cap=d_cap)
-        r = analysis.max_certified_dM(Ad, Bd @ F_start, d_m, criterion, d_cap=d_cap,
+        rj = analysis.max_certified_dM(Ad, Bd @ F_start, d_m, "jensen", d_cap=d_cap, solvers=solvers)
+        r = analysis.max_certified_dM(Ad, Bd @ F_start, d_m, criterion, d_cap=d_cap, solvers=solvers,
                                       from_top=True)
         if progress:
             progress(f"start gain: jensen d_M={rj.d_M}, {criterion} d_M={r.d_M}")
@@ -545,7 +557,8 @@ def synthesize(
         Q = Q if Q is not None else np.eye(Ad.shape[0])
         R = R if R is not None else np.eye(Bd.shape[1])
         entries = lqr_scan(Ad, Bd, d_m, Q, R, criterion, D_screen=D_screen,
-                           analyse_top=analyse_top, d_cap=d_cap, progress=progress)
+                           analyse_top=analyse_top, d_cap=d_cap, progress=progress,
+                           solvers=solvers)
     for e in entries:
         if e.d_M is not None:
             cands.append((e.F0, e.d_M))
@@ -564,30 +577,30 @@ def synthesize(
     if scale:
         F_s, D_s, scale_rows, scale_res = scale_search(
             Ad, Bd, F_base, d_m, D_base, criterion, max_time_constant=max_time_constant,
-            d_cap=d_cap, progress=progress)
+            d_cap=d_cap, progress=progress, solvers=solvers)
         if D_s > D_base:
             F_base, D_base = F_s, D_s
     F_best, D_best, hist = (F_base, D_base, [])
     nm_certs: dict = {}
     if max_iters > 0 and time_budget_s > 0 and method == "gradient":
         F_best, D_best, hist = improve(Ad, Bd, F_base, d_m, D_base, criterion, max_iters,
-                                       time_budget_s, progress=progress)
+                                       time_budget_s, progress=progress, solvers=solvers)
     elif max_iters > 0 and time_budget_s > 0:
         F_best, D_best, hist = improve_nelder_mead(Ad, Bd, F_base, d_m, D_base, criterion,
                                                    max_evals=50 * max_iters,
                                                    time_budget_s=time_budget_s,
                                                    progress=progress,
                                                    max_time_constant=max_time_constant,
-                                                   certificates=nm_certs)
+                                                   certificates=nm_certs, solvers=solvers)
     if scale_res is not None and scale_res.d_M == D_best and np.array_equal(F_best, F_base):
         final = scale_res   # the step-1 analysis (bisection, verified) of this very F0
     else:   # the improvement's own verified certificate at D_best starts the bisection
-        final = analysis.max_certified_dM(Ad, Bd @ F_best, d_m, criterion, d_cap=d_cap,
+        final = analysis.max_certified_dM(Ad, Bd @ F_best, d_m, criterion, d_cap=d_cap, solvers=solvers,
                                           start=D_best, known=nm_certs.get(D_best))
     if final.d_M is None or final.d_M < D_base:
         # cannot happen for a verified improvement; keep the baseline rather than regress
         F_best = F_base
-        final = analysis.max_certified_dM(Ad, Bd @ F_best, d_m, criterion, d_cap=d_cap,
+        final = analysis.max_certified_dM(Ad, Bd @ F_best, d_m, criterion, d_cap=d_cap, solvers=solvers,
                                           start=D_base)
     baseline = next((e for e in entries if e.d_M is not None), None)
     return SynthesisResult(F_best, final, baseline, entries, hist, time.perf_counter() - t0,
@@ -607,12 +620,14 @@ def synthesize_gainset(
     command: str = "synth-lmi",
     scale: bool = True,
     max_time_constant_s: float | None = None,
+    solvers: tuple[str, ...] | None = None,
 ):
     """``wncs synth-lmi`` as a library call: F0 maximizing the certified d_M for ``spec``
     (:func:`synthesize` from the spec's LQR gain, with the LQR-weight scan), its verified
     certificate, and the servo gains F1, H0, G and K derived for that F0
     (:func:`wncs_design.design.gainset.gainset_from_F0`). Returns a GainSet whose ``certificate`` group
     holds the criterion, d_m, d_M, margin, solver facts and the LQR-scan baseline.
+    ``solvers``: the SDP solvers, in order (None: ``lmi.analysis.DEFAULT_SOLVERS``).
 
     Raises InfeasibleError when nothing is certified for even [d_m, d_m + 1].
     """
@@ -633,7 +648,8 @@ def synthesize_gainset(
     tc_max = None if max_time_constant_s is None else float(max_time_constant_s) / h
     res = synthesize(plant.Ad, plant.Bd, d_m, criterion, F_start=F_lqr, Q=design.Q, R=design.R,
                      scan=scan, max_iters=max_iters, time_budget_s=time_budget_s, d_cap=d_cap,
-                     progress=progress, method=method, scale=scale, max_time_constant=tc_max)
+                     progress=progress, method=method, scale=scale, max_time_constant=tc_max,
+                     solvers=tuple(solvers) if solvers else analysis.DEFAULT_SOLVERS)
     r = res.result
     if r.d_M is None or r.certificate is None or not r.certificate.certified:
         raise InfeasibleError(f"no verified certificate ({criterion}) for d in [{d_m}, {d_m + 1}]")

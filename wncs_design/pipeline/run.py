@@ -1,6 +1,7 @@
 """``wncs run``: the whole pipeline, from a spec to the margin report, with a manifest.
 
-Stages, in order (each calls the library function that owns it):
+Stages, in order (each calls the library function that owns it; their records, with the spec
+sections, inputs, options and code each one hashes, are :data:`wncs_design.pipeline.stages.STAGES`):
 
 ============  ===================================================  ==========================
 stage         does                                                 writes (in OUTDIR)
@@ -40,28 +41,17 @@ from .._util.atomic import write_text
 from .._util.hashing import sha256_file, sha256_obj
 from .._util.jsonio import jsonable
 from ..errors import DataError, InputError, WncsError
+from . import stages as _stages
 
 SCHEMA = "wncs-pipeline/1"
-STAGES = ("identify", "synth", "tune", "kalman", "analyze", "simulate", "report")
-
-#: library modules whose source each stage's result depends on (a change reruns the stage)
-CODE = {
-    "identify": ("wncs_design.identify", "wncs_design.formats.iolog", "wncs_design.spec.loader"),
-    "synth": ("wncs_design.lmi", "wncs_design.design", "wncs_design.lti.servo", "wncs_design.lti.kalman",
-              "wncs_design.spec.loader", "wncs_design.lti.plant", "wncs_design.formats.gainfile"),
-    "tune": ("wncs_design.design.tune", "wncs_design.lti.spectra"),
-    "kalman": ("wncs_design.lti.kalman",),
-    "analyze": ("wncs_design.analysis.sweep", "wncs_design.lti.spectra"),
-    "simulate": ("wncs_design.sim.simulate", "wncs_design.runtime", "wncs_design.network",
-                 "wncs_design.rtt"),
-    "report": ("wncs_design.report", "wncs_design.analysis.check", "wncs_design.lmi",
-               "wncs_design.lti.spectra"),
-}
+#: stage names in order (the records are in :mod:`wncs_design.pipeline.stages`)
+STAGES = _stages.NAMES
 
 
 @dataclass
 class Options:
-    """Options of ``wncs run`` (None: the spec's value or the default)."""
+    """Options of ``wncs run`` (None: the spec's value or the default; the defaults each stage
+    applies are in its record's ``options``, :data:`wncs_design.pipeline.stages.STAGES`)."""
 
     duration_s: float | None = None
     delays: str | None = None  # sweep delays "a:b"
@@ -76,18 +66,10 @@ class Options:
     gains: str | None = None  # start from this gain file instead of the LMI synthesis
     solvers: tuple[str, ...] | None = None
 
-    def stage_options(self, stage: str) -> dict[str, Any]:
-        """The options a stage's result depends on (hashed into its inputs)."""
-        pick = {
-            "identify": (),
-            "synth": ("gains", "solvers"),
-            "tune": (),
-            "kalman": (),
-            "analyze": ("delays", "horizons"),
-            "simulate": ("duration_s", "controllers", "predictors", "seed"),
-            "report": ("baseline", "solvers"),
-        }[stage]
-        return {k: getattr(self, k) for k in pick}
+    def get(self, name: str, stage: str) -> Any:
+        """Option ``name`` of ``stage``: the value given, else the stage's default."""
+        v = getattr(self, name)
+        return _stages.stage(stage).options[name] if v is None else v
 
 
 @dataclass
@@ -206,11 +188,29 @@ class Pipeline:
         return self.outdir / name
 
     # -- inputs of each stage
-    def _section(self, spec: Any, *names: str) -> dict[str, str]:
-        return {f"spec.{n}": sha256_obj(spec.raw.get(n)) for n in names}
-
-    def _files(self, **files: str | os.PathLike | None) -> dict[str, str]:
-        out = {}
+    def _inputs(self, st: _stages.Stage) -> dict[str, str]:
+        """SHA-256 of what ``st`` reads: its spec sections and the files its record names."""
+        spec = self.spec if st.name == "identify" else self.design_spec
+        out = {f"spec.{n}": sha256_obj(spec.raw.get(n)) for n in st.sections}
+        files: dict[str, Any] = {}
+        for key, src in st.inputs.items():
+            if src == "spec":
+                files[key] = self.spec_path
+            elif src == "design_spec":
+                files[key] = Path(spec.path)
+            elif src == "logs":
+                files |= {f"{key}{i}": p for i, p in enumerate(spec.logs)}
+            elif src == "traces":
+                files |= self._network_files(spec, key)
+            elif src.startswith("option:"):
+                files[key] = getattr(self.opts, src.split(":", 1)[1])
+            elif src.endswith("?"):
+                name = src[:-1]
+                made = any(name in t.outputs and r.name == t.name and r.status in ("done", "skipped")
+                           for t in _stages.STAGES for r in self.records)
+                files[key] = self.path(name) if made and self.path(name).is_file() else None
+            else:
+                files[key] = self.path(src)
         for k, p in files.items():
             if p is None:
                 continue
@@ -218,6 +218,10 @@ class Pipeline:
                 raise DataError("missing input of the pipeline (expected a file)", file=str(p))
             out[f"file.{k}"] = sha256_file(p)
         return out
+
+    def _options(self, st: _stages.Stage) -> dict[str, Any]:
+        """The options ``st``'s result depends on, defaults applied (hashed into its inputs)."""
+        return {k: self.opts.get(k, st.name) for k in st.options}
 
     def _why_run(self, stage: str, inputs: dict[str, str]) -> str | None:
         """None when the stage is up to date, else why it must run."""
@@ -238,13 +242,13 @@ class Pipeline:
                 return f"output {name} modified"
         return None
 
-    def _run_stage(self, stage: str, inputs: dict[str, str], fn: Callable[[], dict],
-                   outputs: list[str]) -> bool:
+    def _run_stage(self, st: _stages.Stage) -> bool:
         """Run (or skip) one stage; True when its outputs are available."""
+        stage = st.name
         i = STAGES.index(stage) + 1
-        inputs = dict(inputs)
-        inputs["code"] = code_hash(CODE[stage])
-        inputs["options"] = sha256_obj(self.opts.stage_options(stage))
+        inputs = self._inputs(st)
+        inputs["code"] = code_hash(st.code)
+        inputs["options"] = sha256_obj(self._options(st))
         why = self._why_run(stage, inputs)
         if why is None:
             self.records.append(StageRecord(stage, "skipped"))
@@ -256,7 +260,7 @@ class Pipeline:
                                "reason": why}
         self.manifest["stages"][stage] = rec
         try:
-            facts = fn() or {}
+            facts = getattr(self, "_" + stage)() or {}
         except (WncsError, KeyboardInterrupt) as e:
             rec.update(status="failed", wall_s=round(time.perf_counter() - t0, 3),
                        message=str(e) or type(e).__name__)
@@ -266,7 +270,7 @@ class Pipeline:
             raise
         wall = time.perf_counter() - t0
         rec.update(status="done", wall_s=round(wall, 3), facts=facts,
-                   outputs={o: sha256_file(self.path(o)) for o in outputs})
+                   outputs={o: sha256_file(self.path(o)) for o in st.outputs})
         self.records.append(StageRecord(stage, "done", wall))
         self._save()
         self.echo(f"[{i}/{len(STAGES)}] {stage}: done in {wall:.1f} s")
@@ -294,66 +298,31 @@ class Pipeline:
                 return False
             return True
 
-        # identify
-        if not spec.logs:
-            self._mark("identify", "not needed", "the spec names no logs")
-        elif want("identify"):
-            self._run_stage("identify", self._section(spec, "plant") | self._files(
-                spec=self.spec_path, **{f"log{i}": p for i, p in enumerate(spec.logs)}),
-                self._identify, ["spec_identified.yaml"])
-            from ..spec.loader import load_spec
-
-            spec = load_spec(self.path("spec_identified.yaml"))
         self.design_spec = spec
-        if want("synth"):
-            ins = self._section(spec, "plant", "design")
-            if self.opts.gains:
-                ins |= self._files(gains=self.opts.gains)
-            self._run_stage("synth", ins, self._synth, ["gains_lmi.h5"])
-        if want("tune"):
-            self._run_stage("tune", self._section(spec, "design") | self._files(
-                gains=self.path("gains_lmi.h5")), self._tune, ["gains_tuned.h5"])
-        if want("kalman"):
-            self._run_stage("kalman", self._section(spec, "plant", "design") | self._files(
-                gains=self.path("gains_tuned.h5")), self._kalman, ["gains.h5"])
-        if want("analyze"):
-            self._run_stage("analyze", self._files(gains=self.path("gains.h5")), self._analyze,
-                            ["sweep.h5"])
-        if want("simulate"):
-            if spec.network is None:
-                self._mark("simulate", "not needed", "the spec has no network section")
-            else:
-                self._run_stage("simulate", self._section(spec, "network", "simulation")
-                                | self._network_files(spec)
-                                | self._files(gains=self.path("gains.h5")),
-                                self._simulate, ["trace.h5", "run.h5"])
-        if want("report"):
-            run = self.path("run.h5") if self.path("run.h5").is_file() and any(
-                r.name == "simulate" and r.status in ("done", "skipped")
-                for r in self.records) else None
-            self._run_stage("report", self._section(spec, "requirements", "name")
-                            | self._files(gains=self.path("gains.h5"),
-                                          sweep=self.path("sweep.h5"), run=run,
-                                          baseline=self.opts.baseline,
-                                          spec=self._spec_file(spec)),
-                            lambda: self._report(run), ["check.json", "check.xml",
-                                                        "report.html", "report.pdf"])
+        for st in _stages.STAGES:
+            if not want(st.name):
+                continue
+            if st.needs and not getattr(spec, st.needs[0]):
+                self._mark(st.name, "not needed", st.needs[1])
+                continue
+            self._run_stage(st)
+            if st.name == "identify":
+                from ..spec.loader import load_spec
+
+                spec = self.design_spec = load_spec(self.path("spec_identified.yaml"))
         self._save()
         return PipelineResult(self.outdir, self.manifest, self.records,
                               time.perf_counter() - t0)
 
-    def _spec_file(self, spec: Any) -> Path:
-        return Path(spec.path)
-
-    def _network_files(self, spec: Any) -> dict[str, str]:
-        """Hashes of trace files the network section names (they feed the generated trace)."""
+    def _network_files(self, spec: Any, key: str) -> dict[str, Path]:
+        """Trace files the network section names (they feed the generated trace)."""
         out = {}
-        for i, nd in enumerate(spec.network.nodes):
+        for i, nd in enumerate(spec.network.nodes if spec.network is not None else ()):
             tr = nd.get("trace") if isinstance(nd, dict) else None
             if isinstance(tr, dict) and isinstance(tr.get("file"), str):
                 p = spec.resolve(tr["file"])
                 if p.is_file():
-                    out[f"file.trace{i}"] = sha256_file(p)
+                    out[f"{key}{i}"] = p
         return out
 
     # each stage returns facts for the manifest
@@ -379,78 +348,53 @@ class Pipeline:
             write_gains(self.path("gains_lmi.h5"), gs)
             return {"source": str(self.opts.gains), "d_M": gs.d_M,
                     "certified_claim": bool((gs.certificate or {}).get("certified", False))}
-        gs = synthesize(spec, solvers=self.opts.solvers, progress=self.opts.progress,
-                        echo=self.echo)
+        gs = _stages.synthesize(spec, solvers=self.opts.solvers, command="wncs run",
+                                progress=self.echo if self.opts.progress is not False else None)
         write_gains(self.path("gains_lmi.h5"), gs)
         cert = gs.certificate or {}
         return {"d_M": gs.d_M, "certified": bool(cert.get("certified", False)),
-                "criterion": cert.get("criterion"), "margin": cert.get("margin")}
+                "criterion": cert.get("criterion"), "margin": cert.get("margin"),
+                "solver": cert.get("solver")}
 
     def _tune(self) -> dict:
-        from ..design.tune import tune_g
-        from ..formats.gainfile import provenance, read_gains, write_gains
+        from ..formats.gainfile import read_gains, write_gains
 
-        spec = self.design_spec
         src = self.path("gains_lmi.h5")
-        gs = read_gains(src)
-        res = tune_g(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.d_M, bracket=tuple(spec.design.G_bracket),
-                     G0=gs.G)
-        prov = dict(gs.provenance or {})
-        prov["tune_g"] = provenance(spec, command="wncs run", stage="tune", source=str(src),
-                                    d=int(gs.d_M))
-        write_gains(self.path("gains_tuned.h5"),
-                    gs.replace(G=res.G, tuning=res.as_tuning() | {"source": str(src)},
-                               provenance=prov))
+        gs, res = _stages.tune(read_gains(src), self.design_spec, source=str(src),
+                               command="wncs run", stage="tune")
+        write_gains(self.path("gains_tuned.h5"), gs)
         if not res.stable:
-            self.echo(f"warning: no G in {spec.design.G_bracket} makes Phi({gs.d_M}) Schur "
+            self.echo(f"warning: no G in {list(res.bracket)} makes Phi({res.d}) Schur "
                       f"(best rho = {res.rho:.6f})")
         return {"G": res.G.ravel().tolist(), "rho": res.rho, "d": res.d, "stable": res.stable,
                 "at_bound": res.at_bound, "G_previous": None if res.G_ref is None else
                 res.G_ref.ravel().tolist(), "rho_previous": res.rho_ref}
 
     def _kalman(self) -> dict:
-        import numpy as np
+        from ..formats.gainfile import read_gains, write_gains
 
-        from ..formats.gainfile import provenance, read_gains, write_gains
-        from ..lti.kalman import steady_state_kalman
-
-        spec = self.design_spec
-        gs = read_gains(self.path("gains_tuned.h5"))
-        K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, spec.design.kalman_W, spec.design.kalman_V)
-        prov = dict(gs.provenance or {})
-        prov["kalman"] = provenance(spec, command="wncs run", stage="kalman",
-                                    equation="(16), steady state")
-        change = float(np.max(np.abs(K - gs.K))) if gs.K.shape == K.shape else float("nan")
-        write_gains(self.path("gains.h5"), gs.replace(K=K, provenance=prov))
+        gs, change = _stages.kalman(read_gains(self.path("gains_tuned.h5")), self.design_spec,
+                                    command="wncs run", stage="kalman")
+        write_gains(self.path("gains.h5"), gs)
         return {"K_max_abs_change": change}
 
     def _analyze(self) -> dict:
-        from ..analysis.sweep import parse_span, run_sweep, write_sweep
-        from ..formats.gainfile import provenance, read_gains
+        from ..analysis.sweep import write_sweep
+        from ..formats.gainfile import read_gains
 
         gp = self.path("gains.h5")
-        gs = read_gains(gp)
-        delays = self.opts.delays or "0:60"
-        d = parse_span(delays, "--delays")
-        horizons = self.opts.horizons or f"0:{int(d.max())}"
-        H = parse_span(horizons, "--horizons")
-        sw = run_sweep(gs.Ad, gs.Bd, gs.F0, gs.F1, gs.G, d, H, scheduler=self.opts.scheduler,
-                       workers=self.opts.workers, progress=self.opts.progress)
-        sha = sha256_file(gp)
-        sw.gains = {"Ad": gs.Ad, "Bd": gs.Bd, "F0": gs.F0, "F1": gs.F1, "G": gs.G, "H0": gs.H0,
-                    "h": float(gs.h), "L": int(gs.L), "d_m": int(gs.d_m), "d_M": int(gs.d_M)}
-        sw.attrs = {"gains_file": str(gp), "gains_sha256": sha}
-        sw.provenance = provenance(None, command="wncs run", stage="analyze",
-                                   gains_file=str(gp), gains_sha256=sha, delays=delays,
-                                   horizons=horizons, method=sw.method,
-                                   scheduler=self.opts.scheduler or "local",
-                                   gains=dict(gs.provenance or {}))
+        delays = self.opts.get("delays", "analyze")
+        sw = _stages.analyze(read_gains(gp), str(gp), delays=delays,
+                             horizons=self.opts.get("horizons", "analyze"),
+                             scheduler=self.opts.scheduler, workers=self.opts.workers,
+                             progress=self.opts.progress, command="wncs run", stage="analyze")
         write_sweep(self.path("sweep.h5"), sw)
         return {"max_stable_d_phi": sw.max_stable_d_phi,
                 "max_stable_d_pred": sw.max_stable_d_pred, "delays": delays,
-                "horizons": horizons}
+                "horizons": sw.provenance["horizons"]}
 
     def _simulate(self) -> dict:
+        from ..formats.gainfile import read_gains
         from ..network.generate import generate
         from ..network.traces import write_trace
         from ..sim.simulate import default_predictor_kind, simulate, write_run
@@ -458,29 +402,31 @@ class Pipeline:
         spec = self.design_spec
         sim = dict(spec.simulation or {})
         gp = self.path("gains.h5")
-        from ..formats.gainfile import read_gains
-
         gs = read_gains(gp)
-        duration = float(self.opts.duration_s or sim.get("duration", 60.0))
+        duration = float(self.opts.duration_s
+                         or sim.get("duration", _stages.DEFAULT_SIM_DURATION_S))
         seed = self.opts.seed if self.opts.seed is not None else None
         trace = generate(spec, duration, h=gs.h, seed=seed)
         write_trace(self.path("trace.h5"), trace)
-        ctrls = tuple(self.opts.controllers or sim.get("controllers", ("A", "B", "C")))
+        ctrls = tuple(self.opts.controllers or sim.get("controllers", _stages.DEFAULT_CONTROLLERS))
         kind = self.opts.predictors or sim.get("predictors") or default_predictor_kind()
         res = simulate(str(gp), str(self.path("trace.h5")), ctrls, duration_s=duration,
-                       seed=int(sim.get("seed", 0) if seed is None else seed), predictors=kind)
+                       seed=int(sim.get("seed", _stages.DEFAULT_SEED) if seed is None else seed),
+                       predictors=kind)
         write_run(self.path("run.h5"), res)
         return {"duration_s": duration, "predictors": kind, "controllers": list(ctrls),
                 "summary": {k: {kk: v[kk] for kk in ("stable", "diverged_at_s",
                                                      "rms_tracking_deg")}
                             for k, v in res.summary().items()}}
 
-    def _report(self, run: Path | None) -> dict:
+    def _report(self) -> dict:
         from ..analysis.check import run_check, write_junit
         from ..report import make_report
 
         spec = self.design_spec
         gp = self.path("gains.h5")
+        run = self.path("run.h5") if any(r.name == "simulate" and r.status in ("done", "skipped")
+                                         for r in self.records) else None
         chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
                         solvers=self.opts.solvers)
         write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
@@ -489,16 +435,6 @@ class Pipeline:
                           out=self.path("report"), spec=spec, check=chk)
         return {"margins_ok": res.ok, "failed": [i.name for i in chk.failed],
                 "figures": res.figures, "sections": res.sections}
-
-
-def synthesize(spec: Any, solvers: tuple[str, ...] | None = None,
-               progress: bool | None = None, echo: Callable[[str], None] | None = None):
-    """What ``wncs synth-lmi SPEC`` computes (wncs_design.design.synthesis.synthesize_gainset):
-    F0 maximizing the certified d_M, its numpy-verified certificate, and F1, H0, G, K."""
-    from ..design import synthesis
-
-    return synthesis.synthesize_gainset(spec, progress=echo if progress is not False else None,
-                                        command="wncs run")
 
 
 def run_pipeline(spec_path: str | os.PathLike | None, outdir: str | os.PathLike, *,
