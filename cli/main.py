@@ -19,7 +19,8 @@ from wncs_design.errors import WncsError
 def cli(ctx: click.Context, debug: bool) -> None:
     """wncs: design and verification of wireless networked control systems.
 
-    Pipeline: identify -> synth-lmi -> tune-g -> analyze -> simulate -> report -> check.
+    Pipeline (`wncs run`): identify -> synth (= synth-lmi, tune-g, Kalman K) -> analyze ->
+    simulate -> report -> check.
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug

@@ -1,4 +1,5 @@
-"""``wncs synth-lmi`` (delay-robust F0 with a verified certificate) and ``wncs certify``."""
+"""``wncs synth`` (the design stage: certified F0, tuned G, Kalman K), its first part ``wncs synth-lmi``
+(delay-robust F0 with a verified certificate), and ``wncs certify``."""
 
 from __future__ import annotations
 
@@ -17,41 +18,45 @@ def _progress(quiet: bool):
     return lambda msg: click.echo(msg, err=True)
 
 
-@click.command("synth-lmi")
-@click.argument("spec", type=click.Path(dir_okay=False))
-@click.option("--dm", "d_m", type=int, default=None,
-              help="Smallest loop delay d_m [samples] (default: the spec's design.d_m).")
-@click.option("--criterion", type=click.Choice(CRITERION_CHOICES), default=None,
-              help="Certifying criterion (default: the spec's design.criterion).")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Gain file to write (HDF5); only written when the certificate verifies.")
-@click.option("--no-scan", is_flag=True, help="Skip the LQR-weight scan (start from the spec's LQR).")
-@click.option("--max-iters", type=int, default=8, show_default=True,
-              help="Improvement effort: up to 50 x N margin evaluations per target d_M "
-                   "(Nelder-Mead) or N gradient steps; 0 = no improvement.")
-@click.option("--improve", "method", type=click.Choice(["nelder-mead", "gradient"]),
-              default="nelder-mead", show_default=True,
-              help="Improvement method on the equilibrated SDP margin t*(F0).")
-@click.option("--time-budget", type=float, default=None,
-              help="Seconds of improvement after the gain-scale search (default 8: "
-                   "lmi.synthesis.DEFAULT_IMPROVE_BUDGET_S; paper plant, 2-core machine: from "
-                   "the scale search's 34, +1 after ~8 s, +2 after ~16 s, +3 after ~50 s); "
-                   "0 = none.")
-@click.option("--no-scale", is_flag=True, help="Skip the gain-scale search (alpha F0).")
-@click.option("--max-time-constant", type=float, default=None,
-              help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 (default: the "
-                   "spec's design.max_time_constant_s, else 5 x the LQR gain's).")
-@click.option("--json", "as_json", is_flag=True)
-@click.option("--quiet", is_flag=True, help="No progress on stderr.")
-def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | None,
-              no_scan: bool, max_iters: int, method: str, time_budget: float | None,
-              no_scale: bool,
-              max_time_constant: float | None, as_json: bool, quiet: bool) -> None:
-    """Synthesize F0 maximizing the certified d_M of eq. (14) and write a gain file."""
-    import numpy as np
+def _synth_options(f):
+    """The options of the synth stage (``wncs synth-lmi`` and ``wncs synth``)."""
+    opts = [
+        click.option("--dm", "d_m", type=int, default=None,
+                     help="Smallest loop delay d_m [samples] (default: the spec's design.d_m)."),
+        click.option("--criterion", type=click.Choice(CRITERION_CHOICES), default=None,
+                     help="Certifying criterion (default: the spec's design.criterion)."),
+        click.option("--no-scan", is_flag=True,
+                     help="Skip the LQR-weight scan (start from the spec's LQR)."),
+        click.option("--max-iters", type=int, default=8, show_default=True,
+                     help="Improvement effort: up to 50 x N margin evaluations per target d_M "
+                          "(Nelder-Mead) or N gradient steps; 0 = no improvement."),
+        click.option("--improve", "method", type=click.Choice(["nelder-mead", "gradient"]),
+                     default="nelder-mead", show_default=True,
+                     help="Improvement method on the equilibrated SDP margin t*(F0)."),
+        click.option("--time-budget", type=float, default=None,
+                     help="Seconds of improvement after the gain-scale search (default 8: "
+                          "lmi.synthesis.DEFAULT_IMPROVE_BUDGET_S; paper plant, 2-core machine: "
+                          "from the scale search's 34, +1 after ~8 s, +2 after ~16 s, +3 after "
+                          "~50 s); 0 = none."),
+        click.option("--no-scale", is_flag=True, help="Skip the gain-scale search (alpha F0)."),
+        click.option("--max-time-constant", type=float, default=None,
+                     help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 "
+                          "(default: the spec's design.max_time_constant_s, else 5 x the LQR "
+                          "gain's)."),
+        click.option("--solver", multiple=True,
+                     help="SDP solver(s) of every analysis, in order (default: CLARABEL, then "
+                          "SCS)."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
 
+
+def _synthesize(spec: str, d_m, criterion, no_scan, max_iters, method, time_budget, no_scale,
+                max_time_constant, solver, quiet, command: str):
+    """(spec, GainSet) of the synth stage with the command's options."""
     from wncs_design.design import synthesis
-    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.pipeline import stages
     from wncs_design.spec.loader import load_spec
 
     sp = load_spec(spec)
@@ -61,18 +66,23 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | N
     if max_time_constant is not None and not max_time_constant > 0:
         raise click.BadParameter(f"expected seconds > 0, got {max_time_constant}",
                                  param_hint="--max-time-constant")
-    gs = synthesis.synthesize_gainset(
-        sp, d_m=d_m, criterion=criterion, scan=not no_scan, max_iters=max_iters,
-        method=method, progress=_progress(quiet),
+    gs = stages.synthesize(
+        sp, solvers=tuple(s.upper() for s in solver) or None, progress=_progress(quiet),
+        command=command, d_m=d_m, criterion=criterion, scan=not no_scan, max_iters=max_iters,
+        method=method,
         time_budget_s=synthesis.DEFAULT_IMPROVE_BUDGET_S if time_budget is None else time_budget,
         scale=not no_scale, max_time_constant_s=max_time_constant)
+    return sp, gs
+
+
+def _synth_facts(gs) -> dict:
     cert = gs.certificate
     scan_best = cert.get("lqr_scan_best") or {}
-    out = {
+    return {
         "F0": gs.F0,
         "d_m": gs.d_m,
         "d_M": gs.d_M,
-        "criterion": criterion,
+        "criterion": cert["criterion"],
         "certified": True,
         "margin": cert["margin"],
         "solver": cert["solver"],
@@ -83,24 +93,89 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | N
         "lqr_time_constant_s": cert["lqr_time_constant_s"],
         "wall_s": cert["synthesis_wall_s"],
     }
+
+
+def _echo_synth(gs) -> None:
+    import numpy as np
+
+    cert = gs.certificate
+    scan_best = cert.get("lqr_scan_best") or {}
+    with np.printoptions(precision=5, suppress=True, linewidth=100):
+        click.echo(f"F0 = {gs.F0}")
+    click.echo(f"certified d in [{gs.d_m}, {gs.d_M}] by {cert['criterion']} (margin "
+               f"{cert['margin']:.3g}, {cert['solver']} {cert['solver_status']}); constant "
+               f"delays stable up to {cert['constant_delay_max_stable']}")
+    click.echo(f"delay-free loop time constant {cert['nominal_time_constant_s']:.3g} s "
+               f"(LQR gain {cert['lqr_time_constant_s']:.3g} s, allowed "
+               f"{cert['max_time_constant_s']:.3g} s); LQR scan best d_M "
+               f"{scan_best.get('d_M', 'n/a')}; {cert['synthesis_wall_s']:.0f} s")
+
+
+@click.command("synth-lmi")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@_synth_options
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+              help="Gain file to write (HDF5); only written when the certificate verifies.")
+@click.option("--json", "as_json", is_flag=True)
+@click.option("--quiet", is_flag=True, help="No progress on stderr.")
+def synth_lmi(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_iters: int,
+              method: str, time_budget: float | None, no_scale: bool,
+              max_time_constant: float | None, solver: tuple[str, ...], output: str | None,
+              as_json: bool, quiet: bool) -> None:
+    """Synthesize F0 maximizing the certified d_M of eq. (14) and write a gain file (the
+    first part of `wncs synth`)."""
+    from wncs_design.formats.gainfile import write_gains
+
+    _, gs = _synthesize(spec, d_m, criterion, no_scan, max_iters, method, time_budget, no_scale,
+                        max_time_constant, solver, quiet, "synth-lmi")
+    out = _synth_facts(gs)
     if output:
         write_gains(output, gs)
         out["output"] = output
-    d_m, r_dM = gs.d_m, gs.d_M
     if as_json:
         echo_json(out)
     else:
-        with np.printoptions(precision=5, suppress=True, linewidth=100):
-            click.echo(f"F0 = {gs.F0}")
-        click.echo(f"certified d in [{d_m}, {r_dM}] by {criterion} (margin {cert['margin']:.3g}, "
-                   f"{cert['solver']} {cert['solver_status']}); constant delays stable up to "
-                   f"{cert['constant_delay_max_stable']}")
-        click.echo(f"delay-free loop time constant {cert['nominal_time_constant_s']:.3g} s "
-                   f"(LQR gain {cert['lqr_time_constant_s']:.3g} s, allowed "
-                   f"{cert['max_time_constant_s']:.3g} s); LQR scan best d_M "
-                   f"{scan_best.get('d_M', 'n/a')}; {cert['synthesis_wall_s']:.0f} s")
+        _echo_synth(gs)
         if output:
             click.echo(f"wrote {output}")
+
+
+@click.command("synth")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@_synth_options
+@click.option("--bracket", nargs=2, type=float, default=None, metavar="LO HI",
+              help="G search interval (default: the spec's design.G_bracket).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Gain file to write (HDF5): certified F0, tuned G, Kalman K.")
+@click.option("--json", "as_json", is_flag=True)
+@click.option("--quiet", is_flag=True, help="No progress on stderr.")
+def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_iters: int,
+          method: str, time_budget: float | None, no_scale: bool,
+          max_time_constant: float | None, solver: tuple[str, ...],
+          bracket: tuple[float, float] | None, output: str, as_json: bool, quiet: bool) -> None:
+    """The design stage in one command: F0 maximizing the certified d_M of (14) (`wncs
+    synth-lmi`), G minimizing rho(Phi(d_M)) of (15) (`wncs tune-g`) and the steady-state Kalman
+    gain K of (16), into one gain file (what `wncs run` writes as gains.h5)."""
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.pipeline import stages
+
+    sp, gs = _synthesize(spec, d_m, criterion, no_scan, max_iters, method, time_budget,
+                         no_scale, max_time_constant, solver, quiet, "synth")
+    gs, res = stages.tune(gs, sp, bracket=bracket, source=str(spec), command="synth",
+                          stage="tune")
+    gs, _ = stages.kalman(gs, sp, command="synth", stage="kalman")
+    write_gains(output, gs)
+    out = _synth_facts(gs) | {"G": res.G, "rho": res.rho, "stable": res.stable,
+                              "at_bound": res.at_bound, "K": gs.K, "output": output}
+    if not res.stable:
+        click.echo(f"warning: no G in {list(res.bracket)} makes Phi({res.d}) Schur "
+                   f"(best rho = {res.rho:.6f})", err=True)
+    if as_json:
+        echo_json(out)
+        return
+    _echo_synth(gs)
+    click.echo(f"G = {res.G.ravel()}: rho(Phi({res.d})) = {res.rho:.6f}")
+    click.echo(f"wrote {output}")
 
 
 @click.command("certify")
@@ -130,4 +205,4 @@ def certify(source: str, criteria_: tuple[str, ...], as_json: bool) -> None:
                    f"  (constant delays stable up to {r['constant_delay_max_stable']})")
 
 
-COMMANDS = [synth_lmi, certify]
+COMMANDS = [synth, synth_lmi, certify]

@@ -71,3 +71,36 @@ def test_certify_gain_file_paper_F0(tmp_path: Path):
     # measured: the paper's F0 is certified for d in [5, 11] by Jensen+RCC and [5, 14] by the
     # augmented Wirtinger criterion, below the printed d_M = 17 (see the issue-3 report)
     assert row["certified"] and 5 < row["d_M"] <= row["constant_delay_max_stable"]
+
+
+@pytest.mark.slow
+def test_synth_is_synth_lmi_then_tune_g_then_kalman(tmp_path: Path, paper_spec):
+    """`wncs synth` (the design stage in one command) writes the gains that `wncs synth-lmi`
+    followed by `wncs tune-g` give, with the steady-state Kalman gain K of (16) of the spec.
+    Cheap options: no LQR scan, no gain-scale search, no improvement (the spec's LQR gain is
+    analyzed by bisection)."""
+    import numpy as np
+    from click.testing import CliRunner
+    from wncs_cli.main import cli
+
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.lti.kalman import steady_state_kalman
+
+    spec = str(Path(__file__).resolve().parents[1] / "specs" / "pendulum_manipulator.yaml")
+    cheap = ["--no-scan", "--no-scale", "--max-iters", "0", "--quiet"]
+    runner = CliRunner()
+    r = runner.invoke(cli, ["synth", spec, *cheap, "-o", str(tmp_path / "g.h5"), "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    r = runner.invoke(cli, ["synth-lmi", spec, *cheap, "-o", str(tmp_path / "a.h5")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["tune-g", str(tmp_path / "a.h5"), "-o", str(tmp_path / "b.h5")])
+    assert r.exit_code == 0, r.output
+    g, b = read_gains(tmp_path / "g.h5"), read_gains(tmp_path / "b.h5")
+    assert g.d_M == b.d_M == out["d_M"] and out["certified"] and g.certificate["certified"]
+    np.testing.assert_array_equal(g.F0, b.F0)
+    np.testing.assert_allclose(g.G, b.G, rtol=0, atol=1e-12)
+    K = steady_state_kalman(g.Ad, g.Bd, g.C, paper_spec.design.kalman_W, paper_spec.design.kalman_V)
+    np.testing.assert_allclose(g.K, K, rtol=1e-12, atol=1e-14)
+    assert {"tune_g", "kalman"} <= set(g.provenance)
+    assert g.tuning["bracket"] is not None and out["rho"] < 1.0
