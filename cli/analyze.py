@@ -9,7 +9,7 @@ import click
 
 from wncs_design.pipeline.stages import DEFAULT_DELAYS, DEFAULT_N_SCAN
 
-from .common import echo_json
+from .options import echo_json, json_option, output_option, progress_option, scheduler_option, workers_option
 
 
 def _is_spec(path: str) -> bool:
@@ -50,9 +50,8 @@ def _load_input(path: str):
                    "the gain file's previous tuning bracket, else -0.05 0.05).")
 @click.option("--scan", "n_scan", type=int, default=DEFAULT_N_SCAN, show_default=True,
               help="Coarse scan points before the local search.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Gain file to write (G and the tuning group replaced).")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@output_option("Gain file to write (G and the tuning group replaced).")
+@json_option("Print the result as JSON.")
 def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | None,
                n_scan: int, output: str, as_json: bool) -> None:
     """Choose G minimizing rho(Phi(d)) of eq. (15) (d = d_M by default); write it to a gain file.
@@ -96,16 +95,13 @@ def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | No
               help="Loop delays d [samples, includes L] as a:b (inclusive) or a:b:step.")
 @click.option("--horizons", default=None,
               help="Prediction horizons H as a:b (default: 0:max delay). H > d is left NaN.")
-@click.option("--scheduler", default=None, metavar="ADDR",
-              help="Dask scheduler address (tcp://host:8786); default: local process pool.")
-@click.option("--workers", type=int, default=None, help="Local pool size (default: CPUs).")
+@scheduler_option("Dask scheduler address (tcp://host:8786); default: local process pool.")
+@workers_option("Local pool size (default: CPUs).")
 @click.option("--method", type=click.Choice(["structured", "dense"]), default="structured",
               show_default=True, help="Spectral radius: delay-line realisation or dense eigvals.")
-@click.option("--progress/--no-progress", default=None,
-              help="Progress bar on stderr (default: when stderr is a terminal).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Sweep file to write (HDF5, schema wncs-sweep/1).")
-@click.option("--json", "as_json", is_flag=True, help="Print the sweep as JSON.")
+@progress_option("Progress bar on stderr (default: when stderr is a terminal).")
+@output_option("Sweep file to write (HDF5, schema wncs-sweep/1).")
+@json_option("Print the sweep as JSON.")
 def analyze_cmd(gains_file: str, delays: str, horizons: str | None, scheduler: str | None,
                 workers: int | None, method: str, progress: bool | None, output: str,
                 as_json: bool) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from .common import echo_json
+from .options import echo_json, json_option, output_option
 
 
 @click.group("gains")
@@ -17,8 +17,8 @@ def gains() -> None:
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--spec", "spec", type=click.Path(dir_okay=False), default=None,
               help="Plant spec (default: the file's plant_spec key).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True)
+@output_option("Gain file to write (HDF5).")
+@json_option()
 def import_cmd(file: str, spec: str | None, output: str, as_json: bool) -> None:
     """Turn a gains YAML (like specs/paper_gains.yaml) or a MATLAB .mat file into a gain file."""
     from wncs_design.design.importer import import_gains
@@ -34,7 +34,7 @@ def import_cmd(file: str, spec: str | None, output: str, as_json: bool) -> None:
 
 @gains.command("show")
 @click.argument("gains_file", type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True)
+@json_option()
 def show_cmd(gains_file: str, as_json: bool) -> None:
     """Print the gains, the certificate, the tuning result and the provenance of GAINS_FILE."""
     from wncs_design.formats.gainfile import read_gains

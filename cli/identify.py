@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import click
 
-from .common import echo_json
+from .options import duration_option, echo_json, json_option, output_option, progress_option, seed_option
 
 
 @click.command("identify")
 @click.argument("logs", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--spec", "spec_path", required=True, type=click.Path(dir_okay=False),
               help="Plant spec (YAML): h, outputs, and L unless --estimate-delay.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False),
-              help="Write a copy of SPEC with the identified a1, a2, b1, L and provenance.")
+@output_option("Write a copy of SPEC with the identified a1, a2, b1, L and provenance.", required=False)
 @click.option("--estimate-delay", is_flag=True,
               help="Estimate L (samples) by minimum output error instead of using plant.L.")
 @click.option("--max-delay", type=click.IntRange(0, 1000), default=None,
@@ -24,9 +23,8 @@ from .common import echo_json
               show_default=True, help="Output-error solver (casadi+IPOPT, or scipy).")
 @click.option("--resample", is_flag=True,
               help="Interpolate non-uniform logs onto the spec's sample time.")
-@click.option("--progress/--no-progress", default=None,
-              help="Progress bar for the delay search (default: when stderr is a terminal).")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@progress_option("Progress bar for the delay search (default: when stderr is a terminal).")
+@json_option("Print JSON.")
 def identify_cmd(logs: tuple[str, ...], spec_path: str, output: str | None,
                  estimate_delay: bool, max_delay: int | None, holdout: float, method: str,
                  resample: bool, progress: bool | None, as_json: bool) -> None:
@@ -83,19 +81,18 @@ def _print(res, iologs, spec, holdout: float, output: str | None) -> None:
 
 @click.command("gen-io")
 @click.argument("spec_path", metavar="SPEC", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Log to write: .csv (t,u,theta...) or .h5.")
+@output_option("Log to write: .csv (t,u,theta...) or .h5.")
 @click.option("--signal", "kind", type=click.Choice(["prbs", "chirp", "steps"]), default="prbs",
               show_default=True, help="Excitation signal.")
-@click.option("--duration", type=float, default=60.0, show_default=True, help="Seconds.")
+@duration_option("Seconds.", default=60.0)
 @click.option("--amplitude", type=float, default=0.2, show_default=True,
               help="Input amplitude [rad].")
 @click.option("--noise", default="0.5%", show_default=True,
               help="Measurement noise std: in rad, or 'X%' of each output's range.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@seed_option(help="Random seed.")
 @click.option("--outputs", default=None,
               help="Comma-separated output columns (default theta; e.g. theta,alpha).")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@json_option("Print JSON.")
 def gen_io_cmd(spec_path: str, output: str, kind: str, duration: float, amplitude: float,
                noise: str, seed: int, outputs: str | None, as_json: bool) -> None:
     """Simulate an excitation experiment on SPEC's plant (with its delay L) and write a log."""

@@ -30,7 +30,7 @@ def _register() -> None:
     import wncs_cli
 
     for mod in sorted(pkgutil.iter_modules(wncs_cli.__path__), key=lambda m: m.name):
-        if mod.name in {"main", "common"} or mod.name.startswith("_"):
+        if mod.name in {"main", "options"} or mod.name.startswith("_"):
             continue
         module = importlib.import_module(f"wncs_cli.{mod.name}")
         for command in getattr(module, "COMMANDS", []):

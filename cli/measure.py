@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from .common import echo_json
+from .options import duration_option, echo_json, h_option, output_option
 
 
 @click.group("measure")
@@ -16,14 +16,14 @@ def measure() -> None:
 
 @measure.command("leader")
 @click.option("--peer", required=True, help="HOST:PORT of the follower (or of a relay).")
-@click.option("--h", "h", type=float, default=0.005, show_default=True, help="Period [s].")
-@click.option("--duration", type=float, default=None, help="Seconds to measure.")
+@h_option(default=0.005, help="Period [s].")
+@duration_option("Seconds to measure.")
 @click.option("--count", type=int, default=None, help="Packets to send (instead of --duration).")
 @click.option("--bind", default="0.0.0.0:0", show_default=True, help="Local HOST:PORT.")
 @click.option("--drain", type=float, default=1.0, show_default=True,
               help="Seconds to wait for late replies after the last send.")
 @click.option("--name", default="rtt1", show_default=True, help="Trace column name.")
-@click.option("-o", "--output", default=None, help="Write the trace (.h5 or .csv).")
+@output_option("Write the trace (.h5 or .csv).", required=False)
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
 def leader_cmd(peer: str, h: float, duration: float | None, count: int | None, bind: str,
                drain: float, name: str, output: str | None, realtime: bool) -> None:
@@ -59,7 +59,7 @@ def leader_cmd(peer: str, h: float, duration: float | None, count: int | None, b
 
 @measure.command("follower")
 @click.option("--listen", required=True, help="HOST:PORT to answer on.")
-@click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
+@duration_option("Stop after this many seconds.")
 @click.option("--idle", type=float, default=5.0, show_default=True,
               help="Stop this many seconds after the last valid packet (0: never).")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")

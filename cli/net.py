@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from .common import echo_json
+from .options import duration_option, echo_json, h_option, json_option, output_option, seed_option
 
 
 @click.group("net")
@@ -16,11 +16,10 @@ def net() -> None:
 
 @net.command("generate")
 @click.argument("netspec")
-@click.option("--duration", type=float, required=True, help="Trace length [s].")
-@click.option("--seed", type=int, default=None, help="Seed (default: the spec's seed).")
-@click.option("--h", "h", type=float, default=None,
-              help="Control period [s] (default: the spec's network.h or plant.h, else 0.005).")
-@click.option("-o", "--output", required=True, help="Trace file (.h5 or .csv).")
+@duration_option("Trace length [s].", required=True)
+@seed_option(default=None, help="Seed (default: the spec's seed).")
+@h_option(help="Control period [s] (default: the spec's network.h or plant.h, else 0.005).")
+@output_option("Trace file (.h5 or .csv).")
 def generate_cmd(netspec: str, duration: float, seed: int | None, h: float | None,
                  output: str) -> None:
     """Generate a send-indexed RTT trace from NETSPEC (a system spec, a network YAML or a
@@ -47,15 +46,15 @@ def generate_cmd(netspec: str, duration: float, seed: int | None, h: float | Non
 @net.command("episode")
 @click.option("--severity", default="moderate", show_default=True,
               help="mild (RTT2 peak 10-20 samples), moderate (20-35), severe (35-50), or LO-HI.")
-@click.option("--duration", type=float, default=4.0, show_default=True, help="Length [s].")
+@duration_option("Length [s].", default=4.0)
 @click.option("--start", type=float, default=1.0, show_default=True, help="Episode start [s].")
 @click.option("--episode-s", type=float, default=None,
               help="Episode length [s] (default: drawn in 0.5-1.5 s).")
 @click.option("--peak", type=int, default=None, help="RTT2 peak [samples] (default: drawn).")
 @click.option("--rtt1-peak", type=int, default=None, help="Also congest RTT1 to this peak.")
-@click.option("--h", "h", type=float, default=0.005, show_default=True)
-@click.option("--seed", type=int, default=None)
-@click.option("-o", "--output", required=True, help="Trace file (.h5 or .csv).")
+@h_option(default=0.005)
+@seed_option(default=None)
+@output_option("Trace file (.h5 or .csv).")
 def episode_cmd(severity: str, duration: float, start: float, episode_s: float | None,
                 peak: int | None, rtt1_peak: int | None, h: float, seed: int | None,
                 output: str) -> None:
@@ -120,15 +119,15 @@ def _load(trace: str, sequence_h: float | None, packets: bool = False):
 
 @net.command("fit")
 @click.argument("trace")
-@click.option("--h", "h", type=float, default=None, help="Control period [s] (default: the "
+@h_option(help="Control period [s] (default: the "
               "trace's; 0.005 for a one-RTT-per-line sequence).")
 @click.option("--threshold-ms", type=float, default=50.0, show_default=True,
               help="RTT above which a sample counts as congested.")
 @click.option("--merge-s", type=float, default=None,
               help="Merge normal gaps shorter than this into episodes (default 0.25 s; 0 for "
               "a one-RTT-per-line sequence, whose spikes are isolated round trips).")
-@click.option("-o", "--output", default=None, help="Write the fitted network YAML here.")
-@click.option("--json", "as_json", is_flag=True, help="Print parameters and diagnostics as JSON.")
+@output_option("Write the fitted network YAML here.", required=False)
+@json_option("Print parameters and diagnostics as JSON.")
 def fit_cmd(trace: str, h: float | None, threshold_ms: float, merge_s: float | None,
             output: str | None, as_json: bool) -> None:
     """Fit the Markov-modulated model to every column of TRACE (a trace file, or a
@@ -164,7 +163,7 @@ def fit_cmd(trace: str, h: float | None, threshold_ms: float, merge_s: float | N
 
 @net.command("stats")
 @click.argument("trace")
-@click.option("--h", "h", type=float, default=None, help="Control period [s].")
+@h_option(help="Control period [s].")
 @click.option("--threshold-ms", type=float, default=50.0, show_default=True)
 @click.option("--plot", "plot", default=None, help="Save a figure (PNG/PDF) here.")
 def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None) -> None:
@@ -186,15 +185,15 @@ def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None
 @click.option("--column", default=None, help="Trace column (default: the first).")
 @click.option("--netspec", default=None, help="Generate the delays from this network instead.")
 @click.option("--node", default=None, help="Node of --netspec (default: the first).")
-@click.option("--seed", type=int, default=None)
+@seed_option(default=None)
 @click.option("--model-duration", type=float, default=600.0, show_default=True,
               help="Seconds of model trace to generate (wraps around after).")
-@click.option("--h", "h", type=float, default=0.005, show_default=True)
+@h_option(default=0.005)
 @click.option("--split", type=float, default=1.0, show_default=True,
               help="Share of the RTT applied on the forward path.")
 @click.option("--index", type=click.Choice(["count", "time"]), default="time",
               show_default=True, help="Packet index: ordinal per direction, or control step.")
-@click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
+@duration_option("Stop after this many seconds.")
 @click.option("--idle", type=float, default=None, help="Stop after this many idle seconds.")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
 def relay_cmd(listen: str, upstream: str, trace: str | None, column: str | None,
@@ -239,10 +238,10 @@ def relay_cmd(listen: str, upstream: str, trace: str | None, column: str | None,
 @click.argument("netspec")
 @click.option("--dev", default="eth0", show_default=True, help="Network interface.")
 @click.option("--host", "hosts", multiple=True, help="NODE=IP (repeatable).")
-@click.option("--h", "h", type=float, default=0.005, show_default=True)
+@h_option(default=0.005)
 @click.option("--schedule", "sched", type=float, default=None,
               help="Also print a replay of this many seconds of generated delay.")
-@click.option("--seed", type=int, default=None)
+@seed_option(default=None)
 def netem_cmd(netspec: str, dev: str, hosts: tuple[str, ...], h: float, sched: float | None,
               seed: int | None) -> None:
     """Print the `tc netem` commands equivalent to NETSPEC (nothing is executed)."""

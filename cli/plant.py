@@ -5,12 +5,12 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from .common import echo_json
+from .options import echo_json, json_option, output_option
 
 
 @click.command("plant")
 @click.argument("spec", type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@json_option("Print JSON.")
 @click.option("--augmented", is_flag=True, help="Also print the input-delay-augmented model.")
 def plant_cmd(spec: str, as_json: bool, augmented: bool) -> None:
     """Continuous model and its zero-order-hold discretization (eq. 5, 35) of SPEC."""
@@ -41,9 +41,8 @@ def plant_cmd(spec: str, as_json: bool, augmented: bool) -> None:
 
 @click.command("design")
 @click.argument("spec", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Gain file to write (HDF5).")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@output_option("Gain file to write (HDF5).")
+@json_option("Print JSON.")
 def design_cmd(spec: str, output: str, as_json: bool) -> None:
     """Nominal two-DOF servo of SPEC (LQR F0, F1, H0, LQR G, Kalman K); no delay certificate."""
     from wncs_design.design.gainset import nominal_gainset

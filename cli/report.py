@@ -8,11 +8,17 @@ import click
 
 from wncs_design.pipeline.stages import DEFAULT_DELAYS
 
-from .common import echo_json
-
-
-def _solvers(solver: tuple[str, ...]) -> tuple[str, ...] | None:
-    return tuple(s.upper() for s in solver) or None
+from .options import (
+    criterion_option,
+    duration_option,
+    echo_json,
+    json_option,
+    output_option,
+    progress_option,
+    scheduler_option,
+    solver_option,
+    workers_option,
+)
 
 
 def _quiet_solver_warnings() -> None:
@@ -28,18 +34,17 @@ def _quiet_solver_warnings() -> None:
 @click.argument("gains", type=click.Path(dir_okay=False))
 @click.argument("inputs", nargs=-1, metavar="[SWEEP.h5] [RUN.h5...]",
                 type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, metavar="reports/NAME",
-              help="Writes NAME.html (self-contained) and NAME.pdf.")
+@output_option("Writes NAME.html (self-contained) and NAME.pdf.", metavar="reports/NAME")
 @click.option("--spec", type=click.Path(dir_okay=False), default=None,
               help="Spec whose requirements judge the margins (default: the spec named in the "
                    "gain file's provenance).")
 @click.option("--baseline", type=click.Path(dir_okay=False), default=None,
               help="Baseline gain file to compare the margins with.")
-@click.option("--solver", multiple=True, help="SDP solver(s) for the certificate, in order "
+@solver_option("SDP solver(s) for the certificate, in order "
               "(default: CLARABEL, then SCS).")
 @click.option("--title", default=None, help="Report title.")
-@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
-def report_cmd(gains, inputs, output, spec, baseline, solver, title, as_json) -> None:
+@json_option("Print what was written as JSON.")
+def report_cmd(gains, inputs, output, spec, baseline, solvers, title, as_json) -> None:
     """Margin report of GAINS: plant, gains, certificate, rho(Phi), (d, H) map, RTT and
     responses (from SWEEP.h5 of `wncs analyze` and RUN.h5 files of `wncs simulate`)."""
     from wncs_design.report import make_report
@@ -47,7 +52,7 @@ def report_cmd(gains, inputs, output, spec, baseline, solver, title, as_json) ->
     _quiet_solver_warnings()
     sweep, runs = _split_inputs(inputs)
     res = make_report(gains, sweep, runs, out=output, spec=spec, baseline=baseline,
-                      solvers=_solvers(solver), title=title)
+                      solvers=solvers, title=title)
     info = {"html": str(res.html), "pdf": str(res.pdf), "ok": res.ok, "figures": res.figures,
             "sections": res.sections, "failed": [i.name for i in res.check.failed]}
     if as_json:
@@ -102,16 +107,15 @@ def _split_inputs(inputs: tuple[str, ...]) -> tuple[str | None, list[str]]:
               help="Spec with the requirements (default: the spec named in the gain file's "
                    "provenance, when it exists).")
 @click.option("--no-spec", is_flag=True, help="Ignore any spec: options and defaults only.")
-@click.option("--criterion", default=None,
-              help="LMI criterion (default: the gain file's certificate criterion).")
-@click.option("--solver", multiple=True, help="SDP solver(s), in order (default: CLARABEL, "
+@criterion_option("LMI criterion (default: the gain file's certificate criterion).")
+@solver_option("SDP solver(s), in order (default: CLARABEL, "
               "then SCS).")
 @click.option("--search", is_flag=True,
               help="When the certificate fails, search the largest d_M still certified.")
 @click.option("--junit", type=click.Path(dir_okay=False), default=None,
               help="Write the checks as JUnit XML (one testcase per margin).")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterion, solver,
+@json_option("Print the result as JSON.")
+def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterion, solvers,
               search, junit, as_json) -> None:
     """Recompute the certificate and rho(Phi) of GAINS and judge them against the thresholds
     and the baseline. Exit 0: every margin holds; 1: one regressed (named); 2: bad input."""
@@ -125,7 +129,7 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
     res = run_check(gains, baseline=baseline,
                     requirements=None if sp is None else sp.requirements, min_d_M=min_dM,
                     max_rho=max_rho, rho_tol=rho_tol, criterion=criterion,
-                    solvers=_solvers(solver), search=search)
+                    solvers=solvers, search=search)
     if junit:
         write_junit(junit, res)
     if as_json:
@@ -142,18 +146,16 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
 
 @click.command("run")
 @click.argument("spec", required=False, type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "outdir", required=True, type=click.Path(file_okay=False),
-              help="Output folder: gain files, sweep, runs, report, manifest.json.")
+@output_option("Output folder: gain files, sweep, runs, report, manifest.json.", dest="outdir", folder=True)
 @click.option("--force", multiple=True, metavar="STAGE",
               help="Rerun STAGE (and what depends on it) even if unchanged; 'all' for all.")
 @click.option("--only", default=None, metavar="STAGE",
               help="Stop after STAGE (identify, synth, tune, kalman, analyze, simulate, report).")
-@click.option("--duration", type=float, default=None,
-              help="Simulated seconds (default: the spec's simulation.duration).")
+@duration_option("Simulated seconds (default: the spec's simulation.duration).")
 @click.option("--delays", default=None, help=f"Sweep delays a:b (default {DEFAULT_DELAYS}).")
 @click.option("--horizons", default=None, help="Sweep horizons a:b (default 0:<max delay>).")
-@click.option("--workers", type=int, default=None, help="Local pool size for the sweep.")
-@click.option("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address.")
+@workers_option("Local pool size for the sweep.")
+@scheduler_option("Dask scheduler address.")
 @click.option("--baseline", type=click.Path(dir_okay=False), default=None,
               help="Baseline gain file for the report's margin comparison.")
 @click.option("--gains", type=click.Path(dir_okay=False), default=None,
@@ -163,12 +165,11 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
               help="Controllers to simulate, e.g. A,B,C (default: the spec's simulation).")
 @click.option("--predictors", default=None, help="RTT predictors for the simulation (see "
               "`wncs simulate --help`; default: the spec's, else the shipped GRU).")
-@click.option("--solver", multiple=True, help="SDP solver(s), in order.")
-@click.option("--progress/--no-progress", default=None,
-              help="Progress bars on stderr (default: when stderr is a terminal).")
-@click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON.")
+@solver_option("SDP solver(s), in order.")
+@progress_option("Progress bars on stderr (default: when stderr is a terminal).")
+@json_option("Print the manifest as JSON.")
 def run_cmd(spec, outdir, force, only, duration, delays, horizons, workers, scheduler,
-            baseline, gains, controllers, predictors, solver, progress, as_json) -> None:
+            baseline, gains, controllers, predictors, solvers, progress, as_json) -> None:
     """The whole pipeline on SPEC (default: the packaged paper spec): identify (if the spec
     names logs), synth-lmi, tune-g, Kalman gain, analyze, simulate on the spec's network,
     report. A rerun skips the stages whose inputs did not change (OUTDIR/manifest.json)."""
@@ -178,7 +179,7 @@ def run_cmd(spec, outdir, force, only, duration, delays, horizons, workers, sche
     ctrls = tuple(c.strip() for c in controllers.split(",") if c.strip()) if controllers else None
     opts = Options(duration_s=duration, delays=delays, horizons=horizons, workers=workers,
                    scheduler=scheduler, baseline=baseline, progress=progress, gains=gains,
-                   controllers=ctrls, predictors=predictors, solvers=_solvers(solver))
+                   controllers=ctrls, predictors=predictors, solvers=solvers)
     res = run_pipeline(spec, outdir, options=opts, force=tuple(force), only=only,
                        echo=None if as_json else (lambda s: click.echo(s, err=True)))
     if as_json:

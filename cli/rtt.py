@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from .options import json_option, output_option, seed_option
+
 
 @click.group("rtt")
 def rtt() -> None:
@@ -23,11 +25,11 @@ def rtt() -> None:
 @click.option("--time-limit", type=float, default=None, help="Stop a node after this many s.")
 @click.option("--max-windows", type=int, default=None,
               help="Training windows per epoch (a random subset; default: all).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@seed_option()
 @click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
 @click.option("--init", "init", default=None,
               help="Continue from this predictor file's weights and scaling (same node names).")
-@click.option("-o", "--output", required=True, help="Predictor file (.h5) to write.")
+@output_option("Predictor file (.h5) to write.")
 def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | None, tau: int,
               patience: int, time_limit: float | None, max_windows: int | None, seed: int,
               threads: int, init: str | None, output: str) -> None:
@@ -88,7 +90,7 @@ def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | Non
               help="Baselines fit on this first part; scores on the rest. 0: score all "
                    "(held-out trace; baselines fit on the first 80 %).")
 @click.option("--plot", default=None, help="Save a Fig. 9a-like figure here (PNG/PDF).")
-@click.option("--json", "as_json", is_flag=True, help="Print the results as JSON.")
+@json_option("Print the results as JSON.")
 def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: int | None,
                  train_fraction: float, plot: str | None, as_json: bool) -> None:
     """Score PREDICTOR... on TRACE: RMSE, MAE, p99 of the H-step error beside the baselines.
@@ -100,7 +102,7 @@ def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: in
     res = evaluate_files(list(predictors), trace, horizon=horizon, node=node,
                          train_fraction=train_fraction, plot=plot)
     if as_json:
-        from .common import echo_json
+        from .options import echo_json
         echo_json(res)
     else:
         click.echo(format_report(res))

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import click
 
-from .common import echo_json
+from .options import (
+    duration_option,
+    echo_json,
+    json_option,
+    output_option,
+    scheduler_option,
+    seed_option,
+    workers_option,
+)
 
 
 def _split(s: str) -> list[str]:
@@ -17,9 +25,8 @@ def _split(s: str) -> list[str]:
               help="RTT trace (CSV or HDF5, wncs-trace/1): rtt1 = Sensor1 link, rtt2 = Sensor2.")
 @click.option("--controllers", default="A,B,C", show_default=True,
               help="Laws to run side by side (A, B, C, D; 'C:oracle' overrides predictors).")
-@click.option("--duration", type=float, default=None,
-              help="Seconds to simulate (default: the trace's length; Monte Carlo: 8 s).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@duration_option("Seconds to simulate (default: the trace's length; Monte Carlo: 8 s).")
+@seed_option()
 @click.option("--runs", type=int, default=0,
               help="Monte Carlo: N generated traces per severity (0: single run on --trace).")
 @click.option("--severities", default="mild,moderate,severe", show_default=True,
@@ -31,13 +38,12 @@ def _split(s: str) -> list[str]:
               show_default=True, help="How RTT2 splits between poll and alpha packet.")
 @click.option("--diverge-deg", type=float, default=30.0, show_default=True,
               help="|alpha| beyond which a run counts as diverged.")
-@click.option("--scheduler", default=None, help="Dask scheduler address for Monte Carlo.")
-@click.option("--workers", type=int, default=None, help="Local pool size for Monte Carlo.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="RUN.h5 (schema wncs-run/1).")
+@scheduler_option("Dask scheduler address for Monte Carlo.")
+@workers_option("Local pool size for Monte Carlo.")
+@output_option("RUN.h5 (schema wncs-run/1).", required=False)
 @click.option("--plot", "plot", type=click.Path(dir_okay=False), default=None,
               help="Figure like Fig. 9b/10b (png/pdf/svg).")
-@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@json_option("Print the figures as JSON.")
 def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, predictors,
                  split2, diverge_deg, scheduler, workers, output, plot, as_json) -> None:
     """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
@@ -93,12 +99,12 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
 @click.option("--trace", "trace", type=click.Path(dir_okay=False), required=True,
               help="RTT trace replayed by the two relays (rtt1, rtt2).")
 @click.option("--law", default="C", show_default=True, help="Controller law (A, B, C, D).")
-@click.option("--duration", type=float, default=60.0, show_default=True, help="Seconds.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@duration_option("Seconds.", default=60.0)
+@seed_option()
 @click.option("--predictors", default="persistence", show_default=True)
 @click.option("--compare/--no-compare", default=True, show_default=True,
               help="Also run `simulate` on the same trace and report both.")
-@click.option("--json", "as_json", is_flag=True)
+@json_option()
 def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> None:
     """Real-time loop over UDP on 127.0.0.1 (Fig. 8): controller, plant+Sensor1, Sensor2,
     and two trace-driven relays, at h; logs the achieved timing: missed ticks (command sent

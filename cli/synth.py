@@ -7,9 +7,9 @@ from pathlib import Path
 
 import click
 
-from .common import echo_json
+from wncs_design.lmi.criteria import CRITERIA
 
-CRITERION_CHOICES = ["jensen", "wirtinger"]
+from .options import criterion_option, echo_json, json_option, output_option, quiet_option, solver_option
 
 
 def _progress(quiet: bool):
@@ -23,8 +23,7 @@ def _synth_options(f):
     opts = [
         click.option("--dm", "d_m", type=int, default=None,
                      help="Smallest loop delay d_m [samples] (default: the spec's design.d_m)."),
-        click.option("--criterion", type=click.Choice(CRITERION_CHOICES), default=None,
-                     help="Certifying criterion (default: the spec's design.criterion)."),
+        criterion_option("Certifying criterion (default: the spec's design.criterion)."),
         click.option("--no-scan", is_flag=True,
                      help="Skip the LQR-weight scan (start from the spec's LQR)."),
         click.option("--max-iters", type=int, default=8, show_default=True,
@@ -43,9 +42,7 @@ def _synth_options(f):
                      help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 "
                           "(default: the spec's design.max_time_constant_s, else 5 x the LQR "
                           "gain's)."),
-        click.option("--solver", multiple=True,
-                     help="SDP solver(s) of every analysis, in order (default: CLARABEL, then "
-                          "SCS)."),
+        solver_option("SDP solver(s) of every analysis, in order (default: CLARABEL, then SCS)."),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -53,7 +50,7 @@ def _synth_options(f):
 
 
 def _synthesize(spec: str, d_m, criterion, no_scan, max_iters, method, time_budget, no_scale,
-                max_time_constant, solver, quiet, command: str):
+                max_time_constant, solvers, quiet, command: str):
     """(spec, GainSet) of the synth stage with the command's options."""
     from wncs_design.design import synthesis
     from wncs_design.pipeline import stages
@@ -61,13 +58,13 @@ def _synthesize(spec: str, d_m, criterion, no_scan, max_iters, method, time_budg
 
     sp = load_spec(spec)
     criterion = criterion or sp.design.criterion
-    if criterion not in CRITERION_CHOICES:
-        raise sp.error("design.criterion", f"one of {CRITERION_CHOICES}, got {criterion!r}")
+    if criterion not in CRITERIA:
+        raise sp.error("design.criterion", f"one of {list(CRITERIA)}, got {criterion!r}")
     if max_time_constant is not None and not max_time_constant > 0:
         raise click.BadParameter(f"expected seconds > 0, got {max_time_constant}",
                                  param_hint="--max-time-constant")
     gs = stages.synthesize(
-        sp, solvers=tuple(s.upper() for s in solver) or None, progress=_progress(quiet),
+        sp, solvers=solvers, progress=_progress(quiet),
         command=command, d_m=d_m, criterion=criterion, scan=not no_scan, max_iters=max_iters,
         method=method,
         time_budget_s=synthesis.DEFAULT_IMPROVE_BUDGET_S if time_budget is None else time_budget,
@@ -114,20 +111,19 @@ def _echo_synth(gs) -> None:
 @click.command("synth-lmi")
 @click.argument("spec", type=click.Path(dir_okay=False))
 @_synth_options
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Gain file to write (HDF5); only written when the certificate verifies.")
-@click.option("--json", "as_json", is_flag=True)
-@click.option("--quiet", is_flag=True, help="No progress on stderr.")
+@output_option("Gain file to write (HDF5); only written when the certificate verifies.", required=False)
+@json_option()
+@quiet_option("No progress on stderr.")
 def synth_lmi(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_iters: int,
               method: str, time_budget: float | None, no_scale: bool,
-              max_time_constant: float | None, solver: tuple[str, ...], output: str | None,
+              max_time_constant: float | None, solvers: tuple[str, ...] | None, output: str | None,
               as_json: bool, quiet: bool) -> None:
     """Synthesize F0 maximizing the certified d_M of eq. (14) and write a gain file (the
     first part of `wncs synth`)."""
     from wncs_design.formats.gainfile import write_gains
 
     _, gs = _synthesize(spec, d_m, criterion, no_scan, max_iters, method, time_budget, no_scale,
-                        max_time_constant, solver, quiet, "synth-lmi")
+                        max_time_constant, solvers, quiet, "synth-lmi")
     out = _synth_facts(gs)
     if output:
         write_gains(output, gs)
@@ -145,13 +141,12 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, 
 @_synth_options
 @click.option("--bracket", nargs=2, type=float, default=None, metavar="LO HI",
               help="G search interval (default: the spec's design.G_bracket).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Gain file to write (HDF5): certified F0, tuned G, Kalman K.")
-@click.option("--json", "as_json", is_flag=True)
-@click.option("--quiet", is_flag=True, help="No progress on stderr.")
+@output_option("Gain file to write (HDF5): certified F0, tuned G, Kalman K.")
+@json_option()
+@quiet_option("No progress on stderr.")
 def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_iters: int,
           method: str, time_budget: float | None, no_scale: bool,
-          max_time_constant: float | None, solver: tuple[str, ...],
+          max_time_constant: float | None, solvers: tuple[str, ...] | None,
           bracket: tuple[float, float] | None, output: str, as_json: bool, quiet: bool) -> None:
     """The design stage in one command: F0 maximizing the certified d_M of (14) (`wncs
     synth-lmi`), G minimizing rho(Phi(d_M)) of (15) (`wncs tune-g`) and the steady-state Kalman
@@ -160,7 +155,7 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
     from wncs_design.pipeline import stages
 
     sp, gs = _synthesize(spec, d_m, criterion, no_scan, max_iters, method, time_budget,
-                         no_scale, max_time_constant, solver, quiet, "synth")
+                         no_scale, max_time_constant, solvers, quiet, "synth")
     gs, res = stages.tune(gs, sp, bracket=bracket, source=str(spec), command="synth",
                           stage="tune")
     gs, _ = stages.kalman(gs, sp, command="synth", stage="kalman")
@@ -180,9 +175,8 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
 
 @click.command("certify")
 @click.argument("source", type=click.Path(dir_okay=False))
-@click.option("--criterion", "criteria_", multiple=True, type=click.Choice(CRITERION_CHOICES),
-              help="Criteria to run (default: all).")
-@click.option("--json", "as_json", is_flag=True)
+@criterion_option("Criteria to run (default: all).", multiple=True, dest="criteria_")
+@json_option()
 def certify(source: str, criteria_: tuple[str, ...], as_json: bool) -> None:
     """Maximal certified d_M per criterion for a DELAYSPEC (YAML: A, A_d or Bd+F0, d_m
     [, d_M_max]) or a gain file (A = Ad, A_d = Bd F0, d_m from the file)."""
@@ -192,7 +186,7 @@ def certify(source: str, criteria_: tuple[str, ...], as_json: bool) -> None:
     if not p.exists():
         raise FileNotFoundError(2, "no such file", source)
     problem = cert_mod.load_delay_problem(p)
-    rows = cert_mod.certify_all(problem, criteria_ or tuple(CRITERION_CHOICES))
+    rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
     if as_json:
         echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
                    "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]

@@ -100,3 +100,35 @@ def test_debug_shows_traceback(tmp_path):
     assert r.returncode != 0 and "Traceback" in r.stderr
     r = run_wncs("plant", p)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "did you mean" in r.stderr
+
+
+def test_shared_options_defined_once():
+    """--json, -o/--output, --duration, --seed, --h, --solver, --criterion, --scheduler,
+    --workers, --progress and --quiet are defined only in cli/options.py (the command modules
+    used to repeat them and drift); criterion choices are the library's."""
+    import re
+    from pathlib import Path
+
+    import wncs_cli
+
+    from wncs_design.lmi.criteria import CRITERIA
+
+    pat = re.compile(r'click\.option\([^)]*"(--json|--output|--duration|--seed|--h|--solver|'
+                     r'--criterion|--scheduler|--workers|--progress/--no-progress|--quiet)"')
+    for f in sorted(Path(wncs_cli.__path__[0]).glob("*.py")):
+        if f.name != "options.py":
+            assert not pat.search(f.read_text()), f"{f.name} defines a shared option again"
+
+    def params(c):
+        for sub in getattr(c, "commands", {}).values():
+            yield from params(sub)
+        yield from ((c.name, p) for p in c.params)
+
+    seen = 0
+    for name, p in params(cli):
+        if "--criterion" in getattr(p, "opts", ()):
+            assert tuple(p.type.choices) == CRITERIA, name
+            seen += 1
+        if "--solver" in getattr(p, "opts", ()):
+            assert p.name == "solvers", name
+    assert seen >= 4   # synth, synth-lmi, certify, check
