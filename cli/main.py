@@ -12,8 +12,21 @@ from wncs_design import __version__
 from wncs_design.errors import WncsError
 
 
+def _show_versions(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    if not value or ctx.resilient_parsing:
+        return
+    from .versions import format_versions, versions
+
+    click.echo(format_versions(versions()))
+    ctx.exit()
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="wncs")
+@click.option("--show-versions", is_flag=True, is_eager=True, expose_value=False,
+              callback=_show_versions,
+              help="Show the versions of Python, wncs and its dependencies, the SDP solvers "
+                   "installed, casadi's IPOPT, and whether the compiled GRU rollout runs; exit.")
 @click.option("--debug", is_flag=True, help="Show full tracebacks instead of one-line errors.")
 @click.pass_context
 def cli(ctx: click.Context, debug: bool) -> None:
@@ -30,7 +43,7 @@ def _register() -> None:
     import wncs_cli
 
     for mod in sorted(pkgutil.iter_modules(wncs_cli.__path__), key=lambda m: m.name):
-        if mod.name in {"main", "options"} or mod.name.startswith("_"):
+        if mod.name in {"main", "options", "versions"} or mod.name.startswith("_"):
             continue
         module = importlib.import_module(f"wncs_cli.{mod.name}")
         for command in getattr(module, "COMMANDS", []):

@@ -132,3 +132,29 @@ def test_shared_options_defined_once():
         if "--solver" in getattr(p, "opts", ()):
             assert p.name == "solvers", name
     assert seen >= 4   # synth, synth-lmi, certify, check
+
+
+def test_show_versions(capsys, monkeypatch):
+    """`wncs --show-versions` names the installed versions and solvers, and runs the compiled
+    GRU rollout once against the numpy rollout (a wrong kernel is reported as not running)."""
+    import cvxpy
+    from wncs_cli import versions as ver
+
+    from wncs_design import __version__
+    from wncs_design.runtime import gru_rollout
+
+    code, out, _ = _run(capsys, "--show-versions")
+    assert code == 0
+    lines = dict(line.split(":", 1) for line in out.strip().splitlines())
+    assert lines["wncs"].strip() == __version__ and lines["numpy"].strip() == np.__version__
+    assert lines["cvxpy_solvers"].strip() == ", ".join(sorted(cvxpy.installed_solvers()))
+    assert "casadi_ipopt" in lines and "torch" in lines and "distributed" in lines
+    built = gru_rollout.compiled_available()
+    assert lines["gru_rollout_compiled"].strip().startswith("built, runs" if built else "not built")
+    if built:
+        real = gru_rollout.CompiledRollout.step
+        monkeypatch.setattr(gru_rollout.CompiledRollout, "step",
+                            lambda self, x: real(self, x) + 1e-3)
+        assert ver._compiled_rollout()["runs"] is False
+    monkeypatch.setattr(ver, "_version", lambda dist: None if dist == "torch" else "1")
+    assert "torch:                not installed" in ver.format_versions(ver.versions())
