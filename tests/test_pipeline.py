@@ -190,7 +190,7 @@ def test_run_solver_option_reaches_the_synthesis(default_spec_file, tmp_path, mo
 
     used: list[str] = []
 
-    def fake_solve(self, solver):
+    def fake_solve(_self, solver):
         used.append(solver)
         return "solver_error: recorded by the test", float("nan"), {}
 

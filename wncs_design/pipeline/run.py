@@ -157,7 +157,7 @@ class Pipeline:
             raise InputError(f"--only: unknown stage {only!r}; expected one of {', '.join(STAGES)}")
         self.force = set(STAGES) if "all" in force else set(force)
         self.only = only
-        self.echo = echo or (lambda s: None)
+        self.echo = echo or (lambda _msg: None)
         self.manifest_path = self.outdir / "manifest.json"
         self.manifest = self._load_manifest()
         self.records: list[StageRecord] = []
