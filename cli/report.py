@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import click
 
-from wncs_design.pipeline.stages import DEFAULT_DELAYS
+from wncs_design.pipeline.stages import DEFAULT_DELAYS, NAMES
 
 from .options import (
     criterion_option,
@@ -150,7 +150,7 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
 @click.option("--force", multiple=True, metavar="STAGE",
               help="Rerun STAGE (and what depends on it) even if unchanged; 'all' for all.")
 @click.option("--only", default=None, metavar="STAGE",
-              help="Stop after STAGE (identify, synth, tune, kalman, analyze, simulate, report).")
+              help=f"Stop after STAGE ({', '.join(NAMES)}).")
 @duration_option("Simulated seconds (default: the spec's simulation.duration).")
 @click.option("--delays", default=None, help=f"Sweep delays a:b (default {DEFAULT_DELAYS}).")
 @click.option("--horizons", default=None, help="Sweep horizons a:b (default 0:<max delay>).")

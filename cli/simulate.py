@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from wncs_design.pipeline.stages import DEFAULT_CONTROLLERS
+
 from .options import (
     duration_option,
     echo_json,
@@ -23,7 +25,7 @@ def _split(s: str) -> list[str]:
 @click.argument("gains", type=click.Path(dir_okay=False))
 @click.option("--trace", "trace", type=click.Path(dir_okay=False), default=None,
               help="RTT trace (CSV or HDF5, wncs-trace/1): rtt1 = Sensor1 link, rtt2 = Sensor2.")
-@click.option("--controllers", default="A,B,C", show_default=True,
+@click.option("--controllers", default=",".join(DEFAULT_CONTROLLERS), show_default=True,
               help="Laws to run side by side (A, B, C, D; 'C:oracle' overrides predictors).")
 @duration_option("Seconds to simulate (default: the trace's length; Monte Carlo: 8 s).")
 @seed_option()
