@@ -100,3 +100,61 @@ def test_debug_shows_traceback(tmp_path):
     assert r.returncode != 0 and "Traceback" in r.stderr
     r = run_wncs("plant", p)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "did you mean" in r.stderr
+
+
+def test_shared_options_defined_once():
+    """--json, -o/--output, --duration, --seed, --h, --solver, --criterion, --scheduler,
+    --workers, --progress and --quiet are defined only in cli/options.py (the command modules
+    used to repeat them and drift); criterion choices are the library's."""
+    import re
+    from pathlib import Path
+
+    import wncs_cli
+
+    from wncs_design.lmi.criteria import CRITERIA
+
+    pat = re.compile(r'click\.option\([^)]*"(--json|--output|--duration|--seed|--h|--solver|'
+                     r'--criterion|--scheduler|--workers|--progress/--no-progress|--quiet)"')
+    for f in sorted(Path(wncs_cli.__path__[0]).glob("*.py")):
+        if f.name != "options.py":
+            assert not pat.search(f.read_text()), f"{f.name} defines a shared option again"
+
+    def params(c):
+        for sub in getattr(c, "commands", {}).values():
+            yield from params(sub)
+        yield from ((c.name, p) for p in c.params)
+
+    seen = 0
+    for name, p in params(cli):
+        if "--criterion" in getattr(p, "opts", ()):
+            assert tuple(p.type.choices) == CRITERIA, name
+            seen += 1
+        if "--solver" in getattr(p, "opts", ()):
+            assert p.name == "solvers", name
+    assert seen >= 4   # synth, synth-lmi, certify, check
+
+
+def test_show_versions(capsys, monkeypatch):
+    """`wncs --show-versions` names the installed versions and solvers, and runs the compiled
+    GRU rollout once against the numpy rollout (a wrong kernel is reported as not running)."""
+    import cvxpy
+    from wncs_cli import versions as ver
+
+    from wncs_design import __version__
+    from wncs_design.runtime import gru_rollout
+
+    code, out, _ = _run(capsys, "--show-versions")
+    assert code == 0
+    lines = dict(line.split(":", 1) for line in out.strip().splitlines())
+    assert lines["wncs"].strip() == __version__ and lines["numpy"].strip() == np.__version__
+    assert lines["cvxpy_solvers"].strip() == ", ".join(sorted(cvxpy.installed_solvers()))
+    assert "casadi_ipopt" in lines and "torch" in lines and "distributed" in lines
+    built = gru_rollout.compiled_available()
+    assert lines["gru_rollout_compiled"].strip().startswith("built, runs" if built else "not built")
+    if built:
+        real = gru_rollout.CompiledRollout.step
+        monkeypatch.setattr(gru_rollout.CompiledRollout, "step",
+                            lambda self, x: real(self, x) + 1e-3)
+        assert ver._compiled_rollout()["runs"] is False
+    monkeypatch.setattr(ver, "_version", lambda dist: None if dist == "torch" else "1")
+    assert "torch:                not installed" in ver.format_versions(ver.versions())

@@ -123,7 +123,7 @@ class Sweep:
         return float(self.rho_pred[i[0], j[0]])
 
     def to_json(self) -> dict[str, Any]:
-        """The CLI's --json summary (NaN -> None by cli.common.to_jsonable)."""
+        """The CLI's --json summary (NaN -> None by _util.jsonio.jsonable)."""
         return {
             "phi": {"d": self.d, "rho": self.rho_phi, "stable": self.stable_phi,
                     "max_stable_d": self.max_stable_d_phi},
