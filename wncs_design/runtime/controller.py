@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimator import DirectEstimator, FusionEstimator, KalmanEstimator
+from .monitor import Monitor
 from .predictor import RttPredictor
 
 LAWS = ("A", "B", "C", "D")
@@ -68,6 +69,10 @@ class Controller:
     kalman_input_delay : input delay the filter (16) models: an int, or "auto" (default):
             L + floor(rtt_1 / 2), the plant's delay plus the actuator-side half of RTT1 (the
             symmetric-link reading of Section V-D, RTT1 = 2D); 0 is the literal (16).
+    monitor : action outside the certified RTT region (``runtime.monitor``): "alarm"
+            (default), "hold" (repeat the last command) or "switch" (to ``monitor_law``);
+            the region is the gain file's ``running_loop[law]`` unless ``region`` is given.
+            Without a certified region the monitor only alarms.
     """
 
     def __init__(
@@ -82,6 +87,9 @@ class Controller:
         horizon_max: int = 200,
         kalman_input_delay: int | str = "auto",
         buffer: int = 512,
+        monitor: str = "alarm",
+        monitor_law: str | None = None,
+        region: dict | None = None,
     ) -> None:
         law = law.upper()
         if law not in LAWS:
@@ -151,8 +159,17 @@ class Controller:
         else:
             raise ValueError("estimator must be 'kalman' or 'direct'")
         self.estimator_kind = estimator
+        # the runtime monitor of the certified region and the law used outside it
+        self.monitor = Monitor((getattr(gains, "running_loop", None) or {}).get(law)
+                               if region is None else region, self.nnodes, monitor)
+        self.law_out = law if monitor_law is None else str(monitor_law).upper()
+        if self.law_out not in LAWS or (monitor == "switch" and monitor_law is None):
+            raise ValueError(f"monitor 'switch' needs monitor_law, one of {', '.join(LAWS)}")
+        if self.law_out in ("B", "C") and npred < (1 if self.law_out == "B" else self.nnodes):
+            raise ValueError(f"monitor law {self.law_out} needs predictors")
+        self.law_active = law
         self.fusion = None
-        if law == "D":
+        if "D" in (law, self.law_out):
             self.fusion = FusionEstimator(self.Ad, self.Bd, self.C, self.K, self.L,
                                           self.node_rows, 0, self.nb,
                                           max_lag=self.hmax - self.L - 40)
@@ -196,6 +213,7 @@ class Controller:
         self.rejected = 0
         self.stale = 0
         self._pending: tuple | None = None
+        self.monitor.reset()
         self.est.reset()
         if self.fusion is not None:
             self.fusion.reset()
@@ -304,10 +322,15 @@ class Controller:
         else:
             for i, pr in enumerate(self.predictors[: self.nnodes]):
                 Hhat[i] = max(0, int(pr.update(float(rtt[i]) * h_ms)))
+        # the monitor: a few integer compares (data age per node inside the certified region?);
+        # its action applies only where a region is certified
+        mon = self.monitor
+        out = not mon.check(k, self.ts_new) and mon.certified
         xhat = self.est.estimate(self.y, self.have)
         self.xhat = xhat
         zeta = self.F1 @ xhat + self.w
-        law = self.law
+        law = self.law_out if out and mon.action == "switch" else self.law
+        self.law_active = law
         if law == "A":
             self.H = 0
             xl = xhat
@@ -335,6 +358,8 @@ class Controller:
         if not all(map(math.isfinite, u.tolist())):  # never store a non-finite input
             u = np.zeros(self.m)
             self.rejected += 1
+        if out and mon.action == "hold":
+            u = self.u.copy()
         self.u = u
         self.zeta = zeta
         self.xlaw = xl
@@ -350,6 +375,8 @@ class Controller:
         """Estimator (16) and integrator updates of the last step, for tick k + 1."""
         k, r, xhat = self._pending
         self._pending = None
+        if self.fusion is not None and self.law != "D":  # law D kept current for "switch"
+            self.fusion.advance(k, self._u_at)
         kd = self.est.input_delay
         if self.kd_auto and self.estimator_kind == "kalman":
             kd = self.L + int(self.rtt[0]) // 2
@@ -375,4 +402,5 @@ class Controller:
             "k": self.k, "xhat": self.xhat.copy(), "xlaw": self.xlaw.copy(), "H": self.H,
             "Hhat": np.array(self.Hhat), "rtt": np.array(self.rtt), "zeta": self.zeta.copy(),
             "u": self.u.copy(), "rejected": self.rejected, "stale": self.stale,
+            "law_active": self.law_active, **self.monitor.state(),
         }
