@@ -111,7 +111,8 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
     gs = read_gains(gains)
     tr = read_trace(trace)
     res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed)
-    out = {k: v for k, v in res.items() if k not in ("x", "u", "late_us", "wake_us", "pid")}
+    out = {k: v for k, v in res.items()
+           if k not in ("x", "u", "late_us", "wake_us", "pid", "inside_region")}
     if compare:
         from wncs_design.sim import simulate as sim
 
@@ -127,6 +128,10 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
                    f"{'' if steal is None else f', host steal {steal:.1f} %'}), lateness p99 "
                    f"{res['lateness_us']['p99']:.0f} us, step p50/p99 {res['step_us']['p50']:.0f}/"
                    f"{res['step_us']['p99']:.0f} us; {out['summary']}")
+        mo = res["monitor"]
+        click.echo(f"monitor: {'certified region' if mo['region_certified'] else 'NO certified region'}"
+                   f", outside {mo['time_outside_s']:.2f} s, longest excursion "
+                   f"{mo['longest_excursion_s']:.2f} s")
         if compare:
             click.echo(f"simulate {law}: {out['simulate']}")
 

@@ -17,7 +17,9 @@ from wncs_design.sim.montecarlo import make_trace
 @pytest.mark.network
 @pytest.mark.slow
 def test_hil_runs_over_loopback():
-    gs = paper_gains()
+    # a wide certified box so that the runtime monitor's log column has both values
+    box = {"certified": True, "rtt_min_samples": [0, 0], "rtt_max_samples": [100, 100]}
+    gs = paper_gains().replace(running_loop={"C": box})
     tr = make_trace("calm", 2, 8.0, gs.h, 0.0)
     r = run_hil(gs, tr, "C", 2.0, seed=2)
     assert HOST == "127.0.0.1"
@@ -30,3 +32,9 @@ def test_hil_runs_over_loopback():
     assert 0 <= r["missed_woke_late"] <= r["missed_ticks"]
     assert r["wake_late_us"]["max"] <= r["lateness_us"]["max"]
     assert r["host_steal_pct"] is None or 0 <= r["host_steal_pct"] <= 100
+    # the runtime monitor's log: per-tick flag and its counters agree; outside at start-up only
+    ins = r["inside_region"]
+    assert ins.shape == (400,) and not ins[0] and ins.sum() > 300
+    mo = r["monitor"]
+    assert mo["region_certified"] and mo["ticks_outside"] == 400 - int(ins.sum())
+    assert mo["time_outside_s"] == pytest.approx(mo["ticks_outside"] * gs.h)

@@ -68,6 +68,12 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any) -> Section:
             msg = ("stable" if st else f"diverged at {fmt(a.get('diverged_at_s'))} s") + \
                 f", rms tracking {fmt(a.get('rms_tracking_deg'), 4)} deg, max |alpha| " \
                 f"{fmt(a.get('max_abs_alpha_deg'), 4)} deg"
+            if "region_certified" in a:  # the runtime monitor (runtime/monitor.py)
+                msg += (f"; outside the certified running-loop region {fmt(a.get('time_outside_s'))}"
+                        f" s, longest excursion {fmt(a.get('longest_excursion_s'))} s"
+                        if a["region_certified"] else
+                        "; no certified running-loop region for this law (monitor: every tick "
+                        "uncertified)")
             rows.append([f"simulation {r['label']}: controller {name}", "stable" if st else
                          "diverged", "", "", "info", msg])
             status.append("info")

@@ -16,7 +16,9 @@ those whose wake-up alone was more than h/4 late (the process was not running: o
 virtual machine the hypervisor's stalls, whose share of the run ``host_steal_pct`` reports from
 /proc/stat) and the rest (compute). After sending u the controller runs
 ``Controller.prepare_next()`` (the estimator update and the GRU products for the next tick),
-off the latency path. Loopback only: every socket binds 127.0.0.1.
+off the latency path. The log also holds, per tick, the runtime monitor's flag (``inside_region``:
+the data's ages inside the gain file's certified running-loop region) and its counters
+(``monitor``: time outside, longest excursion). Loopback only: every socket binds 127.0.0.1.
 """
 
 from __future__ import annotations
@@ -178,7 +180,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     from ..network.traces import resample_trace
     from ..runtime import Controller, packets
     from ..runtime.controller import Arrival  # noqa: F401  (decoded packets are Arrivals)
-    from .simulate import DEG, make_predictors, reference_profile
+    from .simulate import DEG, make_predictors, monitor_summary, reference_profile
 
     h = float(gains.h)
     n = int(round(duration_s / h))
@@ -225,6 +227,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     comp = np.zeros(n)
     stp = np.zeros(n)
     U = np.zeros(n)
+    inside = np.zeros(n, dtype=np.int8)  # runtime monitor: data ages inside the certified region
     from ..network._udp import realtime
 
     steal0 = _steal_ticks()
@@ -246,6 +249,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                 u = float(ctrl.step(k, arr, ref[k])[0])
                 stp[k] = (time.time_ns() - t_c) / 1e3
                 U[k] = u
+                inside[k] = ctrl.monitor.inside
                 sock.sendto(packets.encode_command(k, u), (HOST, p_r1))
                 t_s = time.time_ns()
                 late[k] = (t_s - due) / 1e3
@@ -310,5 +314,6 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                     "max_abs_alpha_deg": float(np.nanmax(np.abs(a)) / DEG),
                     "max_abs_u": float(np.max(np.abs(U)))},
         "relays": res.get("relays", {}), "pid": os.getpid(),
-        "x": X, "u": U, "late_us": late, "wake_us": wake,
+        "monitor": monitor_summary(ctrl, h),
+        "x": X, "u": U, "late_us": late, "wake_us": wake, "inside_region": inside,
     }

@@ -35,9 +35,13 @@ RUN.h5 layout, schema "wncs-run/1" (``write_run`` / ``read_run``):
       alpha_meas (N,) Sensor2 measurement with noise [rad];
       H (N,) horizon used [samples]; Hhat (N, 2) predicted horizons; rtt (N, 2) measured RTT
       per node [samples] (eq. (3) age of the newest echo); xhat (N, n) estimate (16);
-      xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T)
+      xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T);
+      inside_region (N,) int8 runtime monitor: 1 = the tick's data ages inside the gain file's
+      certified running-loop region, 0 = outside (always 0 without a certified region)
       attrs: law, stable (bool), diverged_at_s (NaN if stable), rms_tracking_deg,
-             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3))
+             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3)),
+             region_certified (bool), ticks_outside, longest_excursion (ticks), time_outside_s,
+             longest_excursion_s (runtime/monitor.py)
   Values after divergence are NaN.
 """
 
@@ -189,6 +193,7 @@ class _Loop:
         self.RTT = np.full((n, 2), -1, dtype=np.int64)
         self.XH = np.full((n, nx), np.nan)
         self.XL = np.full((n, nx), np.nan)
+        self.INSIDE = np.zeros(n, dtype=np.int8)  # runtime monitor, per tick
         self.diverged_at = -1
 
 
@@ -240,6 +245,7 @@ def simulate_loops(
             lp.RTT[k, : len(st.rtt)] = st.rtt[:2]
             lp.XH[k] = st.xhat
             lp.XL[k] = st.xlaw
+            lp.INSIDE[k] = st.monitor.inside
             if ca[k] >= 0:
                 lp.inbox_p[k + ca[k]].append((k, u))
             if cs2[k] >= 0:
@@ -266,6 +272,15 @@ def simulate_loops(
                 lp.diverged_at = k + 1
             lp.x = xn
     return loops
+
+
+def monitor_summary(ctrl: Controller, h: float) -> dict[str, Any]:
+    """The runtime monitor's figures of a run: region certified, ticks and seconds outside,
+    longest excursion (ticks, seconds)."""
+    m = ctrl.monitor
+    return {"region_certified": m.certified, "ticks_outside": m.ticks_outside,
+            "time_outside_s": m.ticks_outside * h, "longest_excursion": m.longest,
+            "longest_excursion_s": m.longest * h}
 
 
 def alpha_row_state(C: np.ndarray) -> int:
@@ -298,12 +313,14 @@ class ControllerRun:
     max_abs_u: float
     rejected: int = 0
     stale: int = 0
+    inside_region: np.ndarray | None = None
+    monitor: dict = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         return {"law": self.law, "stable": self.stable, "diverged_at_s": self.diverged_at_s,
                 "rms_tracking_deg": self.rms_tracking_deg,
                 "max_abs_alpha_deg": self.max_abs_alpha_deg, "max_abs_u": self.max_abs_u,
-                "rejected": self.rejected, "stale": self.stale}
+                "rejected": self.rejected, "stale": self.stale, **self.monitor}
 
 
 @dataclass
@@ -455,8 +472,8 @@ def run_simulation(
         if law not in LAWS:
             raise InputError(f"unknown controller {spec!r}; expected one of {', '.join(LAWS)}")
         kind = pk or predictors
-        if law in ("A", "D"):
-            preds: list = []  # these laws use no RTT prediction
+        if law in ("A", "D") and str(opts.get("monitor_law")).upper() not in ("B", "C"):
+            preds: list = []  # these laws use no RTT prediction (nor the monitor's law)
         else:
             if kind not in shared:
                 def fac(i: int, kind=kind):
@@ -477,7 +494,8 @@ def run_simulation(
         fig = _figures(lp, ref, h, t_state, a_state, settle)
         c = lp.ctrl
         runs[name] = ControllerRun(name, c.law, lp.X, lp.U, lp.UP, lp.AM, lp.H, lp.Hhat,
-                                   lp.RTT, lp.XH, lp.XL, rejected=c.rejected, stale=c.stale, **fig)
+                                   lp.RTT, lp.XH, lp.XL, rejected=c.rejected, stale=c.stale,
+                                   inside_region=lp.INSIDE, monitor=monitor_summary(c, h), **fig)
     return SimResult(h, L, np.arange(N) * h, ref, delays, runs, seed, diverge_deg, noise_deg)
 
 
@@ -491,8 +509,10 @@ def simulate(
     predictors: str | None = None,
     split2: str = "uplink",
     diverge_deg: float = 30.0,
+    controller_options: dict[str, Any] | None = None,
 ) -> SimResult:
-    """`wncs simulate`: read a gain file and a trace, run the chosen controllers side by side."""
+    """`wncs simulate`: read a gain file and a trace, run the chosen controllers side by side
+    (``controller_options``: keyword arguments of every ``Controller``, e.g. ``monitor``)."""
     from ..formats.gainfile import read_gains
     from ..network.traces import read_trace
 
@@ -504,7 +524,7 @@ def simulate(
     delays = LinkDelays.from_trace(tr, gs.h, split2, n)
     kind = predictors or default_predictor_kind()
     res = run_simulation(gs, delays, controllers, seed=seed, predictors=kind,
-                         diverge_deg=diverge_deg)
+                         diverge_deg=diverge_deg, controller_options=controller_options)
     res.attrs.update({"trace": str(trace_path), "gains": str(gains_path), "predictors": kind})
     return res
 
@@ -545,8 +565,11 @@ def write_run(path: str | Path, res: SimResult) -> Path:
         cg = f.create_group("controllers")
         for name, r in res.runs.items():
             sg = cg.create_group(name)
-            for k in ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw"):
-                sg.create_dataset(k, data=getattr(r, k), compression="gzip", compression_opts=1)
+            for k in ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw",
+                      "inside_region"):
+                if getattr(r, k) is not None:
+                    sg.create_dataset(k, data=getattr(r, k), compression="gzip",
+                                      compression_opts=1)
             for k, v in r.summary().items():
                 sg.attrs[k] = v
     return Path(path)
