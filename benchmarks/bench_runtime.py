@@ -92,6 +92,33 @@ def report(name: str, us: np.ndarray) -> None:
           f"   max {us.max():8.1f} us   (n = {us.size})")
 
 
+def monitor_cost(gs, ticks: int, rounds: int = 5) -> None:
+    """The runtime monitor's cost on the latency path: law A's step with a certified region
+    (the monitor compares both nodes' ages every tick) against the same step with
+    ``Monitor.check`` replaced by a constant (no monitor), interleaved over ``rounds``; and
+    ``Monitor.check`` alone."""
+    import timeit
+
+    from wncs_design.runtime.monitor import Monitor
+
+    box = {"certified": True, "rtt_min_samples": [0, 0], "rtt_max_samples": [20, 20]}
+    g = gs.replace(running_loop={"A": box})
+    on, off = [], []
+    for _ in range(rounds):
+        on.append(np.median(bench(Controller(g, [], "A"), ticks)))
+        c = Controller(g, [], "A")
+        c.monitor.check = lambda k, ts: True  # noqa: ARG005 - the step without the monitor
+        off.append(np.median(bench(c, ticks)))
+    m = Monitor(box, 2)
+    ts = [996, 995]
+    ns = min(timeit.repeat(lambda: m.check(1000, ts), number=20000, repeat=5)) / 20000
+    ns0 = min(timeit.repeat(lambda: None, number=20000, repeat=5)) / 20000
+    print(f"runtime monitor: law A step p50 {np.median(on):.2f} us with, {np.median(off):.2f} us "
+          f"without (medians of {rounds} interleaved runs of {ticks} ticks; difference "
+          f"{np.median(on) - np.median(off):+.2f} us); Monitor.check alone {1e9 * ns:.0f} ns "
+          f"(an empty Python call: {1e9 * ns0:.0f} ns)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--ticks", type=int, default=6000)
@@ -129,6 +156,7 @@ def main() -> None:
         Controller(gs, [PersistencePredictor(gs.h), PersistencePredictor(gs.h)], "C"), a.ticks))
     report("law A (Kalman + law only)", bench(Controller(gs, [], "A"), a.ticks))
     report("law D (timestamp-aware fusion)", bench(Controller(gs, [], "D"), a.ticks))
+    monitor_cost(gs, min(a.ticks, 3000))
     print(f"load average at end: {os.getloadavg()}")
 
 

@@ -467,8 +467,10 @@ class Pipeline:
         write_trace(self.path("trace.h5"), trace)
         ctrls = tuple(self.opts.controllers or sim.get("controllers", ("A", "B", "C")))
         kind = self.opts.predictors or sim.get("predictors") or default_predictor_kind()
+        mon = getattr(spec, "monitor", None) or {"action": "alarm", "law": None}
         res = simulate(str(gp), str(self.path("trace.h5")), ctrls, duration_s=duration,
-                       seed=int(sim.get("seed", 0) if seed is None else seed), predictors=kind)
+                       seed=int(sim.get("seed", 0) if seed is None else seed), predictors=kind,
+                       controller_options={"monitor": mon["action"], "monitor_law": mon["law"]})
         write_run(self.path("run.h5"), res)
         return {"duration_s": duration, "predictors": kind, "controllers": list(ctrls),
                 "summary": {k: {kk: v[kk] for kk in ("stable", "diverged_at_s",

@@ -477,6 +477,7 @@ class SystemSpec:
     simulation: dict
     raw: dict
     lines: dict[str, int]
+    monitor: dict = field(default_factory=lambda: {"action": "alarm", "law": None})
 
     def line_of(self, path: str) -> int | None:
         """1-based line of a field path like ``design.lqr.Q`` (or of its nearest parent)."""
@@ -493,7 +494,31 @@ class SystemSpec:
 
 
 TOP_KEYS = {"name", "description", "plant", "design", "network", "requirements", "logs",
-            "simulation", "provenance", "note"}
+            "simulation", "monitor", "provenance", "note"}
+MONITOR_ACTIONS = ("alarm", "hold", "switch")  # = runtime.monitor.ACTIONS (the spec layer is apart)
+CONTROLLER_LAWS = ("A", "B", "C", "D")
+
+
+def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
+    """``monitor: {action: alarm | hold | switch, law: A..D}``: what the runtime controller
+    does while the data's ages leave the certified region (runtime/monitor.py); ``law`` is the
+    law switched to (required by, and only allowed with, ``switch``)."""
+    d = {} if d is None else d
+    _check_keys(ctx, "monitor", d, {"action", "law", "note"}, set())
+    action = d.get("action", "alarm")
+    if action not in MONITOR_ACTIONS:
+        raise ctx.error("monitor.action", f"expected one of {', '.join(MONITOR_ACTIONS)}, "
+                                          f"got {action!r}")
+    law = d.get("law")
+    if action == "switch":
+        if law not in CONTROLLER_LAWS:
+            raise ctx.error("monitor.law" if "law" in d else "monitor",
+                            f"action 'switch' needs law: one of {', '.join(CONTROLLER_LAWS)}, "
+                            f"got {law!r}")
+    elif law is not None:
+        raise ctx.error("monitor.law", f"law is only used with action 'switch' (action is "
+                                       f"{action!r})")
+    return {"action": action, "law": law}
 
 
 def read_yaml(path: str | Path) -> tuple[Any, _Ctx, bytes]:
@@ -533,7 +558,8 @@ def load_spec(path: str | Path) -> SystemSpec:
         raise ctx.error("simulation", "expected a mapping")
     return SystemSpec(path=p, sha256=hashlib.sha256(data).hexdigest(), plant=plant,
                       design=design, network=network, requirements=requirements, logs=logs,
-                      simulation=simulation, raw=value, lines=ctx.lines)
+                      simulation=simulation, raw=value, lines=ctx.lines,
+                      monitor=_parse_monitor(ctx, value.get("monitor")))
 
 
 def default_spec_path() -> Path:
