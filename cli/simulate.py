@@ -31,6 +31,9 @@ def _split(s: str) -> list[str]:
               show_default=True, help="How RTT2 splits between poll and alpha packet.")
 @click.option("--diverge-deg", type=float, default=30.0, show_default=True,
               help="|alpha| beyond which a run counts as diverged.")
+@click.option("--monitor", "monitor", default="alarm", show_default=True,
+              help="Runtime monitor's action outside the gain file's certified RTT region: "
+                   "alarm, hold, or switch:LAW (as the spec's monitor section).")
 @click.option("--scheduler", default=None, help="Dask scheduler address for Monte Carlo.")
 @click.option("--workers", type=int, default=None, help="Local pool size for Monte Carlo.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
@@ -39,7 +42,7 @@ def _split(s: str) -> list[str]:
               help="Figure like Fig. 9b/10b (png/pdf/svg).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, predictors,
-                 split2, diverge_deg, scheduler, workers, output, plot, as_json) -> None:
+                 split2, diverge_deg, monitor, scheduler, workers, output, plot, as_json) -> None:
     """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
     import h5py  # noqa: F401  (heavy import inside the command)
 
@@ -53,8 +56,14 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
     if trace is None and runs <= 0:
         raise InputError("give --trace TRACE for a single run, or --runs N for Monte Carlo")
     if trace is not None:
+        action, _, mlaw = monitor.partition(":")
+        if action not in ("alarm", "hold", "switch") or (action == "switch") != bool(mlaw) \
+                or (mlaw and mlaw.upper() not in ("A", "B", "C", "D")):
+            raise InputError(f"--monitor: expected alarm, hold or switch:LAW (LAW one of A, B, "
+                             f"C, D), got {monitor!r}")
         res = sim.simulate(gains, trace, ctrls, duration_s=duration, seed=seed,
-                           predictors=predictors, split2=split2, diverge_deg=diverge_deg)
+                           predictors=predictors, split2=split2, diverge_deg=diverge_deg,
+                           controller_options={"monitor": action, "monitor_law": mlaw or None})
         out.update(res.summary())
     mc = None
     if runs > 0:
@@ -83,9 +92,12 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
                                        f"[{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}]")
             else:
                 st = "stable" if s["stable"] else f"DIVERGED at {s['diverged_at_s']:.2f} s"
+                mon = (f", outside the certified region {s['time_outside_s']:.2f} s (longest "
+                       f"{s['longest_excursion_s']:.2f} s)" if s.get("region_certified")
+                       else ", no certified region")
                 click.echo(f"{name:10s} {st:22s} rms tracking {s['rms_tracking_deg']:.3f} deg, "
                            f"max |alpha| {s['max_abs_alpha_deg']:.2f} deg, "
-                           f"max |u| {s['max_abs_u']:.3f}")
+                           f"max |u| {s['max_abs_u']:.3f}{mon}")
 
 
 @click.command("hil")

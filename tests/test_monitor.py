@@ -189,3 +189,28 @@ def test_spec_monitor_key(tmp_path):
     p.write_text(base + "\nmonitor:\n  action: hold\n  law: C\n")
     with pytest.raises(SpecError, match=r"monitor\.law: law is only used with action 'switch'"):
         load_spec(p)
+
+
+def test_cli_simulate_monitor_option(tmp_path, capsys):
+    from wncs_cli.main import main
+
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.network.traces import Trace, write_trace
+
+    g = tmp_path / "g.h5"
+    write_gains(g, read_gains(GAINS).replace(running_loop={"A": REGION}))
+    t = tmp_path / "t.csv"
+    q = np.full((400, 2), 15.0)  # 3 samples of 5 ms on both links ...
+    q[150:190, 0] = 60.0         # ... and an excursion to 12 on link 1
+    write_trace(t, Trace(0.005 * np.arange(400), q, ["rtt1", "rtt2"], 0.005, {}))
+    with pytest.raises(SystemExit) as e:
+        main(["simulate", str(g), "--trace", str(t), "--controllers", "A,D", "--monitor",
+              "switch:D"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0
+    line = {ln.split()[0]: ln for ln in out.splitlines()}
+    assert "outside the certified region" in line["A"] and "no certified region" in line["D"]
+    for bad in ("switch", "panic", "hold:C", "switch:E"):
+        with pytest.raises(SystemExit) as e:
+            main(["simulate", str(g), "--trace", str(t), "--monitor", bad])
+        assert e.value.code == 2 and "--monitor" in capsys.readouterr().err
