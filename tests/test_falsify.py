@@ -126,6 +126,7 @@ def test_cli_json_and_errors(capsys):
     d = json.loads(out)
     assert d["law"] == "A" and d["rtt1"] == [14, 14] and d["rtt2"] == [14, 14] and d["grows"]
     assert d["worst"]["runs"][0][:2] == [14, 14] and math.isfinite(d["worst_rate"])
+    assert sum(n for *_, n in d["worst"]["runs"]) == 300  # the whole sequence, run-length coded
     with pytest.raises(SystemExit) as e:
         main(["falsify", str(GAINS), "--rtt1", "9:2"])
     assert e.value.code == 2 and "--rtt1" in capsys.readouterr().err

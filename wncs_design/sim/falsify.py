@@ -84,7 +84,8 @@ class Candidate:
     ratio: float = float("nan")
 
     def compact(self, h: float) -> dict[str, Any]:
-        """The sequence run-length encoded: [[q1, q2, ticks], ...] (first 40 runs)."""
+        """The whole sequence run-length encoded: runs [[q1, q2, ticks], ...] (replay it with
+        ``np.repeat``), with its rate [1/sample], rate_per_s and tail growth ratio."""
         runs: list[list[int]] = []
         for a, b in zip(self.q1.tolist(), self.q2.tolist(), strict=True):
             if runs and runs[-1][0] == a and runs[-1][1] == b:
@@ -93,11 +94,14 @@ class Candidate:
                 runs.append([a, b, 1])
         return {"family": self.family, "desc": self.desc, "rate": self.rate,
                 "rate_per_s": self.rate / h, "ratio": self.ratio, "n_runs": len(runs),
-                "runs": runs[:40]}
+                "runs": runs}
 
 
 @dataclass
 class FalsifyResult:
+    """A search's outcome: the band [samples] and where it came from, the number of distinct
+    sequences run, the worst candidate and the worst rate of each family [1/sample]."""
+
     law: str
     band: Band
     band_source: str
