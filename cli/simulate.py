@@ -56,11 +56,14 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
     if trace is None and runs <= 0:
         raise InputError("give --trace TRACE for a single run, or --runs N for Monte Carlo")
     if trace is not None:
+        from wncs_design.runtime.controller import LAWS
+        from wncs_design.runtime.monitor import ACTIONS
+
         action, _, mlaw = monitor.partition(":")
-        if action not in ("alarm", "hold", "switch") or (action == "switch") != bool(mlaw) \
-                or (mlaw and mlaw.upper() not in ("A", "B", "C", "D")):
-            raise InputError(f"--monitor: expected alarm, hold or switch:LAW (LAW one of A, B, "
-                             f"C, D), got {monitor!r}")
+        if action not in ACTIONS or (action == "switch") != bool(mlaw) \
+                or (mlaw and mlaw.upper() not in LAWS):
+            raise InputError(f"--monitor: expected {', '.join(ACTIONS)} (switch:LAW, LAW one of "
+                             f"{', '.join(LAWS)}), got {monitor!r}")
         res = sim.simulate(gains, trace, ctrls, duration_s=duration, seed=seed,
                            predictors=predictors, split2=split2, diverge_deg=diverge_deg,
                            controller_options={"monitor": action, "monitor_law": mlaw or None})

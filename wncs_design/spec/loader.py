@@ -495,14 +495,15 @@ class SystemSpec:
 
 TOP_KEYS = {"name", "description", "plant", "design", "network", "requirements", "logs",
             "simulation", "monitor", "provenance", "note"}
-MONITOR_ACTIONS = ("alarm", "hold", "switch")  # = runtime.monitor.ACTIONS (the spec layer is apart)
-CONTROLLER_LAWS = ("A", "B", "C", "D")
 
 
 def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
     """``monitor: {action: alarm | hold | switch, law: A..D}``: what the runtime controller
     does while the data's ages leave the certified region (runtime/monitor.py); ``law`` is the
     law switched to (required by, and only allowed with, ``switch``)."""
+    from ..runtime.controller import LAWS as CONTROLLER_LAWS
+    from ..runtime.monitor import ACTIONS as MONITOR_ACTIONS
+
     d = {} if d is None else d
     _check_keys(ctx, "monitor", d, {"action", "law", "note"}, set())
     action = d.get("action", "alarm")
