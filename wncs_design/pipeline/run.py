@@ -323,7 +323,7 @@ class Pipeline:
             if spec.network is None:
                 self._mark("simulate", "not needed", "the spec has no network section")
             else:
-                self._run_stage("simulate", self._section(spec, "network", "simulation")
+                self._run_stage("simulate", self._section(spec, "network", "simulation", "monitor")
                                 | self._network_files(spec)
                                 | self._files(gains=self.path("gains.h5")),
                                 self._simulate, ["trace.h5", "run.h5"])

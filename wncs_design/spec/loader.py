@@ -11,6 +11,8 @@ A system spec is one YAML file with the sections
   :mod:`wncs_design.network`);
 - ``requirements``: margins the report and ``wncs check`` judge pass/fail against;
 - ``logs``    : I/O logs for ``wncs identify``; ``simulation``: options of ``wncs simulate``.
+- ``monitor`` : the runtime monitor's action while the data's ages leave the gain file's certified
+  running-loop region: ``action: alarm`` (default), ``hold``, or ``switch`` with ``law: A..D``.
 
 Every error names the file, the line and the field path; unknown keys get a "did you mean" hint.
 """
