@@ -36,8 +36,8 @@ class Monitor:
     region : the gain file's ``running_loop[law]`` dict (or None/{}: no certified region).
     nnodes : nodes of the controller. action : one of ACTIONS. age_offset : see module doc.
     Attributes (read by ``Controller.state``): ``certified`` (bool), ``reason`` (str),
-    ``lo``/``hi`` (per-node age bounds [ticks]), ``inside`` (this tick), ``ticks``,
-    ``ticks_outside``, ``excursion`` (current run of outside ticks), ``longest`` (longest run).
+    ``lo``/``hi`` (per-node age bounds [ticks]), ``inside`` (this tick), ``ticks_outside``,
+    ``excursion`` (current run of outside ticks), ``longest`` (longest run).
     """
 
     def __init__(self, region: dict | None, nnodes: int, action: str = "alarm",
@@ -76,32 +76,31 @@ class Monitor:
 
     def reset(self) -> None:
         self.inside = False
-        self.ticks = 0
         self.ticks_outside = 0
         self.excursion = 0
         self.longest = 0
 
     def check(self, k: int, ts_newest: Sequence[int]) -> bool:
         """Tick k with the newest echoed timestamp per node (-1: none yet) -> inside?"""
-        if not self.certified:
-            inside = False
-        elif self._two:  # the two-node loop of the paper, unrolled: four compares
+        if self._two:  # the two-node loop of the paper, unrolled: a few integer compares
             t0, t1 = ts_newest
-            inside = (t0 >= 0 and t1 >= 0 and self._lo0 <= k - t0 <= self._hi0
-                      and self._lo1 <= k - t1 <= self._hi1)
-        else:
+            inside = (self._lo0 <= k - t0 <= self._hi0 and self._lo1 <= k - t1 <= self._hi1
+                      and t0 >= 0 and t1 >= 0)
+        elif self.certified:
             inside = all(t >= 0 and lo <= k - t <= hi
                          for t, lo, hi in zip(ts_newest, self.lo, self.hi, strict=True))
+        else:
+            inside = False
         self.inside = inside
-        self.ticks += 1
-        if not inside:
-            self.ticks_outside += 1
-            e = self.excursion = self.excursion + 1
-            if e > self.longest:
-                self.longest = e
-        elif self.excursion:
-            self.excursion = 0
-        return inside
+        if inside:
+            if self.excursion:
+                self.excursion = 0
+            return True
+        self.ticks_outside += 1
+        e = self.excursion = self.excursion + 1
+        if e > self.longest:
+            self.longest = e
+        return False
 
     def state(self) -> dict:
         """The monitor's entries of ``Controller.state``."""
