@@ -17,6 +17,7 @@ from wncs_design.formats.gainfile import read_gains
 from wncs_design.sim.falsify import (
     FAMILIES,
     Problem,
+    default_band,
     falsify,
     growth_rate,
     parse_band,
@@ -130,3 +131,12 @@ def test_cli_json_and_errors(capsys):
     with pytest.raises(SystemExit) as e:
         main(["falsify", str(GAINS), "--rtt1", "9:2"])
     assert e.value.code == 2 and "--rtt1" in capsys.readouterr().err
+
+
+def test_default_band_is_the_certified_box_else_idealised(gs):
+    box = {"certified": True, "rtt_min_samples": np.array([2, 3]),
+           "rtt_max_samples": np.array([4, 9])}
+    band, src = default_band(gs.replace(running_loop={"A": box}), "A")
+    assert band == ((2, 4), (3, 9)) and "certified running loop" in src
+    band, src = default_band(gs.replace(running_loop={"A": {**box, "certified": False}}), "A")
+    assert band == ((gs.d_m, gs.d_M), (gs.d_m, gs.d_M)) and "idealised (14)" in src
