@@ -40,6 +40,9 @@ def _split(s: str) -> list[str]:
               show_default=True, help="How RTT2 splits between poll and alpha packet.")
 @click.option("--diverge-deg", type=float, default=30.0, show_default=True,
               help="|alpha| beyond which a run counts as diverged.")
+@click.option("--monitor", "monitor", default="alarm", show_default=True,
+              help="Runtime monitor's action outside the gain file's certified RTT region: "
+                   "alarm, hold, or switch:LAW (as the spec's monitor section).")
 @scheduler_option("Dask scheduler address for Monte Carlo.")
 @workers_option("Local pool size for Monte Carlo.")
 @output_option("RUN.h5 (schema wncs-run/1).", required=False)
@@ -47,7 +50,7 @@ def _split(s: str) -> list[str]:
               help="Figure like Fig. 9b/10b (png/pdf/svg).")
 @json_option("Print the figures as JSON.")
 def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, predictors,
-                 split2, diverge_deg, scheduler, workers, output, plot, as_json) -> None:
+                 split2, diverge_deg, monitor, scheduler, workers, output, plot, as_json) -> None:
     """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
     import h5py  # noqa: F401  (heavy import inside the command)
 
@@ -63,8 +66,17 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
     if trace is None and runs <= 0:
         raise InputError("give --trace TRACE for a single run, or --runs N for Monte Carlo")
     if trace is not None:
+        from wncs_design.runtime.controller import LAWS
+        from wncs_design.runtime.monitor import ACTIONS
+
+        action, _, mlaw = monitor.partition(":")
+        if action not in ACTIONS or (action == "switch") != bool(mlaw) \
+                or (mlaw and mlaw.upper() not in LAWS):
+            raise InputError(f"--monitor: expected {', '.join(ACTIONS)} (switch:LAW, LAW one of "
+                             f"{', '.join(LAWS)}), got {monitor!r}")
         res = sim.simulate(gains, trace, ctrls, duration_s=duration, seed=seed,
-                           predictors=predictors, split2=split2, diverge_deg=diverge_deg)
+                           predictors=predictors, split2=split2, diverge_deg=diverge_deg,
+                           controller_options={"monitor": action, "monitor_law": mlaw or None})
         out.update(res.summary())
     mc = None
     if runs > 0:
@@ -93,9 +105,12 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
                                        f"[{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}]")
             else:
                 st = "stable" if s["stable"] else f"DIVERGED at {s['diverged_at_s']:.2f} s"
+                mon = (f", outside the certified region {s['time_outside_s']:.2f} s (longest "
+                       f"{s['longest_excursion_s']:.2f} s)" if s.get("region_certified")
+                       else ", no certified region")
                 click.echo(f"{name:10s} {st:22s} rms tracking {s['rms_tracking_deg']:.3f} deg, "
                            f"max |alpha| {s['max_abs_alpha_deg']:.2f} deg, "
-                           f"max |u| {s['max_abs_u']:.3f}")
+                           f"max |u| {s['max_abs_u']:.3f}{mon}")
 
 
 @click.command("hil")
@@ -121,7 +136,8 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
     gs = read_gains(gains)
     tr = read_trace(trace)
     res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed)
-    out = {k: v for k, v in res.items() if k not in ("x", "u", "late_us", "wake_us", "pid")}
+    out = {k: v for k, v in res.items()
+           if k not in ("x", "u", "late_us", "wake_us", "pid", "inside_region")}
     if compare:
         from wncs_design.sim import simulate as sim
 
@@ -137,6 +153,10 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
                    f"{'' if steal is None else f', host steal {steal:.1f} %'}), lateness p99 "
                    f"{res['lateness_us']['p99']:.0f} us, step p50/p99 {res['step_us']['p50']:.0f}/"
                    f"{res['step_us']['p99']:.0f} us; {out['summary']}")
+        mo = res["monitor"]
+        click.echo(f"monitor: {'certified region' if mo['region_certified'] else 'NO certified region'}"
+                   f", outside {mo['time_outside_s']:.2f} s, longest excursion "
+                   f"{mo['longest_excursion_s']:.2f} s")
         if compare:
             click.echo(f"simulate {law}: {out['simulate']}")
 

@@ -74,6 +74,10 @@ class GainSet:
         Certified loop-delay interval [samples] (d includes L).
     certificate, tuning, provenance : dict
         The file's groups: the LMI certificate facts, the G search, where the gains came from.
+    running_loop : dict
+        Per law ("A".."D"), the certificate of the loop the runtime runs: ``certified`` (bool,
+        numpy re-verified), ``rtt_min_samples`` / ``rtt_max_samples`` (per node), the criterion,
+        its margin and the matrices to re-verify it. Empty when none was computed.
     """
 
     Ad: np.ndarray

@@ -12,9 +12,13 @@ Layout (written by ``write_run`` / ``write_output``, read by ``read_run``):
       alpha_meas (N,) Sensor2 measurement with noise [rad];
       H (N,) horizon used [samples]; Hhat (N, 2) predicted horizons; rtt (N, 2) measured RTT
       per node [samples] (eq. (3) age of the newest echo); xhat (N, n) estimate (16);
-      xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T)
+      xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T);
+      inside_region (N,) int8 runtime monitor: 1 = the tick's data ages inside the gain file's
+      certified running-loop region, 0 = outside (always 0 without a certified region)
       attrs: law, stable (bool), diverged_at_s (NaN if stable), rms_tracking_deg,
-             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3))
+             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3)),
+             region_certified (bool), ticks_outside, longest_excursion (ticks), time_outside_s,
+             longest_excursion_s (runtime/monitor.py)
   montecarlo/ (optional) attrs: results (JSON of the table, settings and per-run summaries)
   Values after divergence are NaN.
 
@@ -38,7 +42,8 @@ from ..errors import DataError
 SCHEMA = "wncs-run/1"
 
 #: Per-controller datasets of controllers/<name>/.
-RUN_ARRAYS = ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw")
+RUN_ARRAYS = ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw",
+              "inside_region")
 #: Datasets of delays/.
 DELAY_ARRAYS = ("ca", "sc1", "cs2", "sc2", "rtt_ms")
 
@@ -95,7 +100,9 @@ def write_run(path: str | Path, res: RunLike) -> Path:
         for name, r in res.runs.items():
             sg = cg.create_group(name)
             for k in RUN_ARRAYS:
-                sg.create_dataset(k, data=getattr(r, k), compression="gzip", compression_opts=1)
+                if getattr(r, k, None) is not None:
+                    sg.create_dataset(k, data=getattr(r, k), compression="gzip",
+                                      compression_opts=1)
             for k, v in r.summary().items():
                 sg.attrs[k] = v
     return Path(path)

@@ -11,6 +11,8 @@ A system spec is one YAML file with the sections
   :mod:`wncs_design.network`);
 - ``requirements``: margins the report and ``wncs check`` judge pass/fail against;
 - ``logs``    : I/O logs for ``wncs identify``; ``simulation``: options of ``wncs simulate``.
+- ``monitor`` : the runtime monitor's action while the data's ages leave the gain file's certified
+  running-loop region: ``action: alarm`` (default), ``hold``, or ``switch`` with ``law: A..D``.
 
 Every error names the file, the line and the field path; unknown keys get a "did you mean" hint.
 """
@@ -477,6 +479,7 @@ class SystemSpec:
     simulation: dict
     raw: dict
     lines: dict[str, int]
+    monitor: dict = field(default_factory=lambda: {"action": "alarm", "law": None})
 
     def line_of(self, path: str) -> int | None:
         """1-based line of a field path like ``design.lqr.Q`` (or of its nearest parent)."""
@@ -493,7 +496,32 @@ class SystemSpec:
 
 
 TOP_KEYS = {"name", "description", "plant", "design", "network", "requirements", "logs",
-            "simulation", "provenance", "note"}
+            "simulation", "monitor", "provenance", "note"}
+
+
+def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
+    """``monitor: {action: alarm | hold | switch, law: A..D}``: what the runtime controller
+    does while the data's ages leave the certified region (runtime/monitor.py); ``law`` is the
+    law switched to (required by, and only allowed with, ``switch``)."""
+    from ..runtime.controller import LAWS as CONTROLLER_LAWS
+    from ..runtime.monitor import ACTIONS as MONITOR_ACTIONS
+
+    d = {} if d is None else d
+    _check_keys(ctx, "monitor", d, {"action", "law", "note"}, set())
+    action = d.get("action", "alarm")
+    if action not in MONITOR_ACTIONS:
+        raise ctx.error("monitor.action", f"expected one of {', '.join(MONITOR_ACTIONS)}, "
+                                          f"got {action!r}")
+    law = d.get("law")
+    if action == "switch":
+        if law not in CONTROLLER_LAWS:
+            raise ctx.error("monitor.law" if "law" in d else "monitor",
+                            f"action 'switch' needs law: one of {', '.join(CONTROLLER_LAWS)}, "
+                            f"got {law!r}")
+    elif law is not None:
+        raise ctx.error("monitor.law", f"law is only used with action 'switch' (action is "
+                                       f"{action!r})")
+    return {"action": action, "law": law}
 
 
 def read_yaml(path: str | Path) -> tuple[Any, _Ctx, bytes]:
@@ -552,7 +580,8 @@ def load_spec(path: str | Path) -> SystemSpec:
         raise ctx.error("simulation", "expected a mapping")
     return SystemSpec(path=p, sha256=hashlib.sha256(data).hexdigest(), plant=plant,
                       design=design, network=network, requirements=requirements, logs=logs,
-                      simulation=simulation, raw=value, lines=ctx.lines)
+                      simulation=simulation, raw=value, lines=ctx.lines,
+                      monitor=_parse_monitor(ctx, value.get("monitor")))
 
 
 def default_spec_path() -> Path:
