@@ -312,7 +312,7 @@ def test_identify_then_synth_lmi(capsys, gen_log, tmp_path):
     np.testing.assert_allclose(gs.Ad, load_spec(out).plant.Ad, rtol=0, atol=1e-12)
 
 
-def test_identify_cli_text_and_estimated_delay(capsys, gen_log, tmp_path):
+def test_identify_cli_text_and_estimated_delay(capsys, gen_log):
     code, out, err = _cli(capsys, "identify", gen_log, "--spec", SPEC, "--estimate-delay",
                           "--method", "scipy", "--max-delay", "12")
     assert code == 0, err

@@ -13,9 +13,9 @@ import pytest
 
 from wncs_design.errors import SpecError
 from wncs_design.formats.gainfile import read_gains
+from wncs_design.formats.run import read_run, write_run
 from wncs_design.runtime.controller import Controller
 from wncs_design.runtime.monitor import Monitor
-from wncs_design.formats.run import read_run, write_run
 from wncs_design.sim.simulate import LinkDelays, run_simulation, simulate_loops
 
 GAINS = Path(__file__).parent / "data" / "baseline_default.h5"

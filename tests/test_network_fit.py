@@ -37,7 +37,7 @@ def test_round_trip_of_modified_parameters():
                    "episode_min_s": 1.0, "episode_max_s": 3.0, "tail_alpha": 3.0})
     rng = np.random.default_rng(4)
     n = int(1800 / H)
-    x = node_rtt(q, state_path(q, n, H, rng), H, rng)
+    x = node_rtt(q, state_path(q, n, H, rng), rng)
     fitted, _ = fit_column(x, H)
     res = within_tolerance(fitted, q)
     bad = {k: v for k, v in res.items() if not v[2]}
@@ -49,7 +49,7 @@ def test_held_trace_is_fitted_on_its_round_trips():
     p = PRESETS["wifi-5ghz"]
     rng = np.random.default_rng(8)
     x = node_rtt(type(p)(**{**p.to_dict(), "loss_normal": 0.0, "loss_congested": 0.0}),
-                 state_path(p, 200_000, H, rng), H, rng)
+                 state_path(p, 200_000, H, rng), rng)
     held = resample_rtt_sequence(x, H)
     a, diag = fit_trace(held)["rtt1"]
     b, _ = fit_column(x, H)

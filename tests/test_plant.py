@@ -34,7 +34,7 @@ def test_zoh_matches_control_c2d_and_integration(seed):
     sysd = control.c2d(control.ss(A, B, np.eye(3), np.zeros((3, 2))), h, method="zoh")
     assert np.allclose(Ad, sysd.A, atol=1e-12) and np.allclose(Bd, sysd.B, atol=1e-12)
     # independent check: Bd = int_0^h e^{At} dt B by quadrature of the matrix ODE
-    sol = solve_ivp(lambda t, y: (expm(A * t) @ B).ravel(), (0, h), np.zeros(6), rtol=1e-11,
+    sol = solve_ivp(lambda t, _y: (expm(A * t) @ B).ravel(), (0, h), np.zeros(6), rtol=1e-11,
                     atol=1e-13)
     assert np.allclose(sol.y[:, -1].reshape(3, 2), Bd, atol=1e-9)
 

@@ -173,7 +173,7 @@ def test_cli_report(wncs, inputs, tmp_path):
     assert not (tmp_path / "x.html").exists()
 
 
-def test_synthesis_section_from_a_synth_lmi_gain_file(tmp_path):
+def test_synthesis_section_from_a_synth_lmi_gain_file():
     # the committed CI baseline is a `wncs run` gain file: it carries the gain-scale search
     from wncs_design.report import build as B
 

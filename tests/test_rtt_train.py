@@ -72,7 +72,7 @@ def test_float32_runtime_matches_torch_to_1e6():
         assert np.max(np.abs(y64 - torch_window_predict(p, X, double=True))) < 1e-12
 
 
-def test_tiny_training_is_deterministic_and_matches_numpy(tmp_path):
+def test_tiny_training_is_deterministic_and_matches_numpy():
     pytest.importorskip("torch")
     from wncs_design.rtt.train import TrainConfig, torch_window_predict, train_node
 

@@ -27,7 +27,7 @@ def test_H0_gives_unit_dc_gain_and_F1_identity(paper_plant):
 def test_default_weights_give_paper_G(paper_spec, paper_plant):
     p = paper_plant
     F1, _ = servo_F1_H0(p.Ad, p.Bd, p.C_track, PAPER_F0)
-    G = lqr_G(p.Ad, p.Bd, PAPER_F0, F1, paper_spec.design.Omega, paper_spec.design.Theta)
+    G = lqr_G(p.Bd, F1, paper_spec.design.Omega, paper_spec.design.Theta)
     assert np.abs(G - PAPER_G).max() <= 0.5e-4  # printed to 3 decimals
     # the nominal zeta loop is stable
     assert abs(1 + (F1 @ p.Bd @ G).item()) < 1

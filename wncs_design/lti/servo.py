@@ -79,10 +79,7 @@ def servo_F1_H0(
     return F1, H0
 
 
-def lqr_G(
-    Ad: np.ndarray, Bd: np.ndarray, F0: np.ndarray, F1: np.ndarray,
-    Omega: np.ndarray, Theta: np.ndarray,
-) -> np.ndarray:
+def lqr_G(Bd: np.ndarray, F1: np.ndarray, Omega: np.ndarray, Theta: np.ndarray) -> np.ndarray:
     """Nominal G (m, q) minimizing J2 (9) on zeta[k+1] = zeta[k] + (F1 Bd) v[k], v = G zeta."""
     q = F1.shape[0]
     return -dlqr(np.eye(q), F1 @ Bd, Omega, Theta)
@@ -102,5 +99,5 @@ def design_servo(plant, design, F0: np.ndarray | None = None) -> ServoGains:
     if F0 is None:
         F0 = lqr_F0(plant.Ad, plant.Bd, design.Q, design.R)
     F1, H0 = servo_F1_H0(plant.Ad, plant.Bd, plant.C_track, F0)
-    G = lqr_G(plant.Ad, plant.Bd, F0, F1, design.Omega, design.Theta)
+    G = lqr_G(plant.Bd, F1, design.Omega, design.Theta)
     return ServoGains(F0=np.asarray(F0, float), F1=F1, G=G, H0=H0)

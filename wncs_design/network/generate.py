@@ -61,7 +61,7 @@ def generate(network: Any, duration_s: float, h: float = 0.005,
                 ep = shared_ep
             else:
                 ep = state_path(node.params, n, h, rng)
-            cols.append(node_rtt(node.params, ep, h, rng))
+            cols.append(node_rtt(node.params, ep, rng))
         else:
             cols.append(node.trace_column(n, h))
     rtt = np.column_stack(cols)

@@ -185,7 +185,7 @@ def ar1(n: int, rho: float, sd: float, rng: np.random.Generator, block: int = 12
     return out
 
 
-def node_rtt(p: GEParams, ep: np.ndarray, h: float, rng: np.random.Generator) -> np.ndarray:
+def node_rtt(p: GEParams, ep: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """RTT [ms] per step for one node given its episode path ``ep`` (state_path). (n,)."""
     n = ep.size
     cong = ep >= 0
@@ -257,8 +257,8 @@ def episode_trace(severity: str | tuple[int, int] = "moderate", *, h: float = 0.
                         f"{duration_s} s", field="duration_s")
     quiet = replace(p, loss_normal=p.loss_normal if loss else 0.0)
     ep = np.full(n, -1, dtype=np.int64)
-    rtt1 = node_rtt(quiet, ep, h, rng)
-    rtt2 = node_rtt(quiet, ep, h, rng)
+    rtt1 = node_rtt(quiet, ep, rng)
+    rtt2 = node_rtt(quiet, ep, rng)
     hm = 1000.0 * h
     u = (np.arange(m) + 0.5) / m
     shape = np.sqrt(np.sin(np.pi * u))

@@ -222,7 +222,7 @@ def section_synthesis(gs: GainSet) -> Section:
     return sec
 
 
-def section_rho_phi(gs: GainSet, check: CheckResult, sweep: Any) -> Section:
+def section_rho_phi(check: CheckResult, sweep: Any) -> Section:
     m = check.margins
     sec = Section("rho_phi", "rho(Phi) against the loop delay d")
     if sweep is not None:
@@ -402,7 +402,7 @@ def build_report(
         section_gains(gs, gains_file),
         section_certificate(gs, check),
         section_synthesis(gs),
-        section_rho_phi(gs, check, sweep),
+        section_rho_phi(check, sweep),
         section_dh_map(gs, check, sweep, map_delays),
         section_poles(gs, check),
         section_rtt(runs, gs),

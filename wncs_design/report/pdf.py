@@ -19,7 +19,7 @@ LINES_PER_PAGE = 54
 WIDTH = 105  # characters per monospace line at the text pages' font size
 
 
-def _section_lines(s: Section, num: int) -> list[str]:
+def _section_lines(s: Section) -> list[str]:
     out: list[str] = []  # the page's title is the section's heading
     if not s.available:
         out.append(s.note)
@@ -64,7 +64,7 @@ def write_pdf(path: str | os.PathLike, rep: Report) -> Path:
         pdf.savefig(first.fig)
         first.close()
         for i, s in enumerate(rep.sections):
-            for k, chunk in enumerate(_pages(_section_lines(s, i + 1))):
+            for k, chunk in enumerate(_pages(_section_lines(s))):
                 title = f"{i + 1}. {s.title}" + (" (continued)" if k else "")
                 tp = fig_text(f"text-{s.key}-{k}", title, chunk)
                 pdf.savefig(tp.fig)

@@ -24,11 +24,12 @@ from ..runtime.gru_cell import lag_matrix
 RFC6298_ALPHA = 1.0 / 8.0
 
 
-def persistence(x: np.ndarray, lead: int) -> np.ndarray:
+def persistence(x: np.ndarray, lead: int) -> np.ndarray:  # noqa: ARG001 (baseline interface)
     return np.asarray(x, dtype=np.float64).copy()
 
 
-def srtt_rfc6298(x: np.ndarray, lead: int, alpha: float = RFC6298_ALPHA) -> np.ndarray:
+def srtt_rfc6298(x: np.ndarray, lead: int,  # noqa: ARG001 (baseline interface)
+                 alpha: float = RFC6298_ALPHA) -> np.ndarray:
     """SRTT of RFC 6298 (2.2)-(2.3): first SRTT = R, then (1 - alpha) SRTT + alpha R'."""
     x = np.asarray(x, dtype=np.float64)
     zi = np.array([(1.0 - alpha) * x[0]])

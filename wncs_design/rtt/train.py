@@ -148,7 +148,7 @@ class TrainConfig:
     threads: int | None = None
 
 
-def _window_targets(n: int, tau: int, n_lags: int, lo: int, hi: int) -> np.ndarray:
+def _window_targets(tau: int, n_lags: int, lo: int, hi: int) -> np.ndarray:
     """Target indices t (window inputs R[t-tau+1..t] need samples t-tau-n_lags+1 .. t-1)."""
     first = tau + n_lags - 1
     return np.arange(max(lo, first), hi)
@@ -192,8 +192,8 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     for s in series:
         n = len(s.x_ms)
         sp = split_index(n, cfg.train_fraction)
-        tr_idx.append(base + _window_targets(n, cfg.tau, cfg.n_lags, 0, sp))
-        va_idx.append(base + _window_targets(n, cfg.tau, cfg.n_lags, sp, n))
+        tr_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, 0, sp))
+        va_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, sp, n))
         xs.append((s.x_ms - offset) / scale)
         base += n
     x = torch.from_numpy(np.concatenate(xs).astype(np.float32))

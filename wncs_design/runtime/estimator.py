@@ -30,7 +30,7 @@ class KalmanEstimator:
         self._z = np.zeros(self._M.shape[1])
         self._zx, self._zu, self._zy = self._z[:n], self._z[n:n + m], self._z[n + m:]
 
-    def estimate(self, y: np.ndarray, have: np.ndarray) -> np.ndarray:
+    def estimate(self, y: np.ndarray, have: np.ndarray) -> np.ndarray:  # noqa: ARG002 (estimator interface)
         """xhat[k] for the law (predictor form: built from Y up to k-1)."""
         return self.x
 

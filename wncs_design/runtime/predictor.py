@@ -34,7 +34,7 @@ class ConstantPredictor:
     def __init__(self, horizon: int) -> None:
         self.horizon = int(horizon)
 
-    def update(self, rtt_ms: float) -> int:
+    def update(self, rtt_ms: float) -> int:  # noqa: ARG002 (RttPredictor protocol)
         return self.horizon
 
     def reset(self) -> None:
@@ -68,7 +68,7 @@ class OraclePredictor:
         self.lead = int(lead)
         self.k = 0
 
-    def update(self, rtt_ms: float) -> int:
+    def update(self, rtt_ms: float) -> int:  # noqa: ARG002 (RttPredictor protocol)
         i = min(self.k + self.lead, len(self.future) - 1)
         self.k += 1
         return int(self.future[i]) if i >= 0 else 0

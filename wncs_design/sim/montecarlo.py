@@ -44,7 +44,7 @@ def make_trace(severity: str, seed: int, duration_s: float, h: float, start_s: f
         p = replace(models.PRESETS[models.DEFAULT_PRESET], loss_normal=0.0)
         n = int(round(duration_s / h))
         ep = np.full(n, -1, dtype=np.int64)
-        cols = [models.node_rtt(p, ep, h, rng), models.node_rtt(p, ep, h, rng)]
+        cols = [models.node_rtt(p, ep, rng), models.node_rtt(p, ep, rng)]
         return Trace(h * np.arange(n), np.column_stack(cols), ["rtt1", "rtt2"], h,
                      {"indexing": "send", "generator": "montecarlo.calm", "seed": seed})
     return models.episode_trace(severity, h=h, duration_s=duration_s, start_s=start_s,
