@@ -12,10 +12,7 @@ from .simulate import DEG, SimResult
 def plot_run(res: SimResult | dict, path: str | Path) -> Path:
     """Fig. 9b/10b-style figure: RTTs seen by the controller, alpha and theta (with the
     reference) per controller, and u; written atomically (format from the suffix)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from .._util.atomic import atomic_path
 
@@ -27,7 +24,8 @@ def plot_run(res: SimResult | dict, path: str | Path) -> Path:
         t, ref, h = res["t"], res["reference"], res["attrs"]["h"]
         runs = {n: {"x": d["x"], "u": d["u"], "rtt": d["rtt"], "H": d["H"],
                     "stable": d["attrs"]["stable"]} for n, d in res["controllers"].items()}
-    fig, ax = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    fig = Figure(figsize=(10, 9))  # no pyplot: the caller's backend and figures stay untouched
+    ax = fig.subplots(4, 1, sharex=True)
     # RTTs as measured by the controller that ran longest (the others stop at divergence)
     first = max(runs.values(), key=lambda r: int(np.sum(r["rtt"][:, 0] >= 0)))
     mask = lambda a: np.where(np.asarray(a) >= 0, a, np.nan)  # noqa: E731
@@ -54,7 +52,6 @@ def plot_run(res: SimResult | dict, path: str | Path) -> Path:
     fig.suptitle(f"closed-loop WNCS simulation (h = {h * 1000:.0f} ms)")
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
     return Path(path)
 
