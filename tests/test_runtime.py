@@ -70,8 +70,9 @@ def test_growth_rate_equals_spectral_radius(law, d, H, steps):
 
     gs = paper_gains(full_state=True)
     preds = [ConstantPredictor(H)]
+    # output_bounds inf: the linear growth of an unstable loop is what is measured
     c = Controller(gs, preds, law, estimator="direct", node_rows=[[0, 1, 2, 3]],
-                   horizon_floor=0)
+                   horizon_floor=0, output_bounds=np.inf)
     x0 = np.random.default_rng(d * 100 + H).normal(size=4) * 1e-2
     X = run_constant_delay(c, AD, BD, gs.L, d - gs.L, x0, steps)
     g = _growth(X, max(d, H) + 1, steps // 3)
@@ -95,7 +96,7 @@ def test_growth_rate_with_kalman_observer(law, d, H):
     gs = paper_gains()
     assert max(abs(np.linalg.eigvals(AD - K @ C2))) < 0.99
     c = Controller(gs, [ConstantPredictor(H), ConstantPredictor(H)], law, horizon_floor=0,
-                   kalman_input_delay=d)
+                   kalman_input_delay=d, output_bounds=np.inf)
     steps = 9000 if (law, d) == ("C", 30) else 3000
     X = run_constant_delay(c, AD, BD, gs.L, d - gs.L, np.full(4, 1e-2), steps)
     g = _growth(X, max(d, H) + 1, steps // 3)
@@ -109,7 +110,7 @@ def test_printed_rhos_reproduced_by_runtime():
     out = {}
     for law, H in (("A", 0), ("C", 16)):
         c = Controller(gs, [ConstantPredictor(H)], law, estimator="direct",
-                       node_rows=[[0, 1, 2, 3]], horizon_floor=0)
+                       node_rows=[[0, 1, 2, 3]], horizon_floor=0, output_bounds=np.inf)
         X = run_constant_delay(c, AD, BD, 5, 25, np.full(4, 1e-2), 6000)
         out[law] = _growth(X, 31, 2000)
     # printed to 4 decimals from rounded gains: 3e-3 covers the rounding (rho(Phi(30)) from the

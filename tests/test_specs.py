@@ -123,3 +123,17 @@ def test_design_max_time_constant(tmp_path):
     bad.write_text(base.replace("design:\n", "design:\n  max_time_constant_s: -1\n", 1))
     with pytest.raises(SpecError, match="max_time_constant_s.*seconds > 0"):
         load_spec(bad)
+
+
+def test_output_bounds_key_validated_with_a_located_error(tmp_path):
+    import math
+
+    s = load_spec(_write(tmp_path, GOOD))
+    # default derived from the plant: 100 x the 30 deg divergence criterion per angle output
+    assert s.plant.output_bounds.tolist() == [100 * math.radians(30)] * 2
+    s = load_spec(_write(tmp_path, GOOD.replace("  L: 5\n", "  L: 5\n  output_bounds: [3, 1.5]\n")))
+    assert s.plant.output_bounds.tolist() == [3.0, 1.5]
+    e = _err(tmp_path, GOOD.replace("  L: 5\n", "  L: 5\n  output_bounds: [3]\n"))
+    assert e.line == 5 and "plant.output_bounds" in str(e) and "2 positive" in str(e)
+    e = _err(tmp_path, GOOD.replace("  L: 5\n", "  L: 5\n  output_bounds: [3, -1]\n"))
+    assert "plant.output_bounds[1]" in str(e) and "positive" in str(e)

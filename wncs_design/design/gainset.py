@@ -40,7 +40,7 @@ def gainset_from_F0(
         F0=servo.F0, F1=servo.F1, G=servo.G if G is None else np.atleast_2d(G), H0=servo.H0, K=K,
         h=plant.h, L=plant.L, d_m=design.d_m, d_M=design.d_m if d_M is None else int(d_M),
         certificate=dict(certificate or {}), tuning=dict(tuning or {}),
-        provenance=provenance(spec, **facts),
+        provenance=provenance(spec, **facts), output_bounds=spec.plant.output_bounds,
     )
 
 

@@ -4,6 +4,8 @@ Layout
 ------
 root datasets  Ad (n, n), Bd (n, m), C (p, n) measured outputs, C_track (q, n),
                F0 (m, n), F1 (q, n), G (m, q), H0 (m, q), K (n, p)
+               output_bounds (p,), optional: |y_i| above it is implausible (the runtime
+               rejects it; from the spec's plant.output_bounds; older files lack it)
 root attrs     schema = "wncs-gains/1", h [s], L [samples], d_m, d_M [samples]
 groups         certificate/ (criterion, d_m, d_M, certified, margin, solver facts ...),
                tuning/ (G search result), provenance/ (spec file and SHA-256, tool version,
@@ -60,6 +62,7 @@ class GainSet:
     tuning: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     running_loop: dict = field(default_factory=dict)
+    output_bounds: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -110,10 +113,17 @@ def check_gainset(gs: GainSet, file: str | None = None) -> GainSet:
         v = getattr(gs, k)
         if int(v) != v or v < 0:
             raise DataError(f"expected a non-negative integer, got {v}", file=file, field=k)
+    ob = gs.output_bounds
+    if ob is not None:
+        ob = np.asarray(ob, dtype=float)
+        if ob.shape != (p,) or not np.all(np.isfinite(ob)) or not np.all(ob > 0):
+            raise DataError(f"expected {p} positive finite bounds (one per row of C), got "
+                            f"shape {ob.shape}", file=file, field="output_bounds")
     if gs.d_M < gs.d_m:
         raise DataError(f"expected d_M >= d_m, got d_m={gs.d_m}, d_M={gs.d_M}", file=file,
                         field="d_M")
-    return replace(gs, **mats, h=float(gs.h), L=int(gs.L), d_m=int(gs.d_m), d_M=int(gs.d_M))
+    return replace(gs, **mats, h=float(gs.h), L=int(gs.L), d_m=int(gs.d_m), d_M=int(gs.d_M),
+                   output_bounds=ob)
 
 
 # ----------------------------------------------------------------------------- dict <-> HDF5
@@ -205,6 +215,8 @@ def write_gains(path: str | os.PathLike, gs: GainSet) -> Path:
                 f.attrs[k] = getattr(gs, k)
             for k in MATRICES:
                 f.create_dataset(k, data=getattr(gs, k))
+            if gs.output_bounds is not None:
+                f.create_dataset("output_bounds", data=gs.output_bounds)
             for grp in GROUPS:
                 write_facts(f.create_group(grp), getattr(gs, grp) or {})
     return Path(path)
@@ -235,6 +247,16 @@ def read_gains(path: str | os.PathLike) -> GainSet:
                 vals[k] = np.asarray(f[k][()], dtype=float)
             except (TypeError, ValueError, OSError):
                 raise DataError("unreadable or non-numeric dataset", file=file, field=k) from None
+        if "output_bounds" in f:
+            ds = f["output_bounds"]
+            if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or ds.shape[0] > 4096:
+                raise DataError("expected a 1-D dataset (one bound per row of C)", file=file,
+                                field="output_bounds")
+            try:
+                vals["output_bounds"] = np.asarray(ds[()], dtype=float)
+            except (TypeError, ValueError, OSError):
+                raise DataError("unreadable or non-numeric dataset", file=file,
+                                field="output_bounds") from None
         for k in ("h", "L", "d_m", "d_M"):
             if k not in f.attrs:
                 raise DataError("missing root attribute", file=file, field=k)

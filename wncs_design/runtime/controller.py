@@ -2,8 +2,11 @@
 
 Per tick k the caller passes the packets that arrived during the tick. The controller
 1. keeps, per node, the newest packet by echoed timestamp (hold-last, eq. (3)): late,
-   duplicated and out-of-order packets never replace a newer one; non-finite or malformed values
-   are rejected and counted, the state is untouched;
+   duplicated and out-of-order packets never replace a newer one; non-finite, implausible
+   (|y_i| > output_bounds_i) or malformed values, non-integral timestamps and samples more than
+   ``clock_tolerance`` ticks ahead are rejected and counted before anything is stored (law D's
+   history included); u32 timestamps from the wire are unwrapped by serial-number arithmetic;
+   a non-finite or implausible reference is replaced by the last good one (``guards``);
 2. updates each node's RTT, ``rtt_i[k] = k - ts_newest_i`` (which is eq. (3): +1 per tick
    without a packet), and asks the node's predictor for its horizon H_hat_i (30);
 3. computes u[k] by the chosen law, with zeta the two-DOF servo state of (12)-(13),
@@ -17,7 +20,9 @@ Per tick k the caller passes the packets that arrived during the tick. The contr
    (D) beyond the paper: the timestamp-aware estimate (estimator.FusionEstimator) propagated to
        the sample at which this command will act, u = F0 x_T + H0 r + G (F1 x_T + w);
 4. stores u for (19); the estimator (16) and integrator updates for k + 1 follow in
-   ``prepare_next()`` (after u is sent: off the latency path) or first in the next ``step``.
+   ``prepare_next()`` (after u is sent: off the latency path) or first in the next ``step``;
+   the integrator is frozen while the tracked outputs' RTT exceeds ``integrator_max_age``
+   (no wind-up in an outage). No saturation of u: the spec has no actuator limits yet.
 Units: those of the gain file (u [rad]); RTTs in ms to the predictors, horizons in samples.
 """
 
@@ -30,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimator import DirectEstimator, FusionEstimator, KalmanEstimator
+from .guards import DEFAULT_OUTPUT_BOUND, SERIAL, Guards, as_tick, unwrap_serial
 from .predictor import RttPredictor
 
 LAWS = ("A", "B", "C", "D")
@@ -68,6 +74,14 @@ class Controller:
     kalman_input_delay : input delay the filter (16) models: an int, or "auto" (default):
             L + floor(rtt_1 / 2), the plant's delay plus the actuator-side half of RTT1 (the
             symmetric-link reading of Section V-D, RTT1 = 2D); 0 is the literal (16).
+    output_bounds : (p,) bound on |y_i| per row of C beyond which a value is implausible
+            (rejected, counted; see ``guards``); default: the gain file's ``output_bounds``
+            (from the spec's ``plant.output_bounds``), else ``guards.DEFAULT_OUTPUT_BOUND``;
+            a scalar applies to every row; inf: no bound.
+    clock_tolerance : ticks a node's sample clock may run ahead (read as k; default 1).
+    integrator_max_age : freeze the integrator w while the tracked outputs' newest packets are
+            older (RTT, ticks) than this (default: horizon_max, the oldest data (19) predicts
+            across).
     """
 
     def __init__(
@@ -82,6 +96,9 @@ class Controller:
         horizon_max: int = 200,
         kalman_input_delay: int | str = "auto",
         buffer: int = 512,
+        output_bounds: Sequence[float] | np.ndarray | None = None,
+        clock_tolerance: int = 1,
+        integrator_max_age: int | None = None,
     ) -> None:
         law = law.upper()
         if law not in LAWS:
@@ -142,6 +159,17 @@ class Controller:
                 self.track_rows = None
                 break
             self.track_rows.append(hit[0])
+        ob = output_bounds if output_bounds is not None else getattr(gains, "output_bounds", None)
+        ob = np.full(p, DEFAULT_OUTPUT_BOUND) if ob is None else np.asarray(ob, dtype=float)
+        if ob.ndim == 0:
+            ob = np.full(p, float(ob))
+        if ob.shape != (p,):
+            raise ValueError(f"output_bounds: expected {p} values (rows of C), got {ob.shape}")
+        self.guards = Guards(ob, q, self.track_rows, clock_tolerance,
+                             self.hmax if integrator_max_age is None else integrator_max_age)
+        trows = self.track_rows if self.track_rows is not None else range(p)
+        self._track_nodes = [i for i, rows in enumerate(self.node_rows)
+                             if any(r in rows for r in trows)]
         self.kd_auto = kalman_input_delay == "auto"
         kd = self.L if self.kd_auto else int(kalman_input_delay)
         if estimator == "direct":
@@ -190,12 +218,12 @@ class Controller:
         self.xlaw = np.zeros(n)
         self.u = np.zeros(m)
         self.k = -1
-        self._r = np.zeros(q)
         self._scalar_rows = [np.zeros(1) for _ in range(self.nnodes)]
         self._track_all = False           # every tracked output measured (see _finish)
         self.rejected = 0
         self.stale = 0
         self._pending: tuple | None = None
+        self.guards.reset()
         self.est.reset()
         if self.fusion is not None:
             self.fusion.reset()
@@ -209,36 +237,51 @@ class Controller:
         return self.ubuf[j % self.nb]
 
     def _accept(self, a: Arrival, k: int) -> None:
-        node = int(a.node)
-        if not 0 <= node < self.nnodes:
+        # every check before anything is stored (law D's history included): see guards
+        node = as_tick(a.node)
+        if node is None or not 0 <= node < self.nnodes:
             self.rejected += 1
             return
+        g = self.guards
         rows = self.node_rows[node]
         val = a.value
         if isinstance(val, float) and len(rows) == 1:
             v = self._scalar_rows[node]
             v[0] = val
-            finite = math.isfinite(val)
+            ok = math.isfinite(val) and g.plausible_scalar(rows[0], val)
         else:
             try:
                 v = np.asarray(val, dtype=float).reshape(len(rows))
             except (TypeError, ValueError):
                 self.rejected += 1
                 return
-            finite = bool(np.isfinite(v).all())
-        ts = int(a.ts)
-        if not finite or ts < 0 or ts > k:
+            ok = bool(np.isfinite(v).all()) and g.plausible(rows, v)
+        if not ok:
             self.rejected += 1
             return
-        sample = a.sample
+        ts = as_tick(a.ts)
+        sample = None if a.sample is None else as_tick(a.sample)
+        if ts is None or (sample is None and a.sample is not None):
+            g.counts["bad_ts"] += 1
+            self.rejected += 1
+            return
+        if 0 <= ts < SERIAL:                 # a u32 from the wire: serial-number arithmetic
+            ts = unwrap_serial(ts, k)
+        if ts < 0 or ts > k:
+            self.rejected += 1
+            return
         if sample is not None:
-            sample = int(sample)
-            if sample > k or sample < ts:
+            if 0 <= sample < SERIAL:
+                sample = unwrap_serial(sample, k)
+            if sample > k:
+                if sample > k + g.clock_tolerance:
+                    g.counts["clock_ahead"] += 1
+                    self.rejected += 1
+                    return
+                sample = k                   # a node clock ahead within the tolerance
+            if sample < ts:
                 self.rejected += 1
                 return
-        if self.fusion is not None:
-            s = sample if sample is not None else ts + (k - ts + 1) // 2
-            self.fusion.record(node, s, v, ts)
         # eq. (3): only a newer packet replaces the held one (by sample, then by echoed ts)
         ts_old = self.ts_new[node]
         key_new = (sample if sample is not None else ts, ts)
@@ -246,6 +289,9 @@ class Controller:
         if key_new <= key_old:
             self.stale += 1
             return
+        if self.fusion is not None:
+            s = sample if sample is not None else ts + (k - ts + 1) // 2
+            self.fusion.record(node, s, v, ts)
         self.ts_new[node] = ts
         if sample is not None:
             self.sample_new[node] = sample
@@ -286,12 +332,7 @@ class Controller:
         self.k = k
         for a in arrivals:
             self._accept(a, k)
-        if isinstance(r, (float, int)):
-            rv = self._r
-            rv[:] = r
-            r = rv
-        else:
-            r = np.broadcast_to(np.asarray(r, dtype=float), (self.q,))
+        r = self.guards.reference(r)         # non-finite / implausible: the last good one
         h_ms = 1000.0 * self.h
         rtt, Hhat = self.rtt, self.Hhat
         for i, ts in enumerate(self.ts_new):
@@ -354,6 +395,10 @@ class Controller:
         if self.kd_auto and self.estimator_kind == "kalman":
             kd = self.L + int(self.rtt[0]) // 2
         self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
+        rtt = self.rtt
+        if max((rtt[i] for i in self._track_nodes), default=0) > self.guards.integrator_max_age:
+            self.guards.counts["integrator_frozen"] += 1   # no wind-up on stale data
+            return
         yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
         self.w = self.w + (r - yt)
 
@@ -375,4 +420,5 @@ class Controller:
             "k": self.k, "xhat": self.xhat.copy(), "xlaw": self.xlaw.copy(), "H": self.H,
             "Hhat": np.array(self.Hhat), "rtt": np.array(self.rtt), "zeta": self.zeta.copy(),
             "u": self.u.copy(), "rejected": self.rejected, "stale": self.stale,
+            **self.guards.counts,
         }

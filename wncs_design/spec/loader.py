@@ -35,6 +35,9 @@ from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
 
 PENDULUM_STATES = ("alpha", "alpha_dot", "theta", "theta_dot")
 PENDULUM_PARAMS = ("m1", "l1", "J1", "D", "L0", "a1", "a2", "b1", "g")
+#: default plausibility bound of a pendulum angle output: 100 x the simulations' divergence
+#: criterion (|alpha| > 30 deg), 52.4 rad; of a rate output: that angle covered in 10 samples
+PENDULUM_ANGLE_BOUND = 100 * math.radians(30.0)
 
 
 # ----------------------------------------------------------------------------- YAML with lines
@@ -230,6 +233,10 @@ class PlantSpec:
     tracked: tuple[str, ...]
     params: dict
     raw: dict
+    #: (p,) |y_i| above it is implausible (the runtime rejects the value): ``plant.output_bounds``,
+    #: default for the pendulum PENDULUM_ANGLE_BOUND (angles) / ... / (10 h) (rates), for a
+    #: state-space plant None (the runtime's guards.DEFAULT_OUTPUT_BOUND)
+    output_bounds: np.ndarray | None = None
 
     def build(self) -> Plant:
         return Plant(
@@ -256,7 +263,7 @@ def _parse_plant(ctx: _Ctx, d: Any) -> PlantSpec:
     kind = d.get("type")
     if kind not in ("pendulum_manipulator", "state_space"):
         raise ctx.error("plant.type", f"expected 'pendulum_manipulator' or 'state_space', got {kind!r}")
-    common = {"type", "h", "L", "outputs", "tracked", "note", "provenance"}
+    common = {"type", "h", "L", "outputs", "tracked", "note", "provenance", "output_bounds"}
     if kind == "pendulum_manipulator":
         _check_keys(ctx, "plant", d, common | {"params"}, {"h", "L", "params"})
         p = _check_keys(ctx, "plant.params", d["params"], set(PENDULUM_PARAMS) | {"note"},
@@ -309,8 +316,21 @@ def _parse_plant(ctx: _Ctx, d: Any) -> PlantSpec:
             Ad, Bd = M, Bm
         params = {}
     L = _integer(ctx, "plant.L", d["L"], minimum=0)
+    if "output_bounds" in d:
+        v = d["output_bounds"]
+        if not isinstance(v, list) or len(v) != C.shape[0]:
+            raise ctx.error("plant.output_bounds", f"expected a list of {C.shape[0]} positive "
+                            f"numbers (one per output {list(outputs)}), got {v!r}")
+        bounds = np.array([_number(ctx, f"plant.output_bounds[{i}]", x, positive=True)
+                           for i, x in enumerate(v)])
+    elif kind == "pendulum_manipulator":
+        bounds = np.array([PENDULUM_ANGLE_BOUND / (1.0 if s in ("alpha", "theta") else 10 * h)
+                           for s in outputs])
+    else:
+        bounds = None
     return PlantSpec(kind=kind, h=h, L=L, A=A, B=B, Ad=Ad, Bd=Bd, C=C, C_track=C_track,
-                     states=states, outputs=outputs, tracked=tracked, params=params, raw=d)
+                     states=states, outputs=outputs, tracked=tracked, params=params, raw=d,
+                     output_bounds=bounds)
 
 
 # ----------------------------------------------------------------------------- design
