@@ -19,24 +19,36 @@ def measure() -> None:
 @click.option("--h", "h", type=float, default=0.005, show_default=True, help="Period [s].")
 @click.option("--duration", type=float, default=None, help="Seconds to measure.")
 @click.option("--count", type=int, default=None, help="Packets to send (instead of --duration).")
-@click.option("--bind", default="0.0.0.0:0", show_default=True, help="Local HOST:PORT.")
+@click.option("--bind", default=None,
+              help="Local HOST:PORT (default 127.0.0.1:0; 0.0.0.0:0 with --open).")
+@click.option("--open", "open_", is_flag=True,
+              help="Allow binding beyond loopback (needed for a peer on another host).")
 @click.option("--drain", type=float, default=1.0, show_default=True,
               help="Seconds to wait for late replies after the last send.")
 @click.option("--name", default="rtt1", show_default=True, help="Trace column name.")
 @click.option("-o", "--output", default=None, help="Write the trace (.h5 or .csv).")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
-def leader_cmd(peer: str, h: float, duration: float | None, count: int | None, bind: str,
-               drain: float, name: str, output: str | None, realtime: bool) -> None:
+def leader_cmd(peer: str, h: float, duration: float | None, count: int | None,
+               bind: str | None, open_: bool, drain: float, name: str, output: str | None,
+               realtime: bool) -> None:
     """Send, time the replies, write a send-indexed trace (aux: tau1_ms, tau2_ms and their
     Section II-A held views held_rtt_ms, held_tau1_ms, held_tau2_ms) and print counters and
     RTT quantiles as JSON. Delays in samples with eq. (3): `wncs net stats TRACE`."""
     import numpy as np
 
-    from wncs_design.network.measure import Leader, count_for, parse_addr
+    from wncs_design.network.measure import Leader, bind_addr, count_for, is_loopback, parse_addr
     from wncs_design.network.traces import to_samples, write_trace
 
     n = count_for(duration, count, h)
-    ld = Leader(parse_addr(peer, "--peer"), h=h, count=n, bind=parse_addr(bind, "--bind"),
+    peer_a = parse_addr(peer, "--peer")
+    if bind is None:
+        bind = "127.0.0.1:0" if is_loopback(peer_a[0]) or not open_ else "0.0.0.0:0"
+    if not open_ and not is_loopback(peer_a[0]):
+        from wncs_design.errors import InputError
+
+        raise InputError(f"--peer {peer} is beyond this host: pass --open (binds 0.0.0.0:0) or "
+                         "--bind LOCAL_ADDRESS:0 --open")
+    ld = Leader(peer_a, h=h, count=n, bind=bind_addr(bind, "--bind", open_),
                 drain_s=drain, name=name)
     click.echo(f"leader {ld.addr[0]}:{ld.addr[1]} -> {peer}: {n} packets every {h} s",
                err=True)
@@ -58,16 +70,20 @@ def leader_cmd(peer: str, h: float, duration: float | None, count: int | None, b
 
 
 @measure.command("follower")
-@click.option("--listen", required=True, help="HOST:PORT to answer on.")
+@click.option("--listen", required=True,
+              help="PORT (on 127.0.0.1) or HOST:PORT to answer on.")
+@click.option("--open", "open_", is_flag=True,
+              help="Allow listening beyond loopback (e.g. --listen 0.0.0.0:9000).")
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
 @click.option("--idle", type=float, default=5.0, show_default=True,
               help="Stop this many seconds after the last valid packet (0: never).")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
-def follower_cmd(listen: str, duration: float | None, idle: float, realtime: bool) -> None:
+def follower_cmd(listen: str, open_: bool, duration: float | None, idle: float,
+                 realtime: bool) -> None:
     """Answer leader packets; print the counters (malformed, duplicate, reordered) as JSON."""
-    from wncs_design.network.measure import Follower, parse_addr
+    from wncs_design.network.measure import Follower, bind_addr
 
-    f = Follower(parse_addr(listen, "--listen"), idle_s=idle or None, duration_s=duration)
+    f = Follower(bind_addr(listen, "--listen", open_), idle_s=idle or None, duration_s=duration)
     click.echo(f"follower listening on {f.addr[0]}:{f.addr[1]}", err=True)
     sys.stderr.flush()
     try:

@@ -180,7 +180,9 @@ def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None
 
 
 @net.command("relay")
-@click.option("--listen", required=True, help="HOST:PORT clients send to.")
+@click.option("--listen", required=True,
+              help="PORT (on 127.0.0.1) or HOST:PORT clients send to.")
+@click.option("--open", "open_", is_flag=True, help="Allow listening beyond loopback.")
 @click.option("--upstream", required=True, help="HOST:PORT datagrams are forwarded to.")
 @click.option("--trace", "trace", default=None, help="Trace file giving RTT per packet.")
 @click.option("--column", default=None, help="Trace column (default: the first).")
@@ -197,16 +199,17 @@ def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
 @click.option("--idle", type=float, default=None, help="Stop after this many idle seconds.")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
-def relay_cmd(listen: str, upstream: str, trace: str | None, column: str | None,
+def relay_cmd(listen: str, open_: bool, upstream: str, trace: str | None, column: str | None,
               netspec: str | None, node: str | None, seed: int | None, model_duration: float,
               h: float, split: float, index: str, duration: float | None, idle: float | None,
               realtime: bool) -> None:
     """UDP relay that delays/drops datagrams per a trace or a network model (loopback
     stand-in for netem). Prints its counters as JSON when it stops."""
     from wncs_design.errors import InputError
-    from wncs_design.network.measure import parse_addr
+    from wncs_design.network.measure import bind_addr, parse_addr
     from wncs_design.network.relay import Relay
 
+    listen_a = bind_addr(listen, "--listen", open_)
     if (trace is None) == (netspec is None):
         raise InputError("give exactly one of --trace or --netspec")
     if trace is not None:
@@ -224,7 +227,7 @@ def relay_cmd(listen: str, upstream: str, trace: str | None, column: str | None,
         if node is not None and node not in names:
             raise InputError(f"--node {node!r} is not in {netspec} (nodes: {names})")
         sched = tr.rtt_ms[:, names.index(node) if node else 0]
-    r = Relay(parse_addr(listen, "--listen"), parse_addr(upstream, "--upstream"), sched, h=h,
+    r = Relay(listen_a, parse_addr(upstream, "--upstream"), sched, h=h,
               split=split, index=index, duration_s=duration, idle_s=idle)
     click.echo(f"relaying {r.addr[0]}:{r.addr[1]} -> {upstream}", err=True)
     sys.stderr.flush()

@@ -28,11 +28,11 @@ LO = "127.0.0.1"
 
 def test_packet_round_trip_and_lengths():
     req = encode_request(7, 123456)
-    assert len(req) == REQ_LEN == 12
+    assert len(req) == REQ_LEN == 24
     r = decode_request(req)
     assert (r.counter, r.t_us) == (7, 123456)
     rep = encode_reply(req, 3, 2**32 + 5)  # follower clock wraps mod 2^32
-    assert len(rep) == REP_LEN == 24 and rep[:12] == req
+    assert len(rep) == REP_LEN == 24 and rep[:12] == req[:12]
     d = decode_reply(rep)
     assert (d.counter, d.t_leader_us, d.f_counter, d.f_recv_us) == (7, 123456, 3, 5)
     assert us_diff(5, 2**32 - 10) == 15 and us_diff(2**32 - 10, 5) == -15
@@ -56,7 +56,7 @@ def test_wrong_magic_detected_even_with_valid_checksum():
 
     body = struct.pack(">HII", 0x1234, 1, 2)
     with pytest.raises(PacketError) as e:
-        decode_request(body + struct.pack(">H", zlib.crc32(body) & 0xFFFF))
+        decode_request(body + struct.pack(">H", zlib.crc32(body) & 0xFFFF) + bytes(12))
     assert e.value.reason == "magic"
     rep = bytearray(encode_reply(encode_request(1, 2), 0, 0))
     rep[20] ^= 0xFF  # a bit of the follower's time: checksum
@@ -80,7 +80,7 @@ def test_follower_counts_bad_packets_and_keeps_answering():
     c.settimeout(2.0)
     good = [encode_request(k, 1000 + k) for k in range(4)]
     sends = [good[0], good[0], good[2], good[1],  # duplicate of 0, 1 after 2 (reordered)
-             good[3][:7], b"", b"\xff" * 12,  # truncated, empty, garbage (magic/checksum)
+             good[3][:7], b"", b"\xff" * 24,  # truncated, empty, garbage (magic/checksum)
              good[3]]
     for s in sends:
         c.sendto(s, f.addr)

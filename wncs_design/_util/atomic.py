@@ -1,38 +1,62 @@
-"""Atomic output: write to a temporary file beside the target, then ``os.replace`` it.
+"""Atomic, durable output: write to a temporary file beside the target, fsync it, ``os.replace``
+it, fsync the folder.
 
-A failure part-way (an exception, a kill) never leaves a half-written output.
+A failure part-way (an exception, a kill, a power cut after the replace) never leaves a
+half-written output. The temporary file is created with mode 0o666 and the process umask applied
+by the kernel, the mode a plain ``open()`` gives; the process umask is never changed (it is
+process-wide: setting it, even for a moment, races with other threads).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
 
+def _create(folder: Path, prefix: str, suffix: str) -> Path:
+    for _ in range(100):
+        p = folder / f"{prefix}{secrets.token_hex(6)}{suffix}"
+        try:
+            fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return p
+    raise FileExistsError(f"no free temporary name in {folder}")
+
+
+def _fsync(path: Path, flags: int) -> None:
+    try:
+        fd = os.open(path, flags)
+    except OSError:   # e.g. a folder that cannot be opened on this platform
+        return
+    try:
+        os.fsync(fd)
+    except OSError:   # a file system without fsync (some network mounts)
+        pass
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path in the target's folder; on success it replaces ``path``.
+    """Yield a temporary path in the target's folder; on success it replaces ``path`` (the
+    file and then the folder fsync'ed).
 
     The temporary name keeps the target's suffix (h5py, matplotlib pick formats by it).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
-        dir=target.parent,
-    )
-    os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path = _create(target.parent, f".{target.name}.",
+                       suffix if suffix is not None else target.suffix)
     try:
         yield tmp_path
-        # mkstemp creates 0600 files: give the output the permissions a plain open() would
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp_path, 0o666 & ~umask)
+        _fsync(tmp_path, os.O_RDONLY)
         os.replace(tmp_path, target)
+        _fsync(target.parent, getattr(os, "O_DIRECTORY", 0) | os.O_RDONLY)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()

@@ -29,7 +29,7 @@ import numpy as np
 from .._util.atomic import write_text
 from .._util.hashing import sha256_file
 from .._util.jsonio import jsonable
-from ..errors import InputError
+from ..errors import DataError, InputError
 from ..formats.gainfile import GainSet, read_gains
 
 DEFAULT_CRITERION = "wirtinger"
@@ -100,10 +100,19 @@ def _sha256(path: str | os.PathLike | None) -> str | None:
     return sha256_file(path)
 
 
-def gain_criterion(gs: GainSet, default: str = DEFAULT_CRITERION) -> str:
-    """The LMI criterion the gain file was certified with (its certificate group), else default."""
+def gain_criterion(gs: GainSet, default: str = DEFAULT_CRITERION,
+                   file: str | os.PathLike | None = None) -> str:
+    """The LMI criterion the gain file was certified with (its certificate group), else default.
+    A criterion this version does not know is a DataError naming ``file`` (exit 2)."""
+    from ..lmi.criteria import CRITERIA
+
     c = (gs.certificate or {}).get("criterion")
-    return str(c) if isinstance(c, str) and c else default
+    if not (isinstance(c, str) and c):
+        return default
+    if c not in CRITERIA:
+        raise DataError(f"unknown criterion {c!r}; expected one of {', '.join(CRITERIA)}",
+                        file=None if file is None else str(file), field="certificate.criterion")
+    return c
 
 
 def certify(gs: GainSet, d_M: int, criterion: str, solvers: tuple[str, ...] | None = None):
@@ -155,7 +164,7 @@ def compute_margins(
     d_M = int(gs.d_M if d_M is None else d_M)
     if d_M < gs.d_m:
         raise InputError(f"d_M = {d_M} is below d_m = {gs.d_m}")
-    crit = criterion or gain_criterion(gs)
+    crit = criterion or gain_criterion(gs, file=file)
     cap = max(int(d_cap or DEFAULT_D_CAP), d_M + 1)
     d, rho = rho_curve(gs, cap)
     cert = certify(gs, d_M, crit, solvers)
@@ -372,9 +381,9 @@ def run_check(
         if bs.Ad.shape != gs.Ad.shape or bs.Bd.shape != gs.Bd.shape:
             raise InputError(f"baseline {bfile or ''} has another plant size ({bs.Ad.shape}, "
                              f"{bs.Bd.shape}) than the gains ({gs.Ad.shape}, {gs.Bd.shape})")
-        crit_b = criterion or gain_criterion(bs, gain_criterion(gs))
+        crit_b = criterion or gain_criterion(bs, gain_criterion(gs, file=gfile), bfile)
         bm = compute_margins(bs, criterion=crit_b, solvers=solvers, d_cap=d_cap, file=bfile)
-    crit = criterion or gain_criterion(gs, bm.criterion if bm else DEFAULT_CRITERION)
+    crit = criterion or gain_criterion(gs, bm.criterion if bm else DEFAULT_CRITERION, gfile)
     D = required_d_M(gs, th, bm)
     cap = max(int(d_cap or DEFAULT_D_CAP), (th.stable_delays or (0, 0))[1])
     same = (bm is not None and gfile is not None and bm.sha256 == _sha256(gfile)

@@ -34,6 +34,7 @@ import numpy as np
 
 from .. import __version__
 from .._util.atomic import atomic_path
+from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS
 from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
@@ -161,8 +162,20 @@ def write_facts(g: h5py.Group, d: dict) -> None:
             g.attrs[k] = str(v)
 
 
-def read_facts(g: h5py.Group) -> dict:
-    """Inverse of :func:`write_facts` ("none" attributes read back as None)."""
+def _check_dataset(ds: h5py.Dataset, file: str | None, max_ndim: int = 8) -> None:
+    """Refuse, before reading it, a dataset too large or of too many dimensions."""
+    if ds.ndim > max_ndim or ds.size > MAX_FACT_ELEMENTS:
+        raise DataError(f"dataset of shape {ds.shape} exceeds the limits ({max_ndim} dimensions, "
+                        f"{MAX_FACT_ELEMENTS} elements)", file=file, field=ds.name.lstrip("/"))
+
+
+def read_facts(g: h5py.Group, *, file: str | None = None, _depth: int = 0) -> dict:
+    """Inverse of :func:`write_facts` ("none" attributes read back as None). Groups nested
+    deeper than ``MAX_FACT_DEPTH`` and datasets above ``MAX_FACT_ELEMENTS`` raise DataError
+    before anything of them is read."""
+    if _depth > MAX_FACT_DEPTH:
+        raise DataError(f"groups nested too deep (more than {MAX_FACT_DEPTH} levels)",
+                        file=file, field=g.name.lstrip("/"))
     out: dict[str, Any] = {}
     for k, v in g.attrs.items():
         if isinstance(v, bytes):
@@ -177,7 +190,11 @@ def read_facts(g: h5py.Group) -> dict:
             v = float(v)
         out[k] = None if v == "none" else v
     for k, item in g.items():
-        out[k] = read_facts(item) if isinstance(item, h5py.Group) else item[()]
+        if isinstance(item, h5py.Group):
+            out[k] = read_facts(item, file=file, _depth=_depth + 1)
+        elif isinstance(item, h5py.Dataset):
+            _check_dataset(item, file)
+            out[k] = item[()]
     return out
 
 
@@ -243,6 +260,10 @@ def read_gains(path: str | os.PathLike) -> GainSet:
         for k in MATRICES:
             if k not in f or not isinstance(f[k], h5py.Dataset):
                 raise DataError("missing dataset", file=file, field=k)
+            ds = f[k]
+            if ds.ndim > 2 or ds.size > MAX_FACT_ELEMENTS:
+                raise DataError(f"expected a matrix, got a dataset of shape {ds.shape}",
+                                file=file, field=k)
             try:
                 vals[k] = np.asarray(f[k][()], dtype=float)
             except (TypeError, ValueError, OSError):
@@ -262,7 +283,12 @@ def read_gains(path: str | os.PathLike) -> GainSet:
                 raise DataError("missing root attribute", file=file, field=k)
             vals[k] = f.attrs[k]
         for grp in GROUPS:
-            vals[grp] = read_facts(f[grp]) if grp in f else {}
+            if grp in f and not isinstance(f[grp], h5py.Group):
+                raise DataError("expected a group", file=file, field=grp)
+            try:
+                vals[grp] = read_facts(f[grp], file=file) if grp in f else {}
+            except (OSError, TypeError, ValueError) as e:
+                raise DataError(f"unreadable ({e})", file=file, field=grp) from None
     try:
         vals["h"] = float(vals["h"])
         for k in ("L", "d_m", "d_M"):

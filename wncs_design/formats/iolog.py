@@ -24,6 +24,7 @@ import numpy as np
 
 from .._util.atomic import atomic_path
 from .._util.hashing import sha256_bytes
+from .._util.limits import check_samples
 from ..errors import DataError
 
 #: Relative tolerance on each time step against the sample time before a log counts as
@@ -168,6 +169,7 @@ def _read_h5(path: str, required, allowed):
             if d.ndim != 1:
                 raise DataError(f"expected a 1-D dataset, got shape {d.shape}", file=path,
                                 field=k)
+            check_samples(d.size, "dataset", file=path, field=k)   # before reading it
             try:
                 a = np.asarray(d[()], dtype=float)
             except (TypeError, ValueError):
@@ -250,7 +252,8 @@ def read_log(
             raise DataError(f"non-uniform time{where}: step {dt[i - 1]:.6g} s, expected "
                             f"{h_use:.6g} s; pass --resample to interpolate onto a uniform grid",
                             file=spath, line=line, field="t" if where else None)
-        n_new = int(math.floor((t[-1] - t[0]) / h_use + 1e-9)) + 1
+        n_new = check_samples(math.floor((t[-1] - t[0]) / h_use + 1e-9) + 1,
+                              "resampled grid", file=spath, field="t")
         t_new = t[0] + h_use * np.arange(n_new)
         idx = np.clip(np.searchsorted(t, t_new + 1e-9 * h_use, side="right") - 1, 0, N - 1)
         u = u[idx]

@@ -38,18 +38,24 @@ def recv_stamped(sock: socket.socket, size: int = 65536) -> tuple[bytes, object,
     return data, addr, time.time_ns()
 
 
-def drain(sock: socket.socket, on_datagram, size: int = 65536) -> int:
-    """Read every queued datagram of a non-blocking socket, calling ``on_datagram(data, addr,
-    t_ns)`` (kernel receive time, ns); returns how many. Stops at an empty queue or a socket
+#: datagrams one ``drain`` call reads at most: a flood cannot livelock the caller's loop
+DRAIN_LIMIT = 256
+
+
+def drain(sock: socket.socket, on_datagram, size: int = 65536, limit: int = DRAIN_LIMIT) -> int:
+    """Read up to ``limit`` queued datagrams of a non-blocking socket, calling
+    ``on_datagram(data, addr, t_ns)`` (kernel receive time, ns); returns how many. Stops at an
+    empty queue, after ``limit`` datagrams (the rest wait for the next call) or at a socket
     error (e.g. ICMP port unreachable from an earlier send: the peer is not there yet)."""
     n = 0
-    while True:
+    while n < limit:
         try:
             data, addr, t_ns = recv_stamped(sock, size)
         except OSError:   # BlockingIOError (empty), InterruptedError, ICMP errors
             return n
         on_datagram(data, addr, t_ns)
         n += 1
+    return n
 
 
 def wait_until(due_ns: int, socks: list[socket.socket], spin_ns: int = 0) -> list:

@@ -1,8 +1,12 @@
 """The leader/follower UDP RTT measurement of Section II-A on real sockets.
 
-The leader sends a 12-byte packet (clock readout, counter; :mod:`.packets`) every h; the
-follower answers each with a 24-byte packet (the leader's 12 bytes, its receive time and its own
-counter). Per leader packet k the leader records
+The leader sends a 24-byte packet (clock readout, counter, padding; :mod:`.packets`) every h;
+the follower answers each with a 24-byte packet (the leader's first 12 bytes, its receive time
+and its own counter): never more bytes than it received. The leader takes replies only from its
+peer's address (others counted ``foreign``); the follower remembers the last ``window``
+counters (duplicate detection in a sliding window, bounded memory). Listening sockets bind
+127.0.0.1 unless asked otherwise (:func:`bind_addr`, the CLI's ``--open``).
+Per leader packet k the leader records
 
 - ``rtt_ms[k]``: its receive time (the kernel's stamp, SO_TIMESTAMPNS) minus its send time,
   NaN if no reply came;
@@ -20,10 +24,12 @@ duplicate, reordered and unknown-counter packets are counted, never fatal.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import select
 import socket
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,6 +55,26 @@ def parse_addr(s: str, what: str = "address") -> tuple[str, int]:
     return host.strip("[]"), p
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address) resolves to a loopback address."""
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
+def bind_addr(s: str, what: str, open_: bool = False) -> tuple[str, int]:
+    """A local address to bind: ``PORT`` (127.0.0.1) or ``HOST:PORT``. A host beyond loopback
+    (0.0.0.0, an interface's address) needs ``open_`` (the CLI's ``--open``), else InputError."""
+    if s.strip().isdigit():
+        s = f"127.0.0.1:{s.strip()}"
+    host, port = parse_addr(s, what)
+    if not open_ and not is_loopback(host):
+        raise InputError(f"{what} {host}:{port} listens beyond this host; pass --open to allow "
+                         f"it (default: 127.0.0.1)")
+    return host, port
+
+
 def _udp(bind: tuple[str, int]) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -71,6 +97,7 @@ class Counters:
     duplicate: int = 0
     reordered: int = 0
     unknown: int = 0
+    foreign: int = 0
     sent: int = 0
 
     def bad(self, reason: str) -> None:
@@ -81,21 +108,25 @@ class Counters:
         return {"received": self.received, "valid": self.valid, "malformed": self.malformed,
                 "malformed_by_reason": dict(self.malformed_by_reason),
                 "duplicate": self.duplicate, "reordered": self.reordered,
-                "unknown": self.unknown, "sent": self.sent}
+                "unknown": self.unknown, "foreign": self.foreign, "sent": self.sent}
 
 
 class Follower(ServeLoop):
     """Answers leader packets on ``listen``. Stops on :meth:`stop`, after ``duration_s``, or
-    ``idle_s`` after the last valid packet (once one has arrived)."""
+    ``idle_s`` after the last valid packet (once one has arrived). Duplicates are detected
+    among the last ``window`` distinct counters."""
 
     def __init__(self, listen: tuple[str, int] = ("127.0.0.1", 0), *,
-                 idle_s: float | None = 5.0, duration_s: float | None = None) -> None:
+                 idle_s: float | None = 5.0, duration_s: float | None = None,
+                 window: int = 4096) -> None:
         self.sock = _udp(listen)
         enable_timestamps(self.sock)
         self.addr = self.sock.getsockname()
         self.idle_s, self.duration_s = idle_s, duration_s
         self.counters = Counters()
+        self.window = int(window)
         self._seen: set[int] = set()
+        self._order: deque[int] = deque()
         self._max_counter = -1
         self._stop = False
 
@@ -114,11 +145,17 @@ class Follower(ServeLoop):
             c.duplicate += 1
         else:
             self._seen.add(req.counter)
+            self._order.append(req.counter)
+            if len(self._order) > self.window:
+                self._seen.discard(self._order.popleft())
             if req.counter < self._max_counter:
                 c.reordered += 1
             self._max_counter = max(self._max_counter, req.counter)
+        reply = encode_reply(req.raw, c.sent, wire_us(t_ns))
+        if len(reply) > len(data):   # never more bytes than received (cannot happen: REQ_LEN)
+            return
         try:
-            self.sock.sendto(encode_reply(req.raw, c.sent, wire_us(t_ns)), addr)
+            self.sock.sendto(reply, addr)
             c.sent += 1
         except OSError:
             pass  # the leader went away: keep counting
@@ -142,12 +179,17 @@ class Leader:
     """Sends ``count`` packets every ``h`` s to ``peer`` and times the replies."""
 
     def __init__(self, peer: tuple[str, int], *, h: float = 0.005, count: int = 1000,
-                 bind: tuple[str, int] = ("0.0.0.0", 0), drain_s: float = 1.0,
+                 bind: tuple[str, int] = ("127.0.0.1", 0), drain_s: float = 1.0,
                  name: str = "rtt1") -> None:
         if not (h > 0 and count > 0):
             raise InputError(f"h ({h}) and count ({count}) must be positive")
         self.peer, self.h, self.count, self.drain_s, self.name = peer, h, count, drain_s, name
         self.sock = _udp(bind)
+        try:
+            self._peer_addr = (socket.gethostbyname(peer[0]), int(peer[1]))
+        except OSError as e:
+            self.sock.close()
+            raise InputError(f"cannot resolve peer {peer[0]!r}: {e}") from None
         self.kernel_stamps = enable_timestamps(self.sock)
         self.addr = self.sock.getsockname()
         self.counters = Counters()
@@ -185,8 +227,14 @@ class Leader:
         self.tau2_ms[k] = us_diff(wire_us(t_wall), rep.f_recv_us) / 1000.0
         self.recv_slot[k] = int((t_wall - self._t0) // int(self.h * 1e9))
 
+    def _on_datagram(self, data: bytes, addr, t_ns: int) -> None:
+        if tuple(addr[:2]) != self._peer_addr:   # only the configured peer may answer
+            self.counters.foreign += 1
+            return
+        self._on_reply(data, t_ns)
+
     def _drain(self) -> None:
-        drain(self.sock, lambda data, _addr, t_ns: self._on_reply(data, t_ns), 2048)
+        drain(self.sock, self._on_datagram, 2048)
 
     def _wait(self, due_ns: int) -> None:
         while wait_until(due_ns, [self.sock]):

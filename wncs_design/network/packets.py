@@ -1,13 +1,15 @@
 """Wire format of the Section II-A RTT measurement (big-endian, fixed length).
 
-Leader -> follower, 12 bytes::
+Leader -> follower, 24 bytes::
 
     magic  u16  0x574C ("WL")
     counter u32 leader's serial packet counter
     t_us   u32  leader clock readout at send [us], modulo 2^32 (wraps every 71.6 min)
     check  u16  CRC-32 of the first 10 bytes, low 16 bits
+    pad    12 bytes, zero: the request is as long as the reply, so that a follower never
+           answers with more bytes than it received (no amplification by a spoofed source)
 
-Follower -> leader, 24 bytes: the leader's 12 bytes verbatim, then::
+Follower -> leader, 24 bytes: the leader's first 12 bytes verbatim, then::
 
     magic  u16  0x5746 ("WF")
     counter u32 follower's serial counter
@@ -28,7 +30,8 @@ from ..errors import DataError
 
 REQ_MAGIC = 0x574C
 REP_MAGIC = 0x5746
-REQ_LEN = 12
+REQ_HEAD = 12
+REQ_LEN = 24
 REP_LEN = 24
 _REQ = struct.Struct(">HII")
 _REP = struct.Struct(">HII")
@@ -63,7 +66,7 @@ def us_diff(a: int, b: int) -> int:
 def encode_request(counter: int, t_us: int) -> bytes:
     """The leader's 12-byte packet."""
     body = _REQ.pack(REQ_MAGIC, counter % WRAP, t_us % WRAP)
-    return body + _CHK.pack(_check(body))
+    return body + _CHK.pack(_check(body)) + bytes(REQ_LEN - REQ_HEAD)
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,10 @@ def decode_request(b: bytes) -> Request:
     """Validate and unpack a leader packet; PacketError otherwise."""
     if len(b) != REQ_LEN:
         raise PacketError("length", f"{len(b)} bytes, expected {REQ_LEN}")
+    return _decode_head(b[:REQ_HEAD])
+
+
+def _decode_head(b: bytes) -> Request:
     if _CHK.unpack_from(b, 10)[0] != _check(b[:10]):
         raise PacketError("checksum", "CRC mismatch")
     magic, counter, t_us = _REQ.unpack_from(b)
@@ -94,8 +101,8 @@ def decode_request(b: bytes) -> Request:
 
 
 def encode_reply(request_raw: bytes, f_counter: int, f_recv_us: int) -> bytes:
-    """The follower's 24-byte packet: the leader's 12 bytes, its receive time and counter."""
-    body = bytes(request_raw) + _REP.pack(REP_MAGIC, f_counter % WRAP, f_recv_us % WRAP)
+    """The follower's 24-byte packet: the leader's first 12 bytes, its receive time and counter."""
+    body = bytes(request_raw[:REQ_HEAD]) + _REP.pack(REP_MAGIC, f_counter % WRAP, f_recv_us % WRAP)
     return body + _CHK.pack(_check(body))
 
 
@@ -108,5 +115,5 @@ def decode_reply(b: bytes) -> Reply:
     magic, f_counter, f_us = _REP.unpack_from(b, 12)
     if magic != REP_MAGIC:
         raise PacketError("magic", f"0x{magic:04x}, expected 0x{REP_MAGIC:04x}")
-    req = decode_request(b[:12])
+    req = _decode_head(b[:REQ_HEAD])
     return Reply(req.counter, req.t_us, f_counter, f_us)

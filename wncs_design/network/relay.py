@@ -10,6 +10,11 @@ RTT drops the forward datagram.
 Index k of a datagram: ``count`` mode: its ordinal in its direction (0, 1, 2, ...);
 ``time`` mode: ``round((t_arrival - t_first) / h)`` on the relay's clock (the control step, for
 a client that sends once per h). Past the trace's end the index wraps around.
+
+Bounded: at most ``max_pending`` datagrams wait in the delay heap (more are dropped, counted
+``overflow``) and ``max_log`` log rows are kept (more are counted ``log_dropped``). The client
+is the configured ``client`` address or else the first sender; datagrams from any other sender
+are dropped (``foreign``), and only the upstream's exact address (host and port) may answer.
 """
 
 from __future__ import annotations
@@ -35,12 +40,23 @@ class RelayStats:
     dropped: int = 0
     late_max_ms: float = 0.0
     late_over_1ms: int = 0
+    overflow: int = 0
+    foreign: int = 0
+    log_dropped: int = 0
     log: list[tuple[str, int, float, float]] = field(default_factory=list)
+    max_log: int = 1_000_000
+
+    def record(self, row: tuple[str, int, float, float]) -> None:
+        if len(self.log) < self.max_log:
+            self.log.append(row)
+        else:
+            self.log_dropped += 1
 
     def as_dict(self) -> dict[str, Any]:
         return {"forwarded": self.forwarded, "returned": self.returned,
                 "dropped": self.dropped, "late_max_ms": self.late_max_ms,
-                "late_over_1ms": self.late_over_1ms}
+                "late_over_1ms": self.late_over_1ms, "overflow": self.overflow,
+                "foreign": self.foreign, "log_dropped": self.log_dropped}
 
 
 class Relay(ServeLoop):
@@ -50,7 +66,8 @@ class Relay(ServeLoop):
                  schedule_ms: np.ndarray, *, h: float = 0.005, split: float = 1.0,
                  index: str = "count", keep_log: bool = False,
                  duration_s: float | None = None, idle_s: float | None = None,
-                 spin_s: float = 0.0) -> None:
+                 spin_s: float = 0.0, client: tuple[str, int] | None = None,
+                 max_pending: int = 65536, max_log: int = 1_000_000) -> None:
         if index not in ("count", "time"):
             raise InputError(f"index must be 'count' or 'time', got {index!r}")
         if not 0.0 <= split <= 1.0:
@@ -60,6 +77,14 @@ class Relay(ServeLoop):
             raise InputError("empty delay schedule")
         self.schedule, self.h, self.split, self.index = x, h, split, index
         self.upstream = upstream
+        try:
+            self._up_addr = (socket.gethostbyname(upstream[0]), int(upstream[1]))
+            self._client = (None if client is None
+                            else (socket.gethostbyname(client[0]), int(client[1])))
+        except OSError as e:
+            raise InputError(f"cannot resolve {upstream[0]!r} or {client!r}: {e}") from None
+        self._active = False              # a client datagram has arrived
+        self.max_pending = int(max_pending)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -72,11 +97,10 @@ class Relay(ServeLoop):
             s.setblocking(False)
             enable_timestamps(s)
         self.addr = self.sock.getsockname()
-        self.stats = RelayStats()
+        self.stats = RelayStats(max_log=int(max_log))
         self.keep_log = keep_log
         self.spin_ns = int(spin_s * 1e9)
         self.duration_s, self.idle_s = duration_s, idle_s
-        self._client: Any = None
         self._heap: list[tuple[int, int, int, bytes, Any]] = []
         self._seq = 0
         self._n = {"fwd": 0, "rev": 0}
@@ -114,7 +138,7 @@ class Relay(ServeLoop):
             if not np.isfinite(r):
                 self.stats.dropped += 1
                 if self.keep_log:
-                    self.stats.log.append((direction, k, math.nan, 0.0))
+                    self.stats.record((direction, k, math.nan, 0.0))
                 return
             delay = self.split * r
             target = self.upstream
@@ -123,6 +147,9 @@ class Relay(ServeLoop):
                 return
             delay = (1.0 - self.split) * (r if np.isfinite(r) else 0.0)
             target = self._client
+        if len(self._heap) >= self.max_pending:
+            self.stats.overflow += 1
+            return
         due = t_ns + int(delay * 1e6)
         heapq.heappush(self._heap, (due, self._seq, k, data, (direction, target, delay)))
         self._seq += 1
@@ -145,16 +172,23 @@ class Relay(ServeLoop):
             else:
                 self.stats.returned += 1
             if self.keep_log:
-                self.stats.log.append((direction, k, delay, late))
+                self.stats.record((direction, k, delay, late))
             now = time.time_ns()
 
     def _forward(self, data: bytes, addr: Any, t_ns: int) -> None:
-        self._client = addr
+        if self._client is None:
+            self._client = addr[:2]        # the first sender is the client from now on
+        elif tuple(addr[:2]) != self._client:
+            self.stats.foreign += 1
+            return
+        self._active = True
         self._push("fwd", data, t_ns)
 
     def _reverse(self, data: bytes, addr: Any, t_ns: int) -> None:
-        if addr[1] == self.upstream[1]:   # only the upstream peer may answer through the relay
+        if tuple(addr[:2]) == self._up_addr:   # only the upstream peer may answer
             self._push("rev", data, t_ns)
+        else:
+            self.stats.foreign += 1
 
     # ServeLoop: stop(), run(realtime_prio) -> stats; close() is above
     def _serve_once(self) -> bool:
@@ -168,7 +202,7 @@ class Relay(ServeLoop):
         return bool(r)
 
     def _idle_armed(self) -> bool:
-        return self._client is not None and not self._heap   # nothing left to deliver
+        return self._active and not self._heap   # nothing left to deliver
 
     def _result(self) -> dict[str, Any]:
         return self.stats.as_dict()

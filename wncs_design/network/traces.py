@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from .._util.atomic import atomic_path
+from .._util.limits import check_samples
 from ..errors import DataError
 
 SCHEMA = "wncs-trace/1"
@@ -285,8 +286,14 @@ def _read_h5(p: Path) -> Trace:
             raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=f,
                             field="schema")
         for key in ("t", "rtt_ms"):
-            if key not in hf:
+            if key not in hf or not isinstance(hf[key], h5py.Dataset):
                 raise DataError("missing dataset", file=f, field=key)
+            if hf[key].ndim > 2:
+                raise DataError(f"expected 1-D or 2-D, got shape {hf[key].shape}", file=f,
+                                field=key)
+            check_samples(hf[key].shape[0] if hf[key].ndim else 1, "dataset", file=f, field=key)
+            if hf[key].size > 64 * max(hf[key].shape[0] if hf[key].ndim else 1, 1):
+                raise DataError(f"too many columns: shape {hf[key].shape}", file=f, field=key)
         t = np.asarray(hf["t"][()], dtype=float)
         r = np.asarray(hf["rtt_ms"][()], dtype=float)
         try:
@@ -298,6 +305,10 @@ def _read_h5(p: Path) -> Trace:
         hv = float(hf.attrs.get("h", math.nan))
         aux = {}
         if "aux" in hf:
+            for k, v in hf["aux"].items():
+                if not isinstance(v, h5py.Dataset) or v.ndim != 1:
+                    raise DataError("expected a 1-D dataset", file=f, field=f"aux/{k}")
+                check_samples(v.size, "dataset", file=f, field=f"aux/{k}")
             aux = {k: np.asarray(v[()], dtype=float) for k, v in hf["aux"].items()}
     if r.ndim != 2 or t.ndim != 1 or r.shape[0] != t.size or r.shape[1] != len(names):
         raise DataError(f"rtt_ms has shape {r.shape}, t {t.shape}, names {names}; expected "
@@ -488,7 +499,7 @@ def resample_rtt_sequence(rtt_ms: np.ndarray, h: float, *, name: str = "rtt1",
     h = float(h)
     done = np.cumsum(x) / 1000.0  # completion times [s]
     t0 = done[0]
-    n = int(math.floor((done[-1] - t0) / h + 1e-9)) + 1
+    n = check_samples(math.floor((done[-1] - t0) / h + 1e-9) + 1, "resampled RTT sequence")
     t = t0 + h * np.arange(n)
     idx = np.searchsorted(done, t + 1e-12, side="right") - 1
     m = {"indexing": "receive", "source": "rtt_sequence", "round_trips": int(x.size)}
@@ -517,7 +528,8 @@ def resample_trace(trace: Trace, h: float, duration_s: float | None = None) -> T
     if trace.h is not None and abs(trace.h - h) <= 1e-9 * max(1.0, h) and duration_s is None:
         return trace
     end = trace.t[-1] if duration_s is None else trace.t[0] + duration_s - h / 2
-    n = int(math.floor((end - trace.t[0]) / h + 1e-9)) + 1
+    n = check_samples(math.floor((end - trace.t[0]) / h + 1e-9) + 1,
+                      f"resampling {trace.t[0]:.6g}..{end:.6g} s at h = {h:.6g} s")
     t = trace.t[0] + h * np.arange(max(n, 1))
     idx = np.searchsorted(trace.t, t + 1e-12, side="right") - 1
     idx = np.clip(idx, 0, trace.n - 1)

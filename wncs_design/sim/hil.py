@@ -139,6 +139,33 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
     q.put(("plant", X))
 
 
+class Sensor2State:
+    """What the Sensor2 node knows: the newest poll (and the relay it came through) and the
+    newest alpha sample from the plant. ``on_datagram`` never raises: a malformed or unknown
+    datagram is counted in ``malformed`` and dropped (one bad packet must not kill the node)."""
+
+    def __init__(self) -> None:
+        self.poll_ts, self.relay_addr, self.alpha, self.a_tick = -1, None, 0.0, -1
+        self.malformed = 0
+
+    def on_datagram(self, data: bytes, addr: Any) -> None:
+        from ..errors import DataError
+        from ..runtime import packets
+
+        try:
+            if data[:1] == b"P":
+                ts = packets.decode_poll(data)
+                self.relay_addr = addr
+                self.poll_ts = max(self.poll_ts, ts)
+                return
+            a = packets.decode_measurement(data)   # DataError unless a 'Y' packet
+        except DataError:
+            self.malformed += 1
+            return
+        if a.sample is not None and a.sample > self.a_tick and math.isfinite(a.value):
+            self.alpha, self.a_tick = float(a.value), a.sample
+
+
 def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
                   sync) -> None:
     from ..network._udp import realtime
@@ -147,28 +174,18 @@ def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
     sock = _udp(port)
     rng = np.random.default_rng(seed)
     noise = rng.uniform(-noise_deg, noise_deg, n) * math.pi / 180
-    poll_ts, relay_addr, alpha, a_tick = -1, None, 0.0, -1
+    st = Sensor2State()
     hn = int(h * 1e9)
     t0 = _start(sync)
     with realtime(True, PRIO_NODE):
         for k in range(n):
             _sleep_until(t0 + k * hn + hn // 5)  # after the plant has sampled
             for data, addr in _drain(sock):
-                if data[:1] == b"P":
-                    try:
-                        ts = packets.decode_poll(data)
-                    except Exception:  # noqa: BLE001
-                        continue
-                    relay_addr = addr
-                    poll_ts = max(poll_ts, ts)
-                elif data[:1] == b"Y":
-                    a = packets.decode_measurement(data)
-                    if a.sample is not None and a.sample > a_tick:
-                        alpha, a_tick = float(a.value), a.sample
-            if relay_addr is not None and poll_ts >= 0 and a_tick >= 0:
-                sock.sendto(packets.encode_measurement(1, poll_ts, alpha + noise[a_tick % n],
-                                                       a_tick), relay_addr)
-    q.put(("sensor2", None))
+                st.on_datagram(data, addr)
+            if st.relay_addr is not None and st.poll_ts >= 0 and st.a_tick >= 0:
+                sock.sendto(packets.encode_measurement(
+                    1, st.poll_ts, st.alpha + noise[st.a_tick % n], st.a_tick), st.relay_addr)
+    q.put(("sensor2", {"malformed": st.malformed}))
 
 
 def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
@@ -274,6 +291,8 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                 res["X"] = rest[0]
             elif kind == "relay":
                 res.setdefault("relays", {})[rest[0]] = rest[1]
+            elif kind == "sensor2":
+                res["sensor2"] = rest[0]
     finally:
         sock.close()
         for p in procs:
@@ -309,6 +328,6 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                     else float("inf"),
                     "max_abs_alpha_deg": float(np.nanmax(np.abs(a)) / DEG),
                     "max_abs_u": float(np.max(np.abs(U)))},
-        "relays": res.get("relays", {}), "pid": os.getpid(),
+        "relays": res.get("relays", {}), "sensor2": res.get("sensor2", {}), "pid": os.getpid(),
         "x": X, "u": U, "late_us": late, "wake_us": wake,
     }
