@@ -65,3 +65,31 @@ def run_wncs(*args: str, cwd: Path | None = None, timeout: float = 300) -> subpr
 @pytest.fixture()
 def wncs():
     return run_wncs
+
+
+# ----------------------------------------------------------------------------- fuzzing
+# hypothesis profiles of tests/test_fuzz.py: "ci" (the default) runs 10,000 cases per test,
+# derandomized (fixed seed: the same cases every run), no example database, no deadline (the
+# readers' size limits, not a clock, exclude hangs); "dev" runs 300.
+try:
+    from hypothesis import HealthCheck, settings
+except ImportError:  # pragma: no cover - hypothesis is in the test extra
+    pass
+else:
+    import os as _os
+
+    _common = dict(deadline=None, derandomize=True, database=None, print_blob=False,
+                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
+                                          HealthCheck.data_too_large])
+    settings.register_profile("ci", max_examples=10_000, **_common)
+    settings.register_profile("dev", max_examples=300, **_common)
+    settings.load_profile(_os.environ.get("WNCS_FUZZ_PROFILE", "ci"))
+
+
+def pytest_terminal_summary(terminalreporter):
+    mod = sys.modules.get("test_fuzz")
+    cases = getattr(mod, "CASES", None)
+    if cases:
+        terminalreporter.write_sep("-", "fuzz cases run")
+        for name, n in sorted(cases.items()):
+            terminalreporter.write_line(f"{name}: {n}")

@@ -294,8 +294,11 @@ def _read_h5(p: Path) -> Trace:
             check_samples(hf[key].shape[0] if hf[key].ndim else 1, "dataset", file=f, field=key)
             if hf[key].size > 64 * max(hf[key].shape[0] if hf[key].ndim else 1, 1):
                 raise DataError(f"too many columns: shape {hf[key].shape}", file=f, field=key)
-        t = np.asarray(hf["t"][()], dtype=float)
-        r = np.asarray(hf["rtt_ms"][()], dtype=float)
+        try:
+            t = np.asarray(hf["t"][()], dtype=float)
+            r = np.asarray(hf["rtt_ms"][()], dtype=float)
+        except (TypeError, ValueError, OSError):
+            raise DataError("expected numeric datasets t and rtt_ms", file=f) from None
         try:
             names = json.loads(hf.attrs.get("names", "[]"))
             meta = json.loads(hf.attrs.get("meta", "{}"))
@@ -309,7 +312,10 @@ def _read_h5(p: Path) -> Trace:
                 if not isinstance(v, h5py.Dataset) or v.ndim != 1:
                     raise DataError("expected a 1-D dataset", file=f, field=f"aux/{k}")
                 check_samples(v.size, "dataset", file=f, field=f"aux/{k}")
-            aux = {k: np.asarray(v[()], dtype=float) for k, v in hf["aux"].items()}
+            try:
+                aux = {k: np.asarray(v[()], dtype=float) for k, v in hf["aux"].items()}
+            except (TypeError, ValueError, OSError):
+                raise DataError("expected numeric datasets", file=f, field="aux") from None
     if r.ndim != 2 or t.ndim != 1 or r.shape[0] != t.size or r.shape[1] != len(names):
         raise DataError(f"rtt_ms has shape {r.shape}, t {t.shape}, names {names}; expected "
                         "rtt_ms (N, len(names)) and t (N,)", file=f, field="rtt_ms")
