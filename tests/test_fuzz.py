@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_specs import GOOD
 
 from wncs_design.errors import DataError, SpecError
 
@@ -154,19 +155,7 @@ def _one_network(data):
 
 
 # ------------------------------------------------------------------ spec loader
-GOOD_SPEC = b"""\
-plant:
-  type: pendulum_manipulator
-  h: 0.005
-  L: 5
-  output_bounds: [3, 1.5]
-  params: {m1: 0.224, l1: 0.297, J1: 6.6e-3, L0: 0.85, a1: 35.18, a2: 361.7, b1: 361.7}
-design:
-  d_m: 5
-  lqr:
-    Q: [10, 1, 10, 1]
-    R: 1000
-"""
+GOOD_SPEC = GOOD.replace("  L: 5\n", "  L: 5\n  output_bounds: [3, 1.5]\n").encode()
 YAML_BITS = [b": ", b"- ", b"[", b"]", b"{", b"}", b"\n  ", b"\n", b"~", b"null", b"-1", b"1e999",
              b".nan", b"'x'", b"&a ", b"*a", b"!!binary ", b"? ", b"#", b"0x10", b"true", b"[[1, 2]]"]
 
