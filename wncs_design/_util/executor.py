@@ -7,6 +7,13 @@ cluster when a scheduler address is given. Nothing else in wncs knows which one 
 Parallel workers run their BLAS single-threaded (``blas_threads(1)``): each task is a small
 dense problem, and N processes x N OpenBLAS threads on N cores oversubscribe the machine (a
 405-square eigvals measured 20x slower that way on the shared 2-core machine).
+
+Dask transport: a ``tls://`` scheduler address connects with TLS and requires encryption; the
+CA, certificate and key files are named by the environment variables WNCS_DASK_TLS_CA,
+WNCS_DASK_TLS_CERT and WNCS_DASK_TLS_KEY (else by dask's own ``distributed.comm.tls`` config).
+Any other address beyond loopback gets a warning: tasks and results are pickles, sent
+unencrypted and unauthenticated, and unpickling runs code, so a plain ``tcp://`` scheduler
+must be on a trusted network.
 """
 
 from __future__ import annotations
@@ -167,6 +174,47 @@ def map_tasks(
         bar.close()
 
 
+TLS_ENV = ("WNCS_DASK_TLS_CA", "WNCS_DASK_TLS_CERT", "WNCS_DASK_TLS_KEY")
+
+
+def dask_connection_args(scheduler: str) -> dict:
+    """Keyword arguments of ``dask.distributed.Client`` for ``scheduler``: a TLS ``Security``
+    for ``tls://`` (files from TLS_ENV or dask's config, InputError when there are none); for
+    another address beyond loopback, a UserWarning (pickles in clear text) and no arguments."""
+    import ipaddress
+    import socket
+    import warnings
+    from urllib.parse import urlsplit
+
+    if scheduler.startswith("tls://"):
+        import dask
+        from distributed.security import Security
+
+        ca, cert, key = (os.environ.get(k) for k in TLS_ENV)
+        ca = ca or dask.config.get("distributed.comm.tls.ca-file", None)
+        cert = cert or dask.config.get("distributed.comm.tls.client.cert", None)
+        key = key or dask.config.get("distributed.comm.tls.client.key", None)
+        if not ca:
+            raise InputError(f"{scheduler}: TLS needs a CA file: set {', '.join(TLS_ENV)} (or "
+                             "dask's distributed.comm.tls config)")
+        for name, f in zip(TLS_ENV, (ca, cert, key), strict=True):
+            if f and not os.path.isfile(f):
+                raise InputError(f"{name}: no such file {f!r}")
+        return {"security": Security(tls_ca_file=ca, tls_client_cert=cert, tls_client_key=key,
+                                     require_encryption=True)}
+    host = urlsplit(scheduler if "://" in scheduler else f"tcp://{scheduler}").hostname or ""
+    try:
+        local = ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        local = False
+    if not local:
+        warnings.warn(f"Dask scheduler {scheduler}: tasks and results travel as pickles, "
+                      "unencrypted and unauthenticated; use a tls:// address (see "
+                      "wncs_design._util.executor) unless the network is trusted", UserWarning,
+                      stacklevel=3)
+    return {}
+
+
 def _map_dask(fn: Callable, items: Sequence, scheduler: str, bar) -> list:
     try:
         from dask.distributed import Client
@@ -176,8 +224,9 @@ def _map_dask(fn: Callable, items: Sequence, scheduler: str, bar) -> list:
             "a Dask scheduler was given but dask.distributed is not installed; "
             "install it with: pip install 'wncs[dask]'"
         ) from e
+    kw = dask_connection_args(scheduler)
     try:
-        client = Client(scheduler, timeout="10s", set_as_default=False)
+        client = Client(scheduler, timeout="10s", set_as_default=False, **kw)
     except (OSError, TimeoutError, ValueError) as e:
         raise InputError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from e
     try:

@@ -406,7 +406,17 @@ static PyMethodDef methods[] = {
      "prepare(same arguments): precompute the next tick's recurrent products (optional)"},
     {NULL, NULL, 0, NULL}};
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_gru",
+/* one source, two modules: _gru (the architecture's baseline) and, on x86-64, _gru_v4 built
+ * with -march=x86-64-v4 -DWNCS_GRU_NAME=_gru_v4 (setup.py); gru_rollout imports _gru_v4 only
+ * on a CPU with the x86-64-v4 (AVX-512) features */
+#ifndef WNCS_GRU_NAME
+#define WNCS_GRU_NAME _gru
+#endif
+#define WNCS_CAT2(a, b) a##b
+#define WNCS_CAT(a, b) WNCS_CAT2(a, b)
+#define WNCS_STR2(a) #a
+#define WNCS_STR(a) WNCS_STR2(a)
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, WNCS_STR(WNCS_GRU_NAME),
                                     "Compiled float32 GRU rollout (see _gru.c).", -1, methods};
 
-PyMODINIT_FUNC PyInit__gru(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC WNCS_CAT(PyInit_, WNCS_GRU_NAME)(void) { return PyModule_Create(&module); }

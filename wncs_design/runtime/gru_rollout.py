@@ -257,10 +257,40 @@ def _zeros64(shape: tuple[int, ...]) -> np.ndarray:
     return buf[off:off + size].reshape(shape)
 
 
+#: CPU flags (/proc/cpuinfo) of x86-64-v4, the target of ``_gru_v4`` (gcc's -march=x86-64-v4)
+V4_FLAGS = frozenset("avx512f avx512bw avx512cd avx512dq avx512vl avx2 avx fma bmi2 f16c movbe "
+                     "xsave sse4_1 sse4_2 ssse3 popcnt".split())
+
+
+def cpu_has_v4(cpuinfo: str) -> bool:
+    """Whether a /proc/cpuinfo text lists every x86-64-v4 feature (all CPUs of it)."""
+    rows = [ln.split(":", 1)[1].split() for ln in cpuinfo.splitlines()
+            if ln.startswith("flags") and ":" in ln]
+    return bool(rows) and all(V4_FLAGS <= set(r) for r in rows)
+
+
+def kernel():
+    """The compiled rollout module for this CPU: ``_gru_v4`` where the CPU has x86-64-v4
+    (checked in /proc/cpuinfo), else the baseline ``_gru``; ImportError when neither was built."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            v4 = cpu_has_v4(f.read())
+    except OSError:
+        v4 = False
+    if v4:
+        try:
+            from . import _gru_v4
+            return _gru_v4
+        except ImportError:
+            pass
+    from . import _gru
+    return _gru
+
+
 def compiled_available() -> bool:
     """Whether the compiled rollout ``wncs_design.runtime._gru`` was built (see ``setup.py``)."""
     try:
-        from . import _gru  # noqa: F401
+        kernel()
     except ImportError:
         return False
     return True
@@ -279,8 +309,8 @@ class CompiledRollout:
     dtype = np.dtype(np.float32)
 
     def __init__(self, params: Sequence[GruParams], tau: int = 50,
-                 horizon: int = DEFAULT_HORIZON) -> None:
-        from . import _gru
+                 horizon: int = DEFAULT_HORIZON, *, kernel=None) -> None:
+        _gru = globals()["kernel"]() if kernel is None else kernel
 
         if not params:
             raise ValueError("need at least one node")
