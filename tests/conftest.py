@@ -68,9 +68,10 @@ def wncs():
 
 
 # ----------------------------------------------------------------------------- fuzzing
-# hypothesis profiles of tests/test_fuzz.py: "ci" (the default) runs 10,000 cases per test,
-# derandomized (fixed seed: the same cases every run), no example database, no deadline (the
-# readers' size limits, not a clock, exclude hangs); "dev" runs 300.
+# hypothesis profiles of tests/test_fuzz.py, chosen by WNCS_FUZZ_PROFILE: "ci" (.ci/run sets
+# it) runs 10,000 cases per test, "dev" (the default, a local run) 300; both derandomized
+# (fixed seed: the same cases every run), no example database, no deadline (the readers' size
+# limits, not a clock, exclude hangs).
 try:
     from hypothesis import HealthCheck, settings
 except ImportError:  # pragma: no cover - hypothesis is in the test extra
@@ -83,7 +84,7 @@ else:
                                           HealthCheck.data_too_large])
     settings.register_profile("ci", max_examples=10_000, **_common)
     settings.register_profile("dev", max_examples=300, **_common)
-    settings.load_profile(_os.environ.get("WNCS_FUZZ_PROFILE", "ci"))
+    settings.load_profile(_os.environ.get("WNCS_FUZZ_PROFILE", "dev"))
 
 
 def pytest_terminal_summary(terminalreporter):

@@ -10,7 +10,8 @@ shape/dtype, attributes, groups: what h5py hands the reader), not by flipping by
 container, which would fuzz the HDF5 C library rather than our reader.
 
 The number of cases per test is the ``max_examples`` of the hypothesis profile chosen in
-conftest.py (``WNCS_FUZZ_PROFILE``: "ci" = 10,000 per test, the default; "dev" = 300); the
+conftest.py (``WNCS_FUZZ_PROFILE``: "ci" = 10,000 per test, set by .ci/run; "dev" = 300, the
+default); the
 HDF5 readers and the spec loader run a fifth of it (``N_SLOW``). Each
 hypothesis example is a batch of ``BATCH`` cases (hypothesis' own per-example cost amortized),
 so a test runs ceil(cases / BATCH) examples; the cases actually run are counted in ``CASES``

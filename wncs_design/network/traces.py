@@ -305,7 +305,11 @@ def _read_h5(p: Path) -> Trace:
         except (json.JSONDecodeError, TypeError) as e:
             raise DataError(f"attribute is not valid JSON ({e})", file=f,
                             field="names/meta") from None
-        hv = float(hf.attrs.get("h", math.nan))
+        try:
+            hv = float(hf.attrs.get("h", math.nan))
+        except (TypeError, ValueError):
+            raise DataError(f"expected a number, got {hf.attrs.get('h')!r}", file=f,
+                            field="h") from None
         aux = {}
         if "aux" in hf:
             for k, v in hf["aux"].items():
