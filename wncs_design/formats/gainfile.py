@@ -4,6 +4,8 @@ Layout
 ------
 root datasets  Ad (n, n), Bd (n, m), C (p, n) measured outputs, C_track (q, n),
                F0 (m, n), F1 (q, n), G (m, q), H0 (m, q), K (n, p)
+               output_bounds (p,), optional: |y_i| above it is implausible (the runtime
+               rejects it; from the spec's plant.output_bounds; older files lack it)
 root attrs     schema = "wncs-gains/1", h [s], L [samples], d_m, d_M [samples]
 groups         certificate/ (criterion, d_m, d_M, certified, margin, solver facts ...),
                tuning/ (G search result), provenance/ (spec file and SHA-256, tool version,
@@ -32,6 +34,7 @@ import numpy as np
 
 from .. import __version__
 from .._util.atomic import atomic_path
+from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS
 from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
@@ -97,6 +100,7 @@ class GainSet:
     tuning: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     running_loop: dict = field(default_factory=dict)
+    output_bounds: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -147,10 +151,17 @@ def check_gainset(gs: GainSet, file: str | None = None) -> GainSet:
         v = getattr(gs, k)
         if int(v) != v or v < 0:
             raise DataError(f"expected a non-negative integer, got {v}", file=file, field=k)
+    ob = gs.output_bounds
+    if ob is not None:
+        ob = np.asarray(ob, dtype=float)
+        if ob.shape != (p,) or not np.all(np.isfinite(ob)) or not np.all(ob > 0):
+            raise DataError(f"expected {p} positive finite bounds (one per row of C), got "
+                            f"shape {ob.shape}", file=file, field="output_bounds")
     if gs.d_M < gs.d_m:
         raise DataError(f"expected d_M >= d_m, got d_m={gs.d_m}, d_M={gs.d_M}", file=file,
                         field="d_M")
-    return replace(gs, **mats, h=float(gs.h), L=int(gs.L), d_m=int(gs.d_m), d_M=int(gs.d_M))
+    return replace(gs, **mats, h=float(gs.h), L=int(gs.L), d_m=int(gs.d_m), d_M=int(gs.d_M),
+                   output_bounds=ob)
 
 
 # ----------------------------------------------------------------------------- dict <-> HDF5
@@ -188,8 +199,20 @@ def write_facts(g: h5py.Group, d: dict) -> None:
             g.attrs[k] = str(v)
 
 
-def read_facts(g: h5py.Group) -> dict:
-    """Inverse of :func:`write_facts` ("none" attributes read back as None)."""
+def _check_dataset(ds: h5py.Dataset, file: str | None, max_ndim: int = 8) -> None:
+    """Refuse, before reading it, a dataset too large or of too many dimensions."""
+    if ds.ndim > max_ndim or ds.size > MAX_FACT_ELEMENTS:
+        raise DataError(f"dataset of shape {ds.shape} exceeds the limits ({max_ndim} dimensions, "
+                        f"{MAX_FACT_ELEMENTS} elements)", file=file, field=ds.name.lstrip("/"))
+
+
+def read_facts(g: h5py.Group, *, file: str | None = None, _depth: int = 0) -> dict:
+    """Inverse of :func:`write_facts` ("none" attributes read back as None). Groups nested
+    deeper than ``MAX_FACT_DEPTH`` and datasets above ``MAX_FACT_ELEMENTS`` raise DataError
+    before anything of them is read."""
+    if _depth > MAX_FACT_DEPTH:
+        raise DataError(f"groups nested too deep (more than {MAX_FACT_DEPTH} levels)",
+                        file=file, field=g.name.lstrip("/"))
     out: dict[str, Any] = {}
     for k, v in g.attrs.items():
         if isinstance(v, bytes):
@@ -204,7 +227,11 @@ def read_facts(g: h5py.Group) -> dict:
             v = float(v)
         out[k] = None if v == "none" else v
     for k, item in g.items():
-        out[k] = read_facts(item) if isinstance(item, h5py.Group) else item[()]
+        if isinstance(item, h5py.Group):
+            out[k] = read_facts(item, file=file, _depth=_depth + 1)
+        elif isinstance(item, h5py.Dataset):
+            _check_dataset(item, file)
+            out[k] = item[()]
     return out
 
 
@@ -255,6 +282,8 @@ def write_gains(path: str | os.PathLike, gs: GainSet) -> Path:
                 f.attrs[k] = getattr(gs, k)
             for k in MATRICES:
                 f.create_dataset(k, data=getattr(gs, k))
+            if gs.output_bounds is not None:
+                f.create_dataset("output_bounds", data=gs.output_bounds)
             for grp in GROUPS:
                 write_facts(f.create_group(grp), getattr(gs, grp) or {})
     return Path(path)
@@ -297,16 +326,35 @@ def read_gains(path: str | os.PathLike) -> GainSet:
         for k in MATRICES:
             if k not in f or not isinstance(f[k], h5py.Dataset):
                 raise DataError("missing dataset", file=file, field=k)
+            ds = f[k]
+            if ds.ndim > 2 or ds.size > MAX_FACT_ELEMENTS:
+                raise DataError(f"expected a matrix, got a dataset of shape {ds.shape}",
+                                file=file, field=k)
             try:
                 vals[k] = np.asarray(f[k][()], dtype=float)
             except (TypeError, ValueError, OSError):
                 raise DataError("unreadable or non-numeric dataset", file=file, field=k) from None
+        if "output_bounds" in f:
+            ds = f["output_bounds"]
+            if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or ds.shape[0] > 4096:
+                raise DataError("expected a 1-D dataset (one bound per row of C)", file=file,
+                                field="output_bounds")
+            try:
+                vals["output_bounds"] = np.asarray(ds[()], dtype=float)
+            except (TypeError, ValueError, OSError):
+                raise DataError("unreadable or non-numeric dataset", file=file,
+                                field="output_bounds") from None
         for k in ("h", "L", "d_m", "d_M"):
             if k not in f.attrs:
                 raise DataError("missing root attribute", file=file, field=k)
             vals[k] = f.attrs[k]
         for grp in GROUPS:
-            vals[grp] = read_facts(f[grp]) if grp in f else {}
+            if grp in f and not isinstance(f[grp], h5py.Group):
+                raise DataError("expected a group", file=file, field=grp)
+            try:
+                vals[grp] = read_facts(f[grp], file=file) if grp in f else {}
+            except (OSError, TypeError, ValueError) as e:
+                raise DataError(f"unreadable ({e})", file=file, field=grp) from None
     try:
         vals["h"] = float(vals["h"])
         for k in ("L", "d_m", "d_M"):

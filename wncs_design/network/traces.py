@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from .._util.atomic import atomic_path
+from .._util.limits import check_samples
 from ..errors import DataError
 
 SCHEMA = "wncs-trace/1"
@@ -302,20 +303,40 @@ def _read_h5(p: Path) -> Trace:
             raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=f,
                             field="schema")
         for key in ("t", "rtt_ms"):
-            if key not in hf:
+            if key not in hf or not isinstance(hf[key], h5py.Dataset):
                 raise DataError("missing dataset", file=f, field=key)
-        t = np.asarray(hf["t"][()], dtype=float)
-        r = np.asarray(hf["rtt_ms"][()], dtype=float)
+            if hf[key].ndim > 2:
+                raise DataError(f"expected 1-D or 2-D, got shape {hf[key].shape}", file=f,
+                                field=key)
+            check_samples(hf[key].shape[0] if hf[key].ndim else 1, "dataset", file=f, field=key)
+            if hf[key].size > 64 * max(hf[key].shape[0] if hf[key].ndim else 1, 1):
+                raise DataError(f"too many columns: shape {hf[key].shape}", file=f, field=key)
+        try:
+            t = np.asarray(hf["t"][()], dtype=float)
+            r = np.asarray(hf["rtt_ms"][()], dtype=float)
+        except (TypeError, ValueError, OSError):
+            raise DataError("expected numeric datasets t and rtt_ms", file=f) from None
         try:
             names = json.loads(hf.attrs.get("names", "[]"))
             meta = json.loads(hf.attrs.get("meta", "{}"))
         except (json.JSONDecodeError, TypeError) as e:
             raise DataError(f"attribute is not valid JSON ({e})", file=f,
                             field="names/meta") from None
-        hv = float(hf.attrs.get("h", math.nan))
+        try:
+            hv = float(hf.attrs.get("h", math.nan))
+        except (TypeError, ValueError):
+            raise DataError(f"expected a number, got {hf.attrs.get('h')!r}", file=f,
+                            field="h") from None
         aux = {}
         if "aux" in hf:
-            aux = {k: np.asarray(v[()], dtype=float) for k, v in hf["aux"].items()}
+            for k, v in hf["aux"].items():
+                if not isinstance(v, h5py.Dataset) or v.ndim != 1:
+                    raise DataError("expected a 1-D dataset", file=f, field=f"aux/{k}")
+                check_samples(v.size, "dataset", file=f, field=f"aux/{k}")
+            try:
+                aux = {k: np.asarray(v[()], dtype=float) for k, v in hf["aux"].items()}
+            except (TypeError, ValueError, OSError):
+                raise DataError("expected numeric datasets", file=f, field="aux") from None
     if r.ndim != 2 or t.ndim != 1 or r.shape[0] != t.size or r.shape[1] != len(names):
         raise DataError(f"rtt_ms has shape {r.shape}, t {t.shape}, names {names}; expected "
                         "rtt_ms (N, len(names)) and t (N,)", file=f, field="rtt_ms")
@@ -519,7 +540,7 @@ def resample_rtt_sequence(rtt_ms: np.ndarray, h: float, *, name: str = "rtt1",
     h = float(h)
     done = np.cumsum(x) / 1000.0  # completion times [s]
     t0 = done[0]
-    n = int(math.floor((done[-1] - t0) / h + 1e-9)) + 1
+    n = check_samples(math.floor((done[-1] - t0) / h + 1e-9) + 1, "resampled RTT sequence")
     t = t0 + h * np.arange(n)
     idx = np.searchsorted(done, t + 1e-12, side="right") - 1
     m = {"indexing": "receive", "source": "rtt_sequence", "round_trips": int(x.size)}
@@ -548,7 +569,8 @@ def resample_trace(trace: Trace, h: float, duration_s: float | None = None) -> T
     if trace.h is not None and abs(trace.h - h) <= 1e-9 * max(1.0, h) and duration_s is None:
         return trace
     end = trace.t[-1] if duration_s is None else trace.t[0] + duration_s - h / 2
-    n = int(math.floor((end - trace.t[0]) / h + 1e-9)) + 1
+    n = check_samples(math.floor((end - trace.t[0]) / h + 1e-9) + 1,
+                      f"resampling {trace.t[0]:.6g}..{end:.6g} s at h = {h:.6g} s")
     t = trace.t[0] + h * np.arange(max(n, 1))
     idx = np.searchsorted(trace.t, t + 1e-12, side="right") - 1
     idx = np.clip(idx, 0, trace.n - 1)
