@@ -1,0 +1,81 @@
+"""Tests of wncs_design.lmi.multidelay: the several-delay criterion and its numpy check.
+
+Single-delay reduction: with one delay and C_1 = I the blocks are those of ``criteria.blocks``
+(compared entry by entry) and the maximal certified d_M on the 2-state benchmark
+(EX1 of tests/test_lmi.py, d_m = 2) is today's: Jensen 17, Wirtinger 20.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wncs_design.lmi import criteria
+from wncs_design.lmi import multidelay as md
+
+EX1_A = np.array([[0.8, 0.0], [0.05, 0.9]])
+EX1_AD = np.array([[-0.1, 0.0], [-0.2, -0.1]])
+
+
+def _single(A, A_d, lo, hi):
+    return md.MultiDelaySystem(A, (md.Delay(A_d, np.eye(A.shape[0]), lo, hi, "x"),))
+
+
+@pytest.mark.parametrize("crit", ["jensen", "wirtinger"])
+@pytest.mark.parametrize("lo,hi", [(0, 5), (1, 5), (2, 7), (3, 4)])
+def test_single_delay_blocks_equal_criteria(crit, lo, hi):
+    rng = np.random.default_rng(lo * 10 + hi)
+    specs = criteria.variables(crit, 2, lo)
+    V = {v.name: rng.normal(size=v.shape) for v in specs}
+    for v in specs:
+        if v.symmetric:
+            V[v.name] = V[v.name] + V[v.name].T
+    Vm = {(k if k == "P" else f"{k}_0"): M for k, M in V.items()}
+    bk = criteria.NumpyBackend()
+    b1 = criteria.blocks(crit, EX1_A, EX1_AD, lo, hi, V, bk)
+    b2 = md.blocks(crit, _single(EX1_A, EX1_AD, lo, hi), Vm, bk)
+    pairs = ([("-Phi", "-Phi")] if crit == "jensen" else
+             [("-Phi(d=d_m)", f"-Phi(tau={lo})"), ("-Phi(d=d_M)", f"-Phi(tau={hi})")])
+    pairs.append(("RCC>=0", "RCC_0>=0"))
+    for a, b in pairs:
+        np.testing.assert_allclose(b2[b], b1[a], rtol=0, atol=1e-12)
+    assert sorted(k for k in b2 if k.startswith("-Phi")) == sorted(p[1] for p in pairs[:-1])
+
+
+@pytest.mark.parametrize("crit,expected", [("jensen", 17), ("wirtinger", 20)])
+def test_single_delay_reduction_benchmark_dM(crit, expected):
+    # check just around the expected value (monotone in d_M): certified at d_M, not at d_M + 1
+    for hi, ok in ((expected, True), (expected + 1, False)):
+        c = md.analyze(_single(EX1_A, EX1_AD, 2, hi), crit)
+        assert c.certified is ok, (hi, c.margin, c.status)
+    c = md.analyze(_single(EX1_A, EX1_AD, 2, expected - 4), crit)
+    assert c.certified and c.margin > 0
+
+
+def test_two_delays_and_tampering():
+    # x[k+1] = A x + b1 c1 x[k - t1] + b2 c2 x[k - t2]: scalar channels, different bands
+    A = np.array([[0.9, 0.1], [0.0, 0.8]])
+    d1 = md.Delay(np.array([[0.0], [-0.05]]), np.array([[1.0, 0.0]]), 1, 4, "a")
+    d2 = md.Delay(np.array([[-0.05], [0.0]]), np.array([[0.0, 1.0]]), 2, 6, "b")
+    sys = md.MultiDelaySystem(A, (d1, d2))
+    assert len(md.vertices(sys)) == 4
+    c = md.analyze(sys, "wirtinger")
+    assert c.certified and c.necessary_ok and c.vertex_max_radius < 1
+    again = md.verify_multidelay("wirtinger", sys, c.values, c.block_scales, c.sz, c.sv)
+    assert again.certified and abs(again.margin - c.margin) < 1e-12
+    bad = dict(c.values)
+    bad["P"] = -bad["P"]
+    assert not md.verify_multidelay("wirtinger", sys, bad, c.block_scales, c.sz, c.sv).certified
+    # the same matrices do not certify a system with a stronger delayed feedback
+    strong = md.MultiDelaySystem(A, (md.Delay(20 * d1.B, d1.C, 1, 4), d2))
+    assert not md.verify_multidelay("wirtinger", strong, c.values, c.block_scales, c.sz,
+                                    c.sv).certified
+
+
+def test_unstable_corner_is_never_certified():
+    # constant delay 12 destabilises x[k+1] = x[k] - 0.25 x[k - d] (cf. test_lmi): no
+    # certificate may cover it, whatever the solver says
+    sys = md.MultiDelaySystem(np.array([[1.0]]), (md.Delay(np.array([[-0.25]]),
+                                                             np.array([[1.0]]), 0, 12),))
+    c = md.analyze(sys, "jensen")
+    assert not c.certified and not c.necessary_ok

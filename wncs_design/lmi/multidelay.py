@@ -1,0 +1,519 @@
+"""Stability of z[k+1] = A0 z[k] + sum_j B_j v_j[k - tau_j(k)], v_j = C_j z, for SEVERAL
+independent time-varying delays tau_j(k) in [lo_j, hi_j] (no bound on their rates).
+
+The criteria of ``criteria.py`` with one set of terms per delay, each on the delayed signal
+v_j = C_j z (r_j rows) rather than on the whole state: for the running loop (``lti.loop``) a
+delay acts on one measured output or on the command, so every S_j, R_j, X_j is r_j x r_j (1 x 1
+for the pendulum) and the SDP stays small although z has 2n + q (+ H) entries.
+
+Lyapunov-Krasovskii functional (``wirtinger``; Seuret, Gouaisbaut, Fridman, IEEE TAC 60(10)
+(2015) 2740-2745, Lemma 3 and Theorem 1, per delay):
+    V = xi' P xi + sum_j [ sum_{k-lo_j}^{k-1} v_j' S1_j v_j + sum_{k-hi_j}^{k-lo_j-1} v_j' S2_j v_j
+        + lo_j sum_{s=-lo_j}^{-1} sum_{k+s}^{k-1} dv_j' R1_j dv_j
+        + d12_j sum_{s=-hi_j}^{-lo_j-1} sum_{k+s}^{k-1} dv_j' R2_j dv_j ],
+    xi = [z; per j: window means of v_j over [k-lo_j, k-1] and [k-hi_j, k-lo_j-1]],
+dv_j[k] = v_j[k+1] - v_j[k], d12_j = hi_j - lo_j; the discrete Wirtinger inequality on each sum
+and the reciprocally convex lemma (Park, Ko, Jeong, Automatica 47 (2011)) on each delay's split
+at tau_j(k). zeta = [z; per j: v_j[k-lo_j], v_j[k-tau_j], v_j[k-hi_j], nu0_j, nu1_j, nu2_j]
+(window means, endpoints included; segments absent when lo_j = 0, lo_j = 1 (nu0 exact) or
+d12_j = 0). Phi(tau) is affine in the vector tau, so the 2^J vertices of the box suffice.
+``jensen``: the same with Jensen's inequality (xi = z, no means). With ONE delay and C_1 = I the
+blocks are exactly those of ``criteria.blocks`` (tested), so the d_M figures agree.
+
+Solving and checking: coordinates balanced by exact powers of two (z and each v_j); every block
+enters the SDP as Y_b = D_b M_b D_b >= t I (D_b diagonal, powers of two, Jacobi at a previous
+solution), LKF blocks normalized by their total trace; ``verify_multidelay`` rebuilds every
+block in float64 from the stored matrices and requires, as ``verify.verify_certificate`` does,
+lambda_min(Y_b) >= MARGIN_ABS + 64 N eps ||Y_b|| after normalizing the LKF blocks to a largest
+eigenvalue of 1, and the necessary condition: spectral radius < 1 at every constant-delay vertex.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import criteria, verify
+
+#: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
+#: Jensen + reciprocally convex on the ranges: Phi then does not depend on tau (one -Phi block
+#: instead of 2^J vertices, which is what makes the running loop's SDP affordable)
+CRITERIA = ("jensen", "wirtinger_fixed", "wirtinger")
+DEFAULT_CRITERION = "wirtinger_fixed"
+
+
+def _flags(criterion: str) -> tuple[bool, bool]:
+    """(Wirtinger on the fixed segments, Wirtinger on the ranges)."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"unknown criterion {criterion!r}; expected one of {CRITERIA}")
+    return criterion != "jensen", criterion == "wirtinger"
+#: vertex count above which the exact vertex enumeration is refused (2^J blocks)
+MAX_VARYING = 8
+
+
+@dataclass(frozen=True)
+class Delay:
+    """One delayed signal v = C z (r, nz), entering through B (nz, r), tau in [lo, hi]."""
+
+    B: np.ndarray
+    C: np.ndarray
+    lo: int
+    hi: int
+    name: str = ""
+
+    @property
+    def r(self) -> int:
+        return self.C.shape[0]
+
+
+@dataclass(frozen=True)
+class MultiDelaySystem:
+    A0: np.ndarray
+    delays: tuple[Delay, ...]
+
+    @property
+    def nz(self) -> int:
+        return self.A0.shape[0]
+
+    def scaled(self, sz: np.ndarray, sv: list[np.ndarray]) -> MultiDelaySystem:
+        """Coordinates z = diag(sz) z', v_j = diag(sv_j) v_j' (powers of two: exact)."""
+        A0 = self.A0 / sz[:, None] * sz[None, :]
+        ds = tuple(Delay(d.B / sz[:, None] * s[None, :], d.C / s[:, None] * sz[None, :],
+                         d.lo, d.hi, d.name) for d, s in zip(self.delays, sv, strict=True))
+        return MultiDelaySystem(A0, ds)
+
+
+def from_loop(model) -> MultiDelaySystem:
+    """The ``lti.loop.LoopModel``'s channels as a MultiDelaySystem."""
+    return MultiDelaySystem(np.asarray(model.A0, float),
+                            tuple(Delay(np.asarray(c.B, float), np.asarray(c.C, float),
+                                        int(c.lo), int(c.hi), c.name) for c in model.channels))
+
+
+# ----------------------------------------------------------------------------- layout
+
+
+@dataclass
+class _Seg:
+    """Selection matrices of one delay's zeta segments (r, N) and its flags."""
+
+    Cz: np.ndarray
+    E1: np.ndarray
+    Ed: np.ndarray
+    E2: np.ndarray
+    N0: np.ndarray | None
+    N1: np.ndarray | None
+    N2: np.ndarray | None
+
+
+def _layout(sys: MultiDelaySystem, criterion: str) -> tuple[int, list[dict]]:
+    """zeta size N and, per delay, the offsets of its segments (None = absent)."""
+    off = sys.nz
+    out = []
+    wf, wr = _flags(criterion)
+    for d in sys.delays:
+        r = d.r
+        seg: dict = {}
+        # the order of criteria._blocks_*: x_dm, x_d, x_dM, nu0, nu1, nu2
+        names = []
+        if d.lo > 0:
+            names.append("E1")
+        if d.hi > d.lo:
+            names += ["Ed", "E2"]
+        if wf and d.lo >= 2:
+            names.append("N0")
+        if wr and d.hi > d.lo:
+            names += ["N1", "N2"]
+        for nm in names:
+            seg[nm] = off
+            off += r
+        out.append(seg)
+    return off, out
+
+
+def _segments(sys: MultiDelaySystem, criterion: str) -> tuple[int, np.ndarray, list[_Seg]]:
+    N, lay = _layout(sys, criterion)
+    nz = sys.nz
+    E0 = np.zeros((nz, N))
+    E0[:, :nz] = np.eye(nz)
+
+    def sel(o, r):
+        E = np.zeros((r, N))
+        E[:, o:o + r] = np.eye(r)
+        return E
+
+    segs = []
+    for d, seg in zip(sys.delays, lay, strict=True):
+        r = d.r
+        Cz = d.C @ E0
+        E1 = sel(seg["E1"], r) if "E1" in seg else Cz
+        if "Ed" in seg:
+            Ed, E2 = sel(seg["Ed"], r), sel(seg["E2"], r)
+        else:
+            Ed = E2 = E1
+        N0 = N1 = N2 = None
+        if "N0" in seg:
+            N0 = sel(seg["N0"], r)
+        elif d.lo == 1:
+            N0 = 0.5 * (Cz + E1)
+        if "N1" in seg:
+            N1, N2 = sel(seg["N1"], r), sel(seg["N2"], r)
+        segs.append(_Seg(Cz, E1, Ed, E2, N0, N1, N2))
+    return N, E0, segs
+
+
+def variables(criterion: str, sys: MultiDelaySystem) -> list[criteria.VarSpec]:
+    """Decision variables: P, then per delay j S1_j, R1_j (lo_j > 0), S2_j, R2_j, X_j
+    (hi_j > lo_j)."""
+    wf, wr = _flags(criterion)
+    nxi = sys.nz + sum(d.r * (wf * (d.lo > 0) + wr * (d.hi > d.lo)) for d in sys.delays)
+    v = [criteria.VarSpec("P", (nxi, nxi))]
+    for j, d in enumerate(sys.delays):
+        r = d.r
+        if d.lo > 0:
+            v += [criteria.VarSpec(f"S1_{j}", (r, r)), criteria.VarSpec(f"R1_{j}", (r, r))]
+        if d.hi > d.lo:
+            v += [criteria.VarSpec(f"S2_{j}", (r, r)), criteria.VarSpec(f"R2_{j}", (r, r))]
+            xr = 2 * r if wr else r
+            v.append(criteria.VarSpec(f"X_{j}", (xr, xr), symmetric=False))
+    return v
+
+
+def positive_vars(criterion: str, sys: MultiDelaySystem) -> list[str]:
+    return [v.name for v in variables(criterion, sys) if v.symmetric]
+
+
+def vertices(sys: MultiDelaySystem) -> list[tuple[int, ...]]:
+    """Every corner of the delay box (constant delays keep their single value)."""
+    return list(itertools.product(*[(d.lo, d.hi) if d.hi > d.lo else (d.lo,)
+                                    for d in sys.delays]))
+
+
+def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
+    """Named blocks that must all be positive definite: LKF matrices, one reciprocally convex
+    block per varying delay, and -Phi at every vertex of the delay box ("-Phi(tau=...)")."""
+    for d in sys.delays:
+        if not 0 <= d.lo <= d.hi:
+            raise ValueError(f"need 0 <= lo <= hi, got [{d.lo}, {d.hi}] for delay {d.name!r}")
+    if sum(d.hi > d.lo for d in sys.delays) > MAX_VARYING:
+        raise ValueError(f"more than {MAX_VARYING} varying delays (2^J vertices)")
+    N, E0, segs = _segments(sys, criterion)
+    nz = sys.nz
+    wf, wr = _flags(criterion)
+    P = V["P"]
+    Hp = sys.A0 @ E0
+    for d, s in zip(sys.delays, segs, strict=True):
+        Hp = Hp + d.B @ s.Ed
+    Hy = Hp - E0
+    out = {k: V[k] for k in positive_vars(criterion, sys)}
+    out = {f"{k}>0": M for k, M in out.items()}
+    Psi = 0.0 * (E0.T @ E0)
+    HD_rows = [Hy]
+    for j, (d, s) in enumerate(zip(sys.delays, segs, strict=True)):
+        dv = d.C @ Hy
+        W = 0.0
+        lo, d12 = d.lo, d.hi - d.lo
+        if lo > 0:
+            S1, R1 = V[f"S1_{j}"], V[f"R1_{j}"]
+            W = W + lo**2 * R1
+            T0 = s.Cz - s.E1
+            Psi = Psi + s.Cz.T @ S1 @ s.Cz - s.E1.T @ S1 @ s.E1 - T0.T @ R1 @ T0
+            if wf:
+                T1 = s.Cz + s.E1 - 2 * s.N0
+                Psi = Psi - criteria.wirtinger_factor(lo) * (T1.T @ R1 @ T1)
+                HD_rows.append((1.0 / lo) * (s.Cz - s.E1))
+        if d12 > 0:
+            S2, R2, X = V[f"S2_{j}"], V[f"R2_{j}"], V[f"X_{j}"]
+            W = W + d12**2 * R2
+            Psi = Psi + s.E1.T @ S2 @ s.E1 - s.E2.T @ S2 @ s.E2
+            if wr:
+                Om = np.vstack([s.E1 - s.Ed, s.E1 + s.Ed - 2 * s.N1, s.Ed - s.E2,
+                                s.Ed + s.E2 - 2 * s.N2])
+                Z = np.zeros((d.r, d.r))
+                Rt = bk.bmat([[R2, Z], [Z, 3.0 * R2]])
+                HD_rows.append((1.0 / d12) * (s.E1 - s.E2))
+            else:
+                Om = np.vstack([s.E1 - s.Ed, s.Ed - s.E2])
+                Rt = R2
+            RCC = bk.bmat([[Rt, X], [X.T, Rt]])
+            out[f"RCC_{j}>=0"] = bk.sym(RCC)
+            Psi = Psi - Om.T @ RCC @ Om
+        if lo > 0 or d12 > 0:
+            Psi = Psi + dv.T @ W @ dv
+    HD = np.vstack(HD_rows)
+    Psi = Psi + HD.T @ P @ HD
+
+    def Gm(tau) -> np.ndarray:
+        rows = [E0]
+        it = iter(tau)
+        for d, s in zip(sys.delays, segs, strict=True):
+            t = next(it)
+            lo, hi, d12 = d.lo, d.hi, d.hi - d.lo
+            if wf and lo > 0:
+                rows.append((1.0 / lo) * ((lo + 1) * s.N0 - s.Cz))
+            if wr and d12 > 0:
+                rows.append((1.0 / d12) * ((t - lo + 1) * s.N1 + (hi - t + 1) * s.N2
+                                           - s.E1 - s.Ed))
+        return np.vstack(rows)
+
+    assert HD.shape[0] == P.shape[0] and N >= nz
+    if not wr:  # Jensen + reciprocally convex on the ranges: Phi does not depend on tau
+        cross = Gm(vertices(sys)[0]).T @ P @ HD
+        out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
+        return out
+    for tau in vertices(sys):
+        cross = Gm(tau).T @ P @ HD
+        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
+    return out
+
+
+# ----------------------------------------------------------------------------- the SDP
+
+
+def linear_maps(criterion: str, sys: MultiDelaySystem):
+    """Each block as a linear map of the stacked decision vector (cf. ``analysis.linear_maps``):
+    (index [(name, i, j)], {block: (N_b, C_b (N_b^2, nv))})."""
+    specs = variables(criterion, sys)
+    zero = {v.name: np.zeros(v.shape) for v in specs}
+    index, cols, sizes = [], {}, {}
+    bk = criteria.NumpyBackend()
+    for v in specs:
+        r, c = v.shape
+        for i in range(r):
+            for j in range(i if v.symmetric else 0, c):
+                E = np.zeros(v.shape)
+                E[i, j] = 1.0
+                if v.symmetric:
+                    E[j, i] = 1.0
+                Vb = dict(zero)
+                Vb[v.name] = E
+                for name, M in blocks(criterion, sys, Vb, bk).items():
+                    cols.setdefault(name, []).append(np.asarray(M).ravel())
+                    sizes[name] = M.shape[0]
+                index.append((v.name, i, j))
+    return index, {k: (sizes[k], np.column_stack(c)) for k, c in cols.items()}
+
+
+def _unpack(index, v, specs) -> dict[str, np.ndarray]:
+    out = {s.name: np.zeros(s.shape) for s in specs}
+    sym = {s.name: s.symmetric for s in specs}
+    for (name, i, j), x in zip(index, v, strict=True):
+        out[name][i, j] = x
+        if sym[name]:
+            out[name][j, i] = x
+    return out
+
+
+def _jacobi(Bl: dict) -> dict[str, np.ndarray]:
+    """Power-of-two Jacobi scales of each block (cf. ``analysis.equilibration``)."""
+    out = {}
+    for name, M in Bl.items():
+        dg = np.abs(np.diag(np.asarray(M, float)))
+        top = float(dg.max()) if dg.size else 0.0
+        if not np.isfinite(top) or top <= 0:
+            out[name] = np.ones(dg.size)
+            continue
+        out[name] = np.exp2(np.round(-0.5 * np.log2(np.maximum(dg, 1e-4 * top))))
+    return out
+
+
+def _solve(criterion, sys, maps, block_scales, solver="CLARABEL"):
+    import warnings
+
+    import cvxpy as cp
+    import scipy.sparse as sp
+
+    index, bmaps = maps
+    specs = variables(criterion, sys)
+    positive = {f"{k}>0" for k in positive_vars(criterion, sys)}
+    Cm = {}
+    for name, (N, C) in bmaps.items():
+        D = block_scales.get(name, np.ones(N))
+        Cm[name] = (N, C * np.kron(D, D)[:, None])
+    norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cm.values()))
+    col = np.exp2(np.round(-np.log2(np.where(norms > 0, norms, 1.0))))
+    v = cp.Variable(len(index))
+    t = cp.Variable()
+    cons, traces = [], []
+    for name, (N, C) in Cm.items():
+        C = C * col[None, :]
+        tol = 1e-15 * float(np.abs(C).max()) if C.size else 0.0
+        M = cp.reshape(sp.csr_matrix(np.where(np.abs(C) > tol, C, 0.0)) @ v, (N, N), order="C")
+        M = 0.5 * (M + M.T)
+        cons.append(M - t * np.eye(N) >> 0)
+        if name in positive:
+            traces.append((cp.trace(M), N))
+    cons.append(sum(tr for tr, _ in traces) == float(sum(N for _, N in traces)))
+    cons.append(t <= 1.0)
+    prob = cp.Problem(cp.Maximize(t), cons)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver)
+    except cp.error.SolverError as e:
+        return f"solver_error: {e}".splitlines()[0][:200], float("nan"), {}
+    if v.value is None or t.value is None:
+        return str(prob.status), float("nan"), {}
+    return str(prob.status), float(t.value), _unpack(index, col * np.asarray(v.value), specs)
+
+
+# ----------------------------------------------------------------------------- verification
+
+
+@dataclass
+class MultiCertificate:
+    """A (verified or not) certificate for a MultiDelaySystem. ``values`` and ``block_scales``
+    are in the scaled coordinates ``sz``, ``sv`` (see ``MultiDelaySystem.scaled``)."""
+
+    criterion: str
+    bands: list[tuple[int, int]]
+    certified: bool
+    margin: float
+    min_slack: float
+    t: float = float("nan")
+    status: str = ""
+    values: dict[str, np.ndarray] = field(default_factory=dict)
+    block_scales: dict[str, np.ndarray] = field(default_factory=dict)
+    sz: np.ndarray | None = None
+    sv: list[np.ndarray] = field(default_factory=list)
+    necessary_ok: bool = True
+    vertex_max_radius: float = float("nan")
+    message: str = ""
+
+
+def lifted_matrix(sys: MultiDelaySystem, taus: tuple[int, ...]) -> np.ndarray:
+    """Companion matrix of z[k+1] = A0 z[k] + sum_j B_j C_j z[k - tau_j] (constant tau) on
+    [z[k]; ...; z[k - max tau]]."""
+    nz = sys.nz
+    D = max(taus) if taus else 0
+    M = np.zeros((nz * (D + 1), nz * (D + 1)))
+    M[:nz, :nz] = sys.A0
+    for d, t in zip(sys.delays, taus, strict=True):
+        M[:nz, t * nz:(t + 1) * nz] += d.B @ d.C
+    if D > 0:
+        M[nz:, :D * nz] = np.eye(D * nz)
+    return M
+
+
+def vertex_radius(sys: MultiDelaySystem) -> float:
+    """max spectral radius over the constant delays at the box's corners (necessary: < 1)."""
+    return max(float(np.abs(np.linalg.eigvals(lifted_matrix(sys, t))).max())
+               for t in vertices(sys))
+
+
+def verify_multidelay(criterion: str, sys: MultiDelaySystem, values: dict,
+                      block_scales: dict, sz: np.ndarray, sv: list[np.ndarray],
+                      check_necessary: bool = True) -> MultiCertificate:
+    """Re-check a certificate in numpy (module docstring): no solver involved."""
+    bands = [(d.lo, d.hi) for d in sys.delays]
+    specs = variables(criterion, sys)
+    missing = [s.name for s in specs if s.name not in values]
+    fail = MultiCertificate(criterion, bands, False, float("-inf"), float("-inf"))
+    if missing:
+        fail.message = f"missing {missing}"
+        return fail
+    sym = {s.name: s.symmetric for s in specs}
+    V = {}
+    for k in sym:
+        M = np.asarray(values[k], float).reshape([s.shape for s in specs if s.name == k][0])
+        V[k] = 0.5 * (M + M.T) if sym[k] else M
+    if any(not np.all(np.isfinite(M)) for M in V.values()):
+        fail.message = "non-finite matrices"
+        return fail
+    ss = sys.scaled(np.asarray(sz, float), [np.asarray(s, float) for s in sv])
+    bk = criteria.NumpyBackend()
+
+    def scaled(V):
+        B = blocks(criterion, ss, V, bk)
+        out = {}
+        for name, M in B.items():
+            D = np.asarray(block_scales.get(name, np.ones(M.shape[0])), float)
+            Y = D[:, None] * np.asarray(M, float) * D[None, :]
+            out[name] = 0.5 * (Y + Y.T)
+        return out
+
+    Y = scaled(V)
+    pos = [f"{k}>0" for k in positive_vars(criterion, sys)]
+    top = max(float(np.linalg.eigvalsh(Y[k]).max()) for k in pos)
+    if not np.isfinite(top) or top <= 0:
+        fail.message = "LKF matrices not > 0"
+        return fail
+    V = {k: M / top for k, M in V.items()}
+    Y = scaled(V)
+    eps = np.finfo(float).eps
+    margin = slack = np.inf
+    for M in Y.values():
+        lam = float(np.linalg.eigvalsh(M).min())
+        delta = verify.MARGIN_ABS + 64 * M.shape[0] * eps * float(np.linalg.norm(M, 2))
+        margin, slack = min(margin, lam), min(slack, lam - delta)
+    ok = bool(slack >= 0)
+    cert = MultiCertificate(criterion, bands, ok, float(margin), float(slack), values=V,
+                            block_scales=dict(block_scales), sz=np.asarray(sz, float),
+                            sv=[np.asarray(s, float) for s in sv],
+                            message="all blocks positive definite with margin" if ok
+                            else "a block fails the margin")
+    if check_necessary:
+        rho = vertex_radius(sys)
+        cert.vertex_max_radius = rho
+        cert.necessary_ok = bool(rho < 1.0)
+        if not cert.necessary_ok:
+            cert.certified = False
+            cert.message = f"necessary condition violated: vertex radius {rho:.6f} >= 1"
+    return cert
+
+
+def balancing(sys: MultiDelaySystem) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Power-of-two scales: z balanced on |A0 - I| + sum |B_j C_j|, then each v_j to unit
+    row norm of C_j (in the balanced z)."""
+    from .scaling import balancing_scales
+
+    Ad = sum(np.abs(d.B @ d.C) for d in sys.delays) if sys.delays else 0 * sys.A0
+    sz = balancing_scales(sys.A0, Ad)
+    sv = []
+    for d in sys.delays:
+        nrm = np.linalg.norm(d.C * sz[None, :], axis=1)
+        sv.append(np.exp2(np.round(np.log2(np.where(nrm > 0, nrm, 1.0)))))
+    return sz, sv
+
+
+def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
+            solver: str = "CLARABEL", passes: int = 3,
+            check_necessary: bool = True) -> MultiCertificate:
+    """Certify ``sys`` for every delay sequence in its bands: solve the equilibrated SDP
+    (re-equilibrating at the solution up to ``passes`` times while the margin is small) and
+    re-verify in numpy; certified only if the numpy verification passes."""
+    bands = [(d.lo, d.hi) for d in sys.delays]
+    if check_necessary:
+        rho = vertex_radius(sys)
+        if rho >= 1.0:
+            return MultiCertificate(criterion, bands, False, float("nan"), float("nan"),
+                                    status="necessary condition fails", necessary_ok=False,
+                                    vertex_max_radius=rho,
+                                    message=f"constant-delay vertex radius {rho:.6f} >= 1")
+    sz, sv = balancing(sys)
+    ss = sys.scaled(sz, sv)
+    maps = linear_maps(criterion, ss)
+    scales: dict = {}
+    best: MultiCertificate | None = None
+    for _ in range(max(1, passes)):
+        status, t, vals = _solve(criterion, ss, maps, scales, solver)
+        if not vals:
+            if best is None:
+                best = MultiCertificate(criterion, bands, False, float("nan"), float("nan"),
+                                        t, status, message="solver returned no point")
+            break
+        c = verify_multidelay(criterion, sys, vals, scales, sz, sv, check_necessary=False)
+        c.t, c.status = t, status
+        if best is None or (c.certified, c.margin) > (best.certified, best.margin):
+            best = c
+        if status == "optimal" and (t < -1e-6 or (c.certified and c.margin >= 1e-7)):
+            break
+        if t < -1e-3:
+            break
+        scales = _jacobi(blocks(criterion, ss, vals, criteria.NumpyBackend()))
+    if best.certified and check_necessary:
+        best.vertex_max_radius = vertex_radius(sys)
+        best.necessary_ok = best.vertex_max_radius < 1.0
+    return best
