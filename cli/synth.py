@@ -9,6 +9,7 @@ import click
 from .common import echo_json
 
 CRITERION_CHOICES = ["jensen", "wirtinger"]
+LOOP_CRITERIA = ["jensen", "wirtinger_fixed", "wirtinger"]
 
 
 def _progress(quiet: bool):
@@ -106,11 +107,24 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | N
 @click.command("certify")
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.option("--criterion", "criteria_", multiple=True, type=click.Choice(CRITERION_CHOICES),
-              help="Criteria to run (default: all).")
+              help="Criteria of the idealised model (14) (default: all).")
+@click.option("--law", "laws", multiple=True, type=click.Choice(["A", "B", "C", "D"]),
+              help="Gain file: laws whose running loop to certify (default: all).")
+@click.option("--loop-criterion", type=click.Choice(LOOP_CRITERIA), default="wirtinger",
+              show_default=True, help="Gain file: criterion of the running-loop certificate.")
+@click.option("--rtt-min", type=int, default=1, show_default=True,
+              help="Gain file: smallest round trip of each link [samples] in the region.")
+@click.option("--tradeoff-points", type=int, default=2, show_default=True,
+              help="Gain file: points of the R1-against-R2 trade-off curve below the box.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+              help="Gain file: write it (may be SOURCE) with the running_loop group filled.")
 @click.option("--json", "as_json", is_flag=True)
-def certify(source: str, criteria_: tuple[str, ...], as_json: bool) -> None:
-    """Maximal certified d_M per criterion for a DELAYSPEC (YAML: A, A_d or Bd+F0, d_m
-    [, d_M_max]) or a gain file (A = Ad, A_d = Bd F0, d_m from the file)."""
+def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop_criterion: str,
+            rtt_min: int, tradeoff_points: int, output: str | None, as_json: bool) -> None:
+    """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
+    certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
+    of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
+    (14)", A = Ad, A_d = Bd F0, d_m from the file)."""
     from wncs_design.lmi import certify as cert_mod
 
     p = Path(source)
@@ -118,16 +132,77 @@ def certify(source: str, criteria_: tuple[str, ...], as_json: bool) -> None:
         raise FileNotFoundError(2, "no such file", source)
     problem = cert_mod.load_delay_problem(p)
     rows = cert_mod.certify_all(problem, criteria_ or tuple(CRITERION_CHOICES))
-    if as_json:
-        echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
-                   "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]
-                   if rows else None, "criteria": rows})
+    import h5py
+
+    if not h5py.is_hdf5(p):
+        if as_json:
+            echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
+                       "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]
+                       if rows else None, "criteria": rows})
+            return
+        click.echo(f"{source}: d_m = {problem.d_m}")
+        for r in rows:
+            dm = r["d_M"] if r["d_M"] is not None else "none"
+            click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = "
+                       f"{r.get('margin', float('nan')):.3g}"
+                       f"  (constant delays stable up to {r['constant_delay_max_stable']})")
         return
-    click.echo(f"{source}: d_m = {problem.d_m}")
+    _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D"), loop_criterion,
+                   rtt_min, tradeoff_points, output, as_json)
+
+
+def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
+                   output, as_json) -> None:
+    from wncs_design.formats.gainfile import read_gains, write_gains
+    from wncs_design.lmi import running_loop as rl
+
+    gs = read_gains(source)
+    h_ms = 1000.0 * gs.h
+    entries, out = {}, []
+    for law in laws:
+        reg = rl.certified_region(gs, law, rtt_min=rtt_min, criterion=loop_criterion,
+                                  tradeoff_points=tradeoff_points)
+        entries[law] = rl.certificate_entry(reg, gs.h)
+        box = reg.box or [None, None]
+        out.append({
+            "law": law, "certified": bool(reg.certified), "criterion": reg.criterion,
+            "rtt_min_samples": reg.rtt_min,
+            "rtt1_max_samples": box[0], "rtt2_max_samples": box[1],
+            "rtt1_max_ms": None if box[0] is None else box[0] * h_ms,
+            "rtt2_max_ms": None if box[1] is None else box[1] * h_ms,
+            "tradeoff": [{"rtt2_max_samples": a, "rtt1_max_samples": b} for a, b in reg.tradeoff],
+            "margin": reg.certificate.margin if reg.certificate is not None else None,
+            "corner_stability_limit_samples": reg.necessary_limit,
+            "reason": reg.reason,
+        })
+    if output:
+        rl_group = dict(gs.running_loop)
+        rl_group.update(entries)
+        write_gains(output, gs.replace(running_loop=rl_group))
+    if as_json:
+        echo_json({"source": source, "h_s": gs.h, "laws": out,
+                   "idealised_14": {"d_m": problem.d_m, "criteria": rows},
+                   "criteria": rows, "output": output})
+        return
+    click.echo(f"{source}: running loop (runtime Controller, Kalman (16), per-link round trip "
+               f"q_i in [{rtt_min}, R_i] samples of {h_ms:g} ms, no loss)")
+    for r in out:
+        if r["certified"]:
+            curve = ", ".join(f"R2={a['rtt2_max_samples']}: R1<={a['rtt1_max_samples']}"
+                              for a in r["tradeoff"])
+            click.echo(f"  law {r['law']}: certified rtt1 <= {r['rtt1_max_samples']} "
+                       f"({r['rtt1_max_ms']:g} ms), rtt2 <= {r['rtt2_max_samples']} "
+                       f"({r['rtt2_max_ms']:g} ms) by {r['criterion']} (margin "
+                       f"{r['margin']:.3g}); trade-off {curve}")
+        else:
+            click.echo(f"  law {r['law']}: not certified ({r['reason']})")
     for r in rows:
         dm = r["d_M"] if r["d_M"] is not None else "none"
-        click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = {r.get('margin', float('nan')):.3g}"
-                   f"  (constant delays stable up to {r['constant_delay_max_stable']})")
+        click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
+                   f"[{problem.d_m}, {dm}] (constant delays stable up to "
+                   f"{r['constant_delay_max_stable']})")
+    if output:
+        click.echo(f"wrote {output}")
 
 
 COMMANDS = [synth_lmi, certify]

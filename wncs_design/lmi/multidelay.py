@@ -39,9 +39,10 @@ from . import criteria, verify
 
 #: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
 #: Jensen + reciprocally convex on the ranges: Phi then does not depend on tau (one -Phi block
-#: instead of 2^J vertices, which is what makes the running loop's SDP affordable)
+#: instead of 2^J vertices: much cheaper, but weaker; measured on the default gains' law-A loop
+#: it certifies no square box where "wirtinger" certifies rtt <= 4 samples)
 CRITERIA = ("jensen", "wirtinger_fixed", "wirtinger")
-DEFAULT_CRITERION = "wirtinger_fixed"
+DEFAULT_CRITERION = "wirtinger"
 
 
 def _flags(criterion: str) -> tuple[bool, bool]:

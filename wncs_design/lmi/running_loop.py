@@ -1,0 +1,194 @@
+"""The certified region of the loop the runtime runs, in the network's terms (per-link RTT bands).
+
+For a gain file and a law, ``lti.loop.loop_model`` gives the running loop with one delay channel
+per measured node, the command and the filter's modeled input; ``lti.loop.channel_bands`` maps
+per-link round trips q_i in [rtt_min_i, rtt_max_i] samples (eq. (2), the simulator's split
+rules: link 1 d_ca = floor(q1/2), d_sc1 = q1 - d_ca; link 2 uplink d_sc2 = q2) to each channel's
+delay band, and ``multidelay.analyze`` certifies every delay sequence inside the bands (the
+channels treated as independent, which contains every sequence the network can produce, no
+loss). The region reported: the largest square box rtt1, rtt2 in [rtt_min, R] (bisection, upper
+end from the necessary constant-delay condition at the box's corners), then for a few R2 the
+largest R1 with rtt2 <= R2 (the trade-off curve).
+
+Laws: A is modeled as it runs. B and C choose their horizon from the predictors every tick;
+the model covers a FIXED horizon only, so their running loop is reported "not certified" (with
+the reason); D's timestamp-fusing estimator has no model here: "not certified".
+
+The gain file's ``running_loop/<law>`` entry (``certificate_entry``) holds what ``verify_entry``
+needs to re-check it in numpy with no solver: the criterion, rtt bands, channel bands, the
+balancing scales, the block scalings and the LKF matrices (scaled coordinates).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..lti import loop
+from . import multidelay as md
+
+LAWS = ("A", "B", "C", "D")
+NOT_MODELED = {
+    "B": "horizon chosen by the predictor every tick; the running-loop model covers a fixed "
+         "horizon only",
+    "C": "horizon chosen by the predictors every tick; the running-loop model covers a fixed "
+         "horizon only",
+    "D": "the timestamp-fusing estimator of law D has no running-loop model",
+}
+
+
+@dataclass
+class Region:
+    """Certified region of one law's running loop (samples; h [s] for ms)."""
+
+    law: str
+    certified: bool
+    rtt_min: list[int]
+    box: list[int] | None = None            # [R1, R2]: rtt_i in [rtt_min_i, R_i]
+    certificate: md.MultiCertificate | None = None
+    tradeoff: list[tuple[int, int]] = field(default_factory=list)  # (R2, largest R1)
+    necessary_limit: int | None = None     # first square R whose corners are unstable, - 1
+    tried: dict[str, bool] = field(default_factory=dict)
+    criterion: str = md.DEFAULT_CRITERION
+    reason: str = ""
+    split2: str = "uplink"
+
+
+def system_for(gains, law: str, rtt_lo, rtt_hi, split2: str = "uplink"):
+    """(LoopModel with bands, MultiDelaySystem) for per-link round trips in [rtt_lo, rtt_hi]."""
+    m = loop.loop_model(gains, law)
+    m = m.with_bands(loop.channel_bands(m, rtt_lo, rtt_hi, split2))
+    return m, md.from_loop(m)
+
+
+def certify_box(gains, law: str, rtt_lo, rtt_hi, criterion: str = md.DEFAULT_CRITERION,
+                split2: str = "uplink") -> md.MultiCertificate:
+    """Certificate (numpy-verified or not) for round trips in the box [rtt_lo, rtt_hi]."""
+    _, sys = system_for(gains, law, rtt_lo, rtt_hi, split2)
+    return md.analyze(sys, criterion)
+
+
+def _bisect(test, lo: int, hi: int) -> int:
+    """Largest R in (lo, hi) with test(R), assuming test monotone (true up to some R); lo if
+    none (lo: known to pass or the sentinel "none", hi: known to fail)."""
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if test(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60,
+                     criterion: str = md.DEFAULT_CRITERION, tradeoff_points: int = 2,
+                     split2: str = "uplink") -> Region:
+    """Maximal certified square box, then the trade-off curve (module docstring)."""
+    law = law.upper()
+    lo = [int(rtt_min), int(rtt_min)]
+    if law not in loop.MODELED_LAWS or law in NOT_MODELED:
+        return Region(law, False, lo, criterion=criterion, reason=NOT_MODELED.get(law, "?"),
+                      split2=split2)
+    certs: dict[tuple[int, int], md.MultiCertificate] = {}
+    reg = Region(law, False, lo, criterion=criterion, split2=split2)
+
+    def corners_ok(R1: int, R2: int) -> bool:
+        return md.vertex_radius(system_for(gains, law, lo, [R1, R2], split2)[1]) < 1.0
+
+    def test(R1: int, R2: int) -> bool:
+        if (R1, R2) in certs:
+            return certs[(R1, R2)].certified
+        c = certify_box(gains, law, lo, [R1, R2], criterion, split2)
+        certs[(R1, R2)] = c
+        reg.tried[f"{R1},{R2}"] = bool(c.certified)
+        return c.certified
+
+    # necessary condition (cheap): the first square box whose constant-delay corners diverge
+    nec = r_cap + 1
+    for R in range(rtt_min, r_cap + 1):
+        if not corners_ok(R, R):
+            nec = R
+            break
+    reg.necessary_limit = nec - 1
+    R = _bisect(lambda r: test(r, r), rtt_min - 1, nec)
+    if R < rtt_min:
+        reg.reason = "no box certified"
+        return reg
+    reg.certified, reg.box, reg.certificate = True, [R, R], certs[(R, R)]
+    # trade-off: for R2 below the square R, the largest R1 (>= R); R1 is bounded by corners
+    pts = sorted({max(rtt_min, R - k * max(1, (R - rtt_min) // max(tradeoff_points, 1)))
+                  for k in range(1, tradeoff_points + 1)} - {R})
+    reg.tradeoff.append((R, R))
+    for R2 in pts:
+        top = nec
+        while top <= r_cap and corners_ok(top, R2):
+            top += 1
+        R1 = _bisect(lambda r, R2=R2: test(r, R2), R, top)
+        reg.tradeoff.append((R2, int(R1)))
+    reg.tradeoff.sort()
+    return reg
+
+
+# ----------------------------------------------------------------------------- gain file
+
+
+def certificate_entry(reg: Region, h: float) -> dict:
+    """The gain file's ``running_loop/<law>`` dict for a Region (numpy-verified matrices)."""
+    out: dict = {"law": reg.law, "certified": bool(reg.certified), "criterion": reg.criterion,
+                 "split2": reg.split2, "model": "lti.loop (runtime Controller, Kalman (16))",
+                 "rtt_min_samples": np.asarray(reg.rtt_min, dtype=np.int64)}
+    if not reg.certified or reg.certificate is None:
+        out["rtt_max_samples"] = np.asarray([-1, -1], dtype=np.int64)
+        out["reason"] = reg.reason or "not certified"
+        return out
+    c = reg.certificate
+    out["rtt_max_samples"] = np.asarray(reg.box, dtype=np.int64)
+    out["rtt_max_ms"] = [float(b * h * 1000.0) for b in reg.box]
+    out["margin"] = float(c.margin)
+    out["min_slack"] = float(c.min_slack)
+    out["vertex_max_radius"] = float(c.vertex_max_radius)
+    out["solver_status"] = c.status
+    out["tradeoff_rtt2_samples"] = np.asarray([p[0] for p in reg.tradeoff], dtype=np.int64)
+    out["tradeoff_rtt1_samples"] = np.asarray([p[1] for p in reg.tradeoff], dtype=np.int64)
+    out["necessary_limit_samples"] = int(reg.necessary_limit or -1)
+    out["channel_bands"] = {f"{i}": np.asarray(b, dtype=np.int64) for i, b in enumerate(c.bands)}
+    out["sz"] = np.asarray(c.sz, float)
+    out["sv"] = {str(i): np.asarray(s, float) for i, s in enumerate(c.sv)}
+    out["matrices"] = {k: np.asarray(v, float) for k, v in c.values.items()}
+    out["block_scales"] = {k: np.asarray(v, float) for k, v in c.block_scales.items()}
+    return out
+
+
+@dataclass
+class EntryCheck:
+    law: str
+    ok: bool
+    margin: float = float("nan")
+    message: str = ""
+
+
+def verify_entry(gains, law: str, entry: dict) -> EntryCheck:
+    """Re-check a stored ``running_loop/<law>`` entry in numpy (no solver): rebuild the running
+    loop from the gain file, the channel bands from the stored RTT box, and every LMI block from
+    the stored matrices. A stored "certified" that does not re-check is reported as failing."""
+    law = law.upper()
+    if not entry.get("certified"):
+        return EntryCheck(law, False, message="stored as not certified: "
+                          + str(entry.get("reason", "")))
+    try:
+        lo = [int(v) for v in np.asarray(entry["rtt_min_samples"]).ravel()]
+        hi = [int(v) for v in np.asarray(entry["rtt_max_samples"]).ravel()]
+        crit = str(entry["criterion"])
+        _, sys = system_for(gains, law, lo, hi, str(entry.get("split2", "uplink")))
+        stored = [tuple(int(x) for x in np.asarray(entry["channel_bands"][str(i)]).ravel())
+                  for i in range(len(sys.delays))]
+        if stored != [(d.lo, d.hi) for d in sys.delays]:
+            return EntryCheck(law, False, message=f"channel bands {stored} do not follow from "
+                              "the stored RTT box and this gain file")
+        sv = [np.asarray(entry["sv"][str(i)], float).ravel() for i in range(len(sys.delays))]
+        c = md.verify_multidelay(crit, sys, entry["matrices"], entry.get("block_scales", {}),
+                                 np.asarray(entry["sz"], float), sv)
+    except (KeyError, TypeError, ValueError) as e:
+        return EntryCheck(law, False, message=f"incomplete entry ({e})")
+    return EntryCheck(law, bool(c.certified), float(c.margin), c.message)
