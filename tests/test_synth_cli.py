@@ -65,7 +65,8 @@ def test_certify_gain_file_paper_F0(tmp_path: Path):
     g = tmp_path / "paper.h5"
     r = run("gains", "import", str(root / "specs" / "paper_gains.yaml"), "-o", str(g))
     assert r.returncode == 0, r.stderr
-    r = run("certify", str(g), "--criterion", "jensen", "--json")
+    # --law D: no running-loop search here (law A's is measured in benchmarks/bench_loop.py)
+    r = run("certify", str(g), "--criterion", "jensen", "--law", "D", "--json")
     assert r.returncode == 0, r.stderr
     (row,) = json.loads(r.stdout)["criteria"]
     # measured: the paper's F0 is certified for d in [5, 11] by Jensen+RCC and [5, 14] by the

@@ -14,6 +14,16 @@ Laws: A is modeled as it runs. B and C choose their horizon from the predictors 
 the model covers a FIXED horizon only, so their running loop is reported "not certified" (with
 the reason); D's timestamp-fusing estimator has no model here: "not certified".
 
+What the numbers mean at run time: ``rtt_min_samples`` / ``rtt_max_samples`` bound the round
+trip q_i of every packet pair on link i (eq. (2), the trace's and the simulator's quantity).
+The Controller's own echo age rtt_i[k] = k - ts_newest_i (eq. (3)) is q_i + 1 on a steady link
+in the simulator's tick order (a command or poll is taken by the node at the end of its arrival
+tick and echoed with the next sample), so a monitor compares rtt_i[k] - 1 with the box. The
+certificate itself is about the channel ages stored in ``channel_bands`` (in the order of
+``lti.loop`` channels y0, y1, u_plant, u_filter): the sensor-to-controller age of node i's held
+sample (k - Arrival.sample, visible at the controller), the command's age at the actuator and
+the filter's modeled input delay L + floor(rtt_1 / 2).
+
 The gain file's ``running_loop/<law>`` entry (``certificate_entry``) holds what ``verify_entry``
 needs to re-check it in numpy with no solver: the criterion, rtt bands, channel bands, the
 balancing scales, the block scalings and the LKF matrices (scaled coordinates).
@@ -53,6 +63,7 @@ class Region:
     criterion: str = md.DEFAULT_CRITERION
     reason: str = ""
     split2: str = "uplink"
+    channel_names: list[str] = field(default_factory=list)
 
 
 def system_for(gains, law: str, rtt_lo, rtt_hi, split2: str = "uplink"):
@@ -116,6 +127,7 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
         reg.reason = "no box certified"
         return reg
     reg.certified, reg.box, reg.certificate = True, [R, R], certs[(R, R)]
+    reg.channel_names = [d.name for d in system_for(gains, law, lo, [R, R], split2)[1].delays]
     # trade-off: for R2 below the square R, the largest R1 (>= R); R1 is bounded by corners
     pts = sorted({max(rtt_min, R - k * max(1, (R - rtt_min) // max(tradeoff_points, 1)))
                   for k in range(1, tradeoff_points + 1)} - {R})
@@ -153,6 +165,7 @@ def certificate_entry(reg: Region, h: float) -> dict:
     out["tradeoff_rtt1_samples"] = np.asarray([p[1] for p in reg.tradeoff], dtype=np.int64)
     out["necessary_limit_samples"] = int(reg.necessary_limit or -1)
     out["channel_bands"] = {f"{i}": np.asarray(b, dtype=np.int64) for i, b in enumerate(c.bands)}
+    out["channel_names"] = list(reg.channel_names)
     out["sz"] = np.asarray(c.sz, float)
     out["sv"] = {str(i): np.asarray(s, float) for i, s in enumerate(c.sv)}
     out["matrices"] = {k: np.asarray(v, float) for k, v in c.values.items()}

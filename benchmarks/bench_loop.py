@@ -1,0 +1,81 @@
+"""Benchmark: certifying the running loop (lmi.running_loop) of one gain file, and the
+single-delay reduction of lmi.multidelay.
+
+Prints, for tests/data/baseline_default.h5 (the default run's gains) and law A: the certified
+square box rtt1, rtt2 <= R [samples, ms] (Wirtinger per delay, numpy-verified), the corner
+(necessary) limit, every box tried, the SDP wall time per box and in all, and the time of the
+numpy-only re-check (`wncs verify`); then the single-delay figures on the 2-state benchmark
+(d_m = 2: Jensen 17, Wirtinger 20, as lmi.criteria). Target: < 10 s per gain file.
+Plain script: `.venv/bin/python benchmarks/bench_loop.py [--quick] [--boxes 4,5]`
+(--quick: only the single-delay part; --boxes: certify these square boxes only, no search).
+Timings on a shared 2-core machine are noisy; the load average is printed with them.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from wncs_design.formats.gainfile import read_gains
+from wncs_design.lmi import multidelay as md
+from wncs_design.lmi import running_loop as rl
+
+ROOT = Path(__file__).resolve().parents[1]
+EX1_A = np.array([[0.8, 0.0], [0.05, 0.9]])
+EX1_AD = np.array([[-0.1, 0.0], [-0.2, -0.1]])
+
+
+def single_delay() -> None:
+    for crit, dM in (("jensen", 17), ("wirtinger", 20)):
+        t = time.perf_counter()
+        ok = [md.analyze(md.MultiDelaySystem(EX1_A, (md.Delay(EX1_AD, np.eye(2), 2, d),)),
+                         crit).certified for d in (dM, dM + 1)]
+        print(f"single delay, EX1 d_m = 2, {crit}: certified at d_M = {dM}: {ok[0]}, at "
+              f"{dM + 1}: {ok[1]}  ({time.perf_counter() - t:.1f} s for 2 SDPs)")
+
+
+def loop_region(boxes: list[int] | None) -> None:
+    gs = read_gains(ROOT / "tests" / "data" / "baseline_default.h5")
+    h_ms = 1000.0 * gs.h
+    t0 = time.perf_counter()
+    if boxes:
+        for R in boxes:
+            t = time.perf_counter()
+            c = rl.certify_box(gs, "A", [1, 1], [R, R])
+            print(f"law A, rtt1, rtt2 in [1, {R}]: certified {c.certified}, margin "
+                  f"{c.margin:.3g}, solver t {c.t:.3g} ({c.status}), corner radius "
+                  f"{c.vertex_max_radius:.6f}; {time.perf_counter() - t:.1f} s")
+        return
+    reg = rl.certified_region(gs, "A", tradeoff_points=0)
+    wall = time.perf_counter() - t0
+    box = reg.box or [0, 0]
+    print(f"law A running loop: certified {reg.certified}, rtt1, rtt2 <= {box[0]} samples "
+          f"({box[0] * h_ms:g} ms); corners stable up to {reg.necessary_limit}; tried "
+          f"{reg.tried}; {wall:.1f} s")
+    if reg.certified:
+        e = rl.certificate_entry(reg, gs.h)
+        t = time.perf_counter()
+        chk = rl.verify_entry(gs, "A", e)
+        print(f"numpy re-check: ok {chk.ok}, margin {chk.margin:.3g}; "
+              f"{time.perf_counter() - t:.2f} s")
+
+
+def main() -> None:
+    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+    print(f"load average at start: {os.getloadavg()}")
+    single_delay()
+    if "--quick" not in sys.argv:
+        boxes = None
+        if "--boxes" in sys.argv:
+            boxes = [int(b) for b in sys.argv[sys.argv.index("--boxes") + 1].split(",")]
+        loop_region(boxes)
+    print(f"load average at end: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
