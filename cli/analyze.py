@@ -79,7 +79,9 @@ def tune_g_cmd(source: str, delay: int | None, bracket: tuple[float, float] | No
     tuning = res.as_tuning() | {"source": str(source)}
     prov = dict(gs.provenance or {})
     prov["tune_g"] = provenance(spec, command="tune-g", source=str(source), d=int(d))
-    write_gains(output, gs.replace(G=res.G, tuning=tuning, provenance=prov))
+    # a running-loop certificate was for the old G: it is dropped, not carried over unverified
+    # (wncs certify OUTPUT -o OUTPUT certifies the new loop)
+    write_gains(output, gs.replace(G=res.G, tuning=tuning, provenance=prov, running_loop={}))
     out = {"G": res.G, "rho": res.rho, "d": res.d, "stable": res.stable,
            "at_bound": res.at_bound,
            "G_previous": res.G_ref, "rho_previous": res.rho_ref,

@@ -110,3 +110,15 @@ def test_cli_certify_gains_and_verify(tmp_path: Path):
     r = subprocess.run([*WNCS, "verify", str(g)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 1 and "no running-loop certificate" in r.stdout
 
+
+
+def test_tune_g_drops_the_old_running_loop_certificate(region, tmp_path: Path):
+    gs = tiny()
+    g = write_gains(tmp_path / "g.h5", gs.replace(
+        running_loop={"A": rl.certificate_entry(region, gs.h)}))
+    out = tmp_path / "tuned.h5"
+    r = subprocess.run([*WNCS, "tune-g", str(g), "--delay", "2", "--scan", "5", "-o", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert read_gains(g).running_loop["A"]["certified"]
+    assert read_gains(out).running_loop == {}
