@@ -8,7 +8,8 @@ delay band, and ``multidelay.analyze`` certifies every delay sequence inside the
 channels treated as independent, which contains every sequence the network can produce, no
 loss). The region reported: the largest square box rtt1, rtt2 in [rtt_min, R] (bisection, upper
 end from the necessary constant-delay condition at the box's corners), then for a few R2 the
-largest R1 with rtt2 <= R2 (the trade-off curve).
+largest R1 with rtt2 <= R2 (the trade-off curve; each of its points numpy-verified when
+computed, or covered by the square box's certificate; only the box's matrices are stored).
 
 Laws: A is modeled as it runs. B and C choose their horizon from the predictors every tick;
 the model covers a FIXED horizon only, so their running loop is reported "not certified" (with

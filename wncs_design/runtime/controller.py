@@ -170,6 +170,14 @@ class Controller:
         preds = [load_predictor(p, gs.h) for p in predictors]
         return cls(gs, preds, law, **kw)
 
+    @property
+    def law_matrix(self) -> np.ndarray:
+        """[F0 | H0 | G] (m, n + 2q): the law's one product (read-only view, for the
+        running-loop model ``lti.loop``)."""
+        v = self._Lw.view()
+        v.flags.writeable = False
+        return v
+
     def reset(self) -> None:
         """Forget all history (a fresh run)."""
         n, m, p, q = self.n, self.m, self.p, self.q

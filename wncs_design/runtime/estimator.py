@@ -30,6 +30,14 @@ class KalmanEstimator:
         self._z = np.zeros(self._M.shape[1])
         self._zx, self._zu, self._zy = self._z[:n], self._z[n:n + m], self._z[n + m:]
 
+    @property
+    def fused_matrix(self) -> np.ndarray:
+        """[Ad - K C | Bd | K] (n, n + m + p): the product (16) applies (read-only view, for the
+        running-loop model ``lti.loop``)."""
+        v = self._M.view()
+        v.flags.writeable = False
+        return v
+
     def estimate(self, y: np.ndarray, have: np.ndarray) -> np.ndarray:
         """xhat[k] for the law (predictor form: built from Y up to k-1)."""
         return self.x
