@@ -9,6 +9,14 @@ numpy-only re-check (`wncs verify`); then the single-delay figures on the 2-stat
 Plain script: `.venv/bin/python benchmarks/bench_loop.py [--quick] [--boxes 4,5]`
 (--quick: only the single-delay part; --boxes: certify these square boxes only, no search).
 Timings on a shared 2-core machine are noisy; the load average is printed with them.
+
+Measured (2-core VM shared with other jobs): law A's square box rtt1, rtt2 <= 4 samples (20 ms)
+certified by "wirtinger" (margin 2.4e-6), 5 not (solver t = -4.9e-7); corners (necessary,
+independent channels) stable up to 9; trade-off rtt2 <= 1: rtt1 <= 12. One Wirtinger SDP of
+this loop (4 channels, 16 corner blocks of size 31) took 73 s (R = 4) and 102 s (R = 5) at load
+~3; the whole `wncs certify baseline_default.h5 --tradeoff-points 1` 1319 s at load ~12: the
+< 10 s target is NOT met (Clarabel's work grows like the cube of each PSD cone's svec size).
+The numpy re-check (`wncs verify`) takes 0.9 s. Single delay: 0.8-1.4 s for 2 SDPs.
 """
 
 from __future__ import annotations
