@@ -156,7 +156,9 @@ def tune(gs: Any, spec: Any = None, *, d: int | None = None,
     rho(Phi(d)) of (15) at ``d`` (default: the gain set's d_M) within ``bracket`` (default:
     :func:`tune_bracket`), by :func:`wncs_design.design.tune.tune_g`.
 
-    Returns (GainSet with G, the tuning group and provenance replaced; the TuneResult).
+    Returns (GainSet with G, the tuning group and provenance replaced; the TuneResult). A
+    running-loop certificate was for the old G: it is dropped, never carried over unverified
+    (``wncs certify OUT -o OUT`` certifies the new loop).
     """
     from ..design.tune import tune_g
     from ..errors import InputError
@@ -170,13 +172,14 @@ def tune(gs: Any, spec: Any = None, *, d: int | None = None,
     prov = dict(gs.provenance or {})
     prov["tune_g"] = provenance(spec, command=command, **facts, source=str(source), d=d)
     return gs.replace(G=res.G, tuning=res.as_tuning() | {"source": str(source)},
-                      provenance=prov), res
+                      provenance=prov, running_loop={}), res
 
 
 def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     """The kalman stage: the steady-state Kalman gain K of (16) for the spec's noise weights
     (:func:`wncs_design.lti.kalman.steady_state_kalman`). Returns (GainSet with K replaced,
-    max |K_new - K_old| or NaN when the shapes differ)."""
+    max |K_new - K_old| or NaN when the shapes differ). A running-loop certificate was for the
+    old K: it is dropped."""
     import numpy as np
 
     from ..formats.gainfile import provenance
@@ -186,7 +189,7 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     prov = dict(gs.provenance or {})
     prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state")
     change = float(np.max(np.abs(K - gs.K))) if gs.K.shape == K.shape else float("nan")
-    return gs.replace(K=K, provenance=prov), change
+    return gs.replace(K=K, provenance=prov, running_loop={}), change
 
 
 def analyze(gs: Any, gains_file: str, *, delays: str = DEFAULT_DELAYS,
