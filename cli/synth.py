@@ -26,17 +26,16 @@ def _progress(quiet: bool):
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Gain file to write (HDF5); only written when the certificate verifies.")
 @click.option("--no-scan", is_flag=True, help="Skip the LQR-weight scan (start from the spec's LQR).")
-@click.option("--max-iters", type=int, default=8, show_default=True,
-              help="Improvement effort: up to 50 x N margin evaluations per target d_M "
-                   "(Nelder-Mead) or N gradient steps; 0 = no improvement.")
+@click.option("--max-iters", type=int, default=None,
+              help="Improvement budget N (a count, so the result is the same on every machine): "
+                   "50 x N Nelder-Mead margin SDPs in total, or N gradient steps; 0 = no "
+                   "improvement (default: design.synthesis.DEFAULT_MAX_ITERS).")
 @click.option("--improve", "method", type=click.Choice(["nelder-mead", "gradient"]),
               default="nelder-mead", show_default=True,
               help="Improvement method on the equilibrated SDP margin t*(F0).")
 @click.option("--time-budget", type=float, default=None,
-              help="Seconds of improvement after the gain-scale search (default 8: "
-                   "lmi.synthesis.DEFAULT_IMPROVE_BUDGET_S; paper plant, 2-core machine: from "
-                   "the scale search's 34, +1 after ~8 s, +2 after ~16 s, +3 after ~50 s); "
-                   "0 = none.")
+              help="Optional upper bound [s] on the improvement: stops early (the gains then "
+                   "depend on the machine's speed). Default: none.")
 @click.option("--no-scale", is_flag=True, help="Skip the gain-scale search (alpha F0).")
 @click.option("--max-time-constant", type=float, default=None,
               help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 (default: the "
@@ -44,7 +43,7 @@ def _progress(quiet: bool):
 @click.option("--json", "as_json", is_flag=True)
 @click.option("--quiet", is_flag=True, help="No progress on stderr.")
 def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | None,
-              no_scan: bool, max_iters: int, method: str, time_budget: float | None,
+              no_scan: bool, max_iters: int | None, method: str, time_budget: float | None,
               no_scale: bool,
               max_time_constant: float | None, as_json: bool, quiet: bool) -> None:
     """Synthesize F0 maximizing the certified d_M of eq. (14) and write a gain file."""
@@ -62,9 +61,9 @@ def synth_lmi(spec: str, d_m: int | None, criterion: str | None, output: str | N
         raise click.BadParameter(f"expected seconds > 0, got {max_time_constant}",
                                  param_hint="--max-time-constant")
     gs = synthesis.synthesize_gainset(
-        sp, d_m=d_m, criterion=criterion, scan=not no_scan, max_iters=max_iters,
-        method=method, progress=_progress(quiet),
-        time_budget_s=synthesis.DEFAULT_IMPROVE_BUDGET_S if time_budget is None else time_budget,
+        sp, d_m=d_m, criterion=criterion, scan=not no_scan,
+        max_iters=synthesis.DEFAULT_MAX_ITERS if max_iters is None else max_iters,
+        method=method, progress=_progress(quiet), time_budget_s=time_budget,
         scale=not no_scale, max_time_constant_s=max_time_constant)
     cert = gs.certificate
     scan_best = cert.get("lqr_scan_best") or {}
@@ -126,8 +125,11 @@ def certify(source: str, criteria_: tuple[str, ...], as_json: bool) -> None:
     click.echo(f"{source}: d_m = {problem.d_m}")
     for r in rows:
         dm = r["d_M"] if r["d_M"] is not None else "none"
+        # the search scans only the delays it needs: past the scan, the bound is a lower one
+        more = (f", scanned to {r['constant_delay_scanned_to']}"
+                if r["constant_delay_max_stable"] >= r["constant_delay_scanned_to"] else "")
         click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = {r.get('margin', float('nan')):.3g}"
-                   f"  (constant delays stable up to {r['constant_delay_max_stable']})")
+                   f"  (constant delays stable up to {r['constant_delay_max_stable']}{more})")
 
 
 COMMANDS = [synth_lmi, certify]

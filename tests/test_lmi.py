@@ -159,13 +159,62 @@ def test_balancing_is_exact_power_of_two():
     np.testing.assert_array_equal(s[:, None] * Az / s[None, :], A)
 
 
-def test_scs_fallback_result_is_verified_or_not_claimed():
-    c = analysis.analyze(EX1_A, EX1_AD, 2, 6, "jensen", solvers=("SCS",))
-    assert c.solver == "SCS"
-    if c.certified:
-        assert c.verification.ok and c.verification.min_slack >= 0
-    else:
-        assert not c.verification or not c.verification.ok
+def test_solver_claim_without_verification_is_not_certified(monkeypatch):
+    # the solver's word is evidence only: the backend's solve returns status "optimal", a clear
+    # t > 0, and matrices perturbed slightly (P shifted so that its smallest eigenvalue is
+    # -1e-4 of its largest: no longer a Lyapunov matrix); the numpy verification must refuse
+    clean = analysis.analyze(EX1_A, EX1_AD, 2, 20, "wirtinger", solvers=("CLARABEL",))
+    assert clean.certified          # control: the same problem certifies without tampering
+    real = analysis.CertProblem.solve
+    claims = []
+
+    def tampered(self, solver):
+        status, t, vals = real(self, solver)
+        if vals:
+            lam = np.linalg.eigvalsh(vals["P"])
+            vals["P"] = vals["P"] - (lam[0] + 1e-4 * lam[-1]) * np.eye(vals["P"].shape[0])
+            status, t = "optimal", abs(t) + 1e-3
+        claims.append((status, t))
+        return status, t, vals
+
+    monkeypatch.setattr(analysis.CertProblem, "solve", tampered)
+    c = analysis.analyze(EX1_A, EX1_AD, 2, 20, "wirtinger", solvers=("CLARABEL",))
+    assert claims and all(st == "optimal" and t > 0 for st, t in claims)
+    assert not c.certified and not c.verification.ok
+    assert c.status == "optimal" and c.t > 0
+    r = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "wirtinger", d_cap=30,
+                                  solvers=("CLARABEL",))
+    assert r.d_M is None and r.certificate is None
+
+
+def test_structured_constant_delay_radius_matches_dense():
+    # delay-line realization (rank r of A_d) and rank-one polynomial against dense eigenvalues
+    # of the n(d+1) lifted matrix, over random systems, ranks and delays
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        n = int(rng.integers(1, 5))
+        r = int(rng.integers(1, n + 1))
+        A = rng.normal(size=(n, n)) * 0.6 / np.sqrt(n)
+        A_d = rng.normal(size=(n, r)) @ rng.normal(size=(r, n)) * 0.3 / n
+        sc = verify.ConstantDelayScan(A, A_d)
+        assert sc.rank == r
+        for d in (0, 1, 2, 5, int(rng.integers(3, 40))):
+            dense = verify.constant_delay_radius(A, A_d, d)
+            assert abs(sc.radius(d) - dense) < 1e-8 * max(1.0, dense), (trial, n, r, d)
+    # the shared cache: one object per system, each delay computed once
+    s1 = verify.constant_delay_scan(EX1_A, EX1_AD)
+    assert verify.constant_delay_scan(EX1_A.copy(), EX1_AD.copy()) is s1
+    s1.radius(7)
+    assert 7 in s1.radii
+
+
+def test_search_scans_only_what_it_needs():
+    # EX1 is stable for every constant delay (rho -> 1 from below): the search must not scan
+    # to the cap, and says so (constant_delay_scanned_to)
+    r = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "jensen", d_cap=200)
+    assert r.d_M == 17
+    assert r.constant_delay_scanned_to < 60
+    assert r.constant_delay_max_stable == r.constant_delay_scanned_to
 
 
 def test_constant_delay_poly_matches_lifted():

@@ -169,9 +169,10 @@ class ScaleEntry:
                 "d_M": -1 if self.d_M is None else self.d_M, "tested": self.tested}
 
 
-# Seconds of Nelder-Mead after the gain-scale search in the default synthesis: on the paper
-# plant it adds 1 to the certified d_M after ~8 s and 2 after ~16 s (3 after ~50 s, then stalls)
-DEFAULT_IMPROVE_BUDGET_S = 8.0
+# The default improvement budget after the gain-scale search, in units of 50 Nelder-Mead margin
+# SDPs (``max_iters``; 50 x max_iters SDPs in total over all targets): a count, not seconds, so
+# the same spec gives the same gains on every machine
+DEFAULT_MAX_ITERS = 8
 
 DEFAULT_ALPHAS = tuple(float(a) for a in np.round(np.arange(1.25, 0.0, -0.025), 3))
 
@@ -187,7 +188,7 @@ def scale_search(
     alphas: tuple[float, ...] = DEFAULT_ALPHAS,
     max_time_constant: float = float("inf"),
     d_cap: int = 200,
-    time_budget_s: float = 60.0,
+    time_budget_s: float | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> tuple[np.ndarray, int, list[ScaleEntry], analysis.MaxDelayResult | None]:
     """Certified d_M along the gain direction alpha F (the classical low-gain trade: a smaller
@@ -214,8 +215,8 @@ def scale_search(
     order = sorted((r for r in rows if r.constant_delay_max_stable > d_best),
                    key=lambda r: (-r.constant_delay_max_stable, -r.alpha))
     for r in order:
-        if time.perf_counter() - t0 > time_budget_s:
-            break
+        if time_budget_s is not None and time.perf_counter() - t0 > time_budget_s:
+            break                       # an upper bound only: the default has none
         if r.constant_delay_max_stable <= best_D:
             continue                    # the necessary condition already rules it out
         Fa = r.alpha * F
@@ -253,7 +254,7 @@ def margin_and_gradient(
         return float("-inf"), g, {}, status
     if not gradient:
         return t, g, vals, status
-    duals = [c.dual_value for c in prob.problem.constraints[: len(prob.block_names)]]
+    duals = prob.duals
     np_bk = criteria.NumpyBackend()
     n = Az.shape[0]
     h = 1e-4
@@ -417,7 +418,7 @@ def improve_nelder_mead(
     d_M: int,
     criterion: str = criteria.DEFAULT_CRITERION,
     max_evals: int = 400,
-    time_budget_s: float = 300.0,
+    time_budget_s: float | None = None,
     progress: Callable[[str], None] | None = None,
     max_time_constant: float = float("inf"),
     certificates: dict | None = None,
@@ -431,7 +432,9 @@ def improve_nelder_mead(
     Candidates that are not constant-delay stable on [d_m, D], or whose delay-free loop is
     slower than ``max_time_constant`` samples, are rejected without an SDP.
     ``certificates``: if given, receives the verified certificate of every improvement (d_M ->
-    :class:`analysis.Certificate`). Returns (best F0, its certified d_M, history)."""
+    :class:`analysis.Certificate`). ``max_evals``: the budget, margin SDPs over all targets
+    (deterministic); ``time_budget_s``: an optional upper bound that stops early (the result
+    then depends on the machine). Returns (best F0, its certified d_M, history)."""
     from scipy.optimize import minimize
 
     s = scaling.balancing_scales(Ad, Bd @ F0)
@@ -442,7 +445,11 @@ def improve_nelder_mead(
     history: list[dict] = []
     t0 = time.perf_counter()
     x0 = np.zeros(F_ref.size)
-    while time.perf_counter() - t0 < time_budget_s:
+
+    def out_of_time() -> bool:
+        return time_budget_s is not None and time.perf_counter() - t0 > time_budget_s
+
+    while len(history) < max_evals and not out_of_time():
         target = best_D + 1
         _, _, vals, _ = margin_and_gradient(criterion, Az, Bz, F_ref * np.exp(x0).reshape(
             F_ref.shape), d_m, target)
@@ -458,7 +465,7 @@ def improve_nelder_mead(
 
         def f(x: np.ndarray, target: int = target, bs: dict = bs, found: dict = found,
               qm: QuadraticMaps = qm) -> float:
-            if time.perf_counter() - t0 > time_budget_s:
+            if len(history) >= max_evals or out_of_time():
                 raise _Done
             Fz = F_ref * np.exp(x).reshape(F_ref.shape)
             if verify.constant_delay_max_stable(Az, Bz @ Fz, d_m, target, fast=True) < target:
@@ -483,7 +490,7 @@ def improve_nelder_mead(
         simplex = np.vstack([x0, x0 + 0.1 * np.eye(x0.size)])
         try:
             minimize(f, x0, method="Nelder-Mead",
-                     options={"initial_simplex": simplex, "maxfev": max_evals,
+                     options={"initial_simplex": simplex, "maxfev": max_evals - len(history),
                               "xatol": 1e-4, "fatol": 1e-9})
         except _Done:
             pass
@@ -506,8 +513,8 @@ def synthesize(
     R: np.ndarray | None = None,
     scan: bool = True,
     analyse_top: int = 1,
-    max_iters: int = 8,
-    time_budget_s: float = 300.0,
+    max_iters: int = DEFAULT_MAX_ITERS,
+    time_budget_s: float | None = None,
     d_cap: int = 200,
     progress: Callable[[str], None] | None = None,
     method: str = "nelder-mead",
@@ -518,8 +525,10 @@ def synthesize(
 
     Stages: the start gain and the LQR scan (baseline: the ``analyse_top`` best-screened scan
     gains are analyzed with ``criterion``), the gain-scale search
-    (:func:`scale_search`, ``scale``), then the improvement (``method``, ``time_budget_s``),
-    then the final analysis. ``max_time_constant`` [samples] bounds the slowest mode of the
+    (:func:`scale_search`, ``scale``), then the improvement (``method``; budget ``max_iters``:
+    50 x max_iters margin SDPs in total for Nelder-Mead, max_iters steps for the gradient;
+    ``time_budget_s`` only an optional upper bound that stops early), then the final
+    analysis. ``max_time_constant`` [samples] bounds the slowest mode of the
     delay-free loop Ad + Bd F0 for every gain the scale search and Nelder-Mead may return
     (default: 5 x that of the start gain, or of the best baseline gain).
     Raises InfeasibleError if no gain (scan or start) is certified for even [d_m, d_m + 1].
@@ -569,10 +578,12 @@ def synthesize(
             F_base, D_base = F_s, D_s
     F_best, D_best, hist = (F_base, D_base, [])
     nm_certs: dict = {}
-    if max_iters > 0 and time_budget_s > 0 and method == "gradient":
+    may_improve = max_iters > 0 and (time_budget_s is None or time_budget_s > 0)
+    if may_improve and method == "gradient":
         F_best, D_best, hist = improve(Ad, Bd, F_base, d_m, D_base, criterion, max_iters,
-                                       time_budget_s, progress=progress)
-    elif max_iters > 0 and time_budget_s > 0:
+                                       float("inf") if time_budget_s is None else time_budget_s,
+                                       progress=progress)
+    elif may_improve:
         F_best, D_best, hist = improve_nelder_mead(Ad, Bd, F_base, d_m, D_base, criterion,
                                                    max_evals=50 * max_iters,
                                                    time_budget_s=time_budget_s,
@@ -600,9 +611,9 @@ def synthesize_gainset(
     d_m: int | None = None,
     criterion: str | None = None,
     scan: bool = True,
-    max_iters: int = 8,
+    max_iters: int = DEFAULT_MAX_ITERS,
     method: str = "nelder-mead",
-    time_budget_s: float = DEFAULT_IMPROVE_BUDGET_S,
+    time_budget_s: float | None = None,
     progress: Callable[[str], None] | None = None,
     command: str = "synth-lmi",
     scale: bool = True,
@@ -642,6 +653,16 @@ def synthesize_gainset(
     if res.baseline is not None:
         cert["lqr_scan_best"] = res.baseline.as_dict()
     cert["synthesis_wall_s"] = float(res.wall_s)
+    # the budget that determines the result (counts, not seconds) and whether a time bound cut
+    # it short (then the gains depend on the machine)
+    used = sum(1 for h in res.history if "t" in h)
+    cert["synthesis_budget"] = {
+        "method": method, "max_iters": int(max_iters),
+        "improve_max_sdps": int(50 * max_iters) if method == "nelder-mead" else int(max_iters),
+        "improve_sdps_used": int(used),
+        # -1: none (the default); otherwise an upper bound that may have stopped it early
+        "time_budget_s": -1.0 if time_budget_s is None else float(time_budget_s),
+    }
     cert["nominal_time_constant_s"] = h * nominal_time_constant(plant.Ad, plant.Bd, res.F0)
     cert["lqr_time_constant_s"] = h * nominal_time_constant(plant.Ad, plant.Bd, F_lqr)
     cert["max_time_constant_s"] = h * res.max_time_constant

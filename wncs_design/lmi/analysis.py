@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SolverError
-from . import criteria, scaling, verify
+from . import criteria, scaling, sdp, verify
 
 DEFAULT_SOLVERS = ("CLARABEL", "SCS")
 _SOLVER_OPTS: dict[str, dict[str, Any]] = {
@@ -158,8 +158,8 @@ class CertProblem:
     D_b M_b D_b >= t I for EVERY block, scaled LKF blocks <= I, t <= 1: the same feasible set
     (congruence), but all blocks on one scale, so the interior-point solve is accurate and t is
     a relative margin (``verify`` checks exactly this form).
-    The blocks enter cvxpy as reshape(C_b v): the canonicalisation is one sparse matrix per
-    block (no expression tree over selection matrices), so building costs milliseconds.
+    Each block is the linear map C_b v (``linear_maps``), assembled once; Clarabel gets the conic
+    form directly (``sdp.solve_direct``), other solvers the same problem through cvxpy.
     """
 
     def __init__(
@@ -167,23 +167,15 @@ class CertProblem:
         margin_on_P: bool = True, block_scales: dict[str, np.ndarray] | None = None,
         maps: tuple | None = None,
     ) -> None:
-        import cvxpy as cp
-        import scipy.sparse as sp
-
         n = A.shape[0]
         self.criterion, self.n, self.d_m, self.d_M = criterion, n, d_m, d_M
         self.block_scales = block_scales
         self.index, maps = maps if maps is not None else linear_maps(criterion, A, A_d, d_m,
                                                                      d_M)
         self.maps = (self.index, maps)
-        self.v = cp.Variable(len(self.index), name="v")
-        self.t = cp.Variable(name="t")
         positive = set(criteria.positive_vars(criterion, n, d_m))
-        cons = []
         self.block_names = list(maps)
-        extra = []
         Cmats = {}
-        traces: list = []
         for name, (N, C) in maps.items():
             if block_scales is not None:
                 # columns of C are vec(M_b(e_i)); transform each like the verification does
@@ -201,50 +193,86 @@ class CertProblem:
             norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cmats.values()))
             norms = np.where(norms > 0, norms, 1.0)
             self.col_scale = np.exp2(np.round(-np.log2(norms)))
+        # (name, N, C (N^2, nv), strict, LKF <= I) per block; traces: LKF blocks normalized by
+        # their total trace (equilibrated form)
+        self.data: list[tuple[str, int, np.ndarray, bool, bool]] = []
+        self.traces: list[tuple[np.ndarray, int]] = []
         for name, (N, C) in Cmats.items():
             C = C * self.col_scale[None, :]
             tol = 1e-15 * float(np.abs(C).max()) if C.size else 0.0
-            Cs = sp.csr_matrix(np.where(np.abs(C) > tol, C, 0.0))
-            M = cp.reshape(Cs @ self.v, (N, N), order="C")
-            M = 0.5 * (M + M.T)
+            C = np.where(np.abs(C) > tol, C, 0.0)
             strict = (block_scales is not None or criteria.is_strict(name)
                       or (margin_on_P and name == "P>0"))
-            if strict:
-                cons.append(M - self.t * np.eye(N) >> 0)
-            else:
-                cons.append(M >> 0)
-            if name.endswith(">0") and name[:-2] in positive:
-                if block_scales is None:
-                    extra.append(np.eye(N) - M >> 0)  # normalization: LKF matrices <= I
-                else:
-                    traces.append((cp.trace(M), N))
+            lkf = name.endswith(">0") and name[:-2] in positive
+            self.data.append((name, N, C, strict, lkf and block_scales is None))
+            if lkf and block_scales is not None:
+                self.traces.append((C[np.arange(N) * (N + 1)].sum(axis=0), N))
+        self.duals: list[np.ndarray] = []
+        self._cvx = None
+
+    @property
+    def problem(self):
+        """The same SDP as a cvxpy Problem (built on first use: the SCS fallback)."""
+        if self._cvx is None:
+            self._cvx = self._build_cvxpy()
+        return self._cvx
+
+    def _build_cvxpy(self):
+        import cvxpy as cp
+        import scipy.sparse as sp
+
+        self.v = cp.Variable(len(self.index), name="v")
+        self.t = cp.Variable(name="t")
+        cons, extra, traces = [], [], []
+        for _name, N, C, strict, upper in self.data:
+            M = cp.reshape(sp.csr_matrix(C) @ self.v, (N, N), order="C")
+            M = 0.5 * (M + M.T)
+            cons.append(M - self.t * np.eye(N) >> 0 if strict else M >> 0)
+            if upper:
+                extra.append(np.eye(N) - M >> 0)  # normalization: LKF matrices <= I
+        for tr, N in self.traces:
+            traces.append((tr @ self.v, N))
         if traces:
             # normalization by the total trace of the scaled LKF blocks (an equality): unlike
             # "<= I" it excludes v = 0, so t* < 0 when the LMI is infeasible and t* is a
             # continuous measure through 0 (the synthesis ascends it)
             extra.append(sum(tr for tr, _ in traces) == float(sum(N for _, N in traces)))
-        # block constraints first (their duals are read in that order by the synthesis)
+        # block constraints first (their duals are read in that order)
         cons += extra
         cons.append(self.t <= 1.0)
-        self.problem = cp.Problem(cp.Maximize(self.t), cons)
+        return cp.Problem(cp.Maximize(self.t), cons)
 
     def solve(self, solver: str) -> tuple[str, float, dict]:
-        """Solve; returns (status, t, values). Solver failures come back as status strings."""
+        """Solve; returns (status, t, values). Solver failures come back as status strings.
+        CLARABEL is called directly (``sdp.solve_direct``), other solvers through cvxpy;
+        ``self.duals`` receives the block constraints' duals Z_b (N_b, N_b)."""
         import warnings
 
+        if solver == "CLARABEL":
+            try:
+                status, t, v, self.duals = sdp.solve_direct(self.data, self.traces,
+                                                            len(self.index))
+            except Exception as e:  # noqa: BLE001 - a solver failure is an attempt's status
+                return f"solver_error: {e}".splitlines()[0][:200], float("nan"), {}
+            if v is None or not np.isfinite(t):
+                return status, float("nan"), {}
+            return status, t, unpack(self.index, self.col_scale * v, self.criterion, self.n,
+                                     self.d_m)
         import cvxpy as cp
 
+        problem = self.problem
         try:
             with warnings.catch_warnings():
                 # "Solution may be inaccurate": the status is kept in the attempts and only the
                 # numpy verification decides, so the warning would only be noise on stderr
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=solver, **_SOLVER_OPTS.get(solver, {}))
+                problem.solve(solver=solver, **_SOLVER_OPTS.get(solver, {}))
         except cp.error.SolverError as e:
             return f"solver_error: {e}".splitlines()[0][:200], float("nan"), {}
-        status = str(self.problem.status)
+        status = str(problem.status)
         if self.t.value is None or self.v.value is None:
             return status, float("nan"), {}
+        self.duals = [c.dual_value for c in problem.constraints[: len(self.block_names)]]
         vals = unpack(self.index, self.col_scale * np.asarray(self.v.value), self.criterion,
                       self.n, self.d_m)
         return status, float(self.t.value), vals
@@ -378,7 +406,8 @@ def _solve_verify(prob: CertProblem, criterion: str, Az, Adz, d_m: int, d_M: int
 @dataclass
 class MaxDelayResult:
     """Maximal certified d_M: ``d_M`` (None if not even d_m + 1), its certificate, the
-    constant-delay bound, and every analysis tried (d_M -> certified)."""
+    constant-delay bound (exact below ``constant_delay_scanned_to``, else a lower bound: the
+    search scans only the delays it needs), and every analysis tried (d_M -> certified)."""
 
     criterion: str
     d_m: int
@@ -386,6 +415,9 @@ class MaxDelayResult:
     certificate: Certificate | None
     constant_delay_max_stable: int
     tried: dict[int, bool]
+    #: the constant-delay scan went up to here: ``constant_delay_max_stable`` is exact when it
+    #: is below this (an unstable delay was found), a lower bound when equal (all stable so far)
+    constant_delay_scanned_to: int = -1
 
     def summary(self) -> dict:
         out = {
@@ -394,6 +426,7 @@ class MaxDelayResult:
             "d_M": self.d_M,
             "certified": self.certificate is not None and self.certificate.certified,
             "constant_delay_max_stable": self.constant_delay_max_stable,
+            "constant_delay_scanned_to": self.constant_delay_scanned_to,
             "tried": {str(k): v for k, v in sorted(self.tried.items())},
         }
         if self.certificate is not None:
@@ -427,62 +460,89 @@ def max_certified_dM(
     known: Certificate | None = None,
     from_top: bool = False,
 ) -> MaxDelayResult:
-    """Largest d_M (<= d_cap) certified by ``criterion``, by bisection (monotone in d_M).
+    """Largest d_M (<= d_cap) certified by ``criterion`` (monotone in d_M): gallop upward from
+    the lower end (d_m + 1, d_m + 2, d_m + 4, ...) to the first uncertified value, then bisect.
 
-    The upper end is the constant-delay bound: no certificate exists beyond the first constant
-    delay that destabilises the loop. ``start``: a d_M hint to test first (e.g. a previous result).
-    ``known``: a verified certificate for this very (A, A_d, d_m, criterion) at some d_M, from
-    :func:`analyze`: the bisection starts above it instead of solving it again.
-    ``from_top``: first gallop down from the constant-delay bound (cmax, cmax - 1, cmax - 3,
-    cmax - 7, ...) to the first certified value, then bisect: 2-4 SDPs instead of ~6 when the
-    answer is near the bound (a good gain), more when it is far below it.
+    Every tested D is first pruned by the constant-delay necessary condition on [d_m, D] (no
+    certificate exists past the first unstable constant delay), from the shared structured
+    scan (``verify.constant_delay_scan``: each delay computed once per system and command, and
+    only up to the largest D the search needs). ``start``: a d_M hint to test first (e.g. a
+    previous result). ``known``: a verified certificate for this very (A, A_d, d_m, criterion)
+    at some d_M, from :func:`analyze`: the search starts above it instead of solving it again.
+    ``from_top``: first scan the constant-delay bound cmax (to d_cap) and gallop down from it
+    (cmax, cmax - 1, cmax - 3, cmax - 7, ...) to the first certified value, then bisect: 2-4
+    SDPs instead of ~6 when the answer is near the bound (a good gain).
     """
     A = np.asarray(A, dtype=float)
     A_d = np.asarray(A_d, dtype=float)
-    cmax = verify.constant_delay_max_stable(A, A_d, d_m, d_cap)
+    scan = verify.constant_delay_scan(A, A_d)
     tried: dict[int, bool] = {}
     certs: dict[int, Certificate] = {}
-    if cmax < d_m + 1:
-        return MaxDelayResult(criterion, d_m, None, None, cmax, tried)
+    # hi: first D known not certifiable; unstable: first unstable constant delay found
+    state = {"hi": d_cap + 1, "scanned": d_m - 1, "unstable": d_cap + 1}
+
+    def necessary(D: int) -> bool:
+        """All constant delays in [d_m, D] stable (extends the scan to D, at most d_cap)."""
+        D = min(D, d_cap)
+        if D > state["scanned"]:
+            u = scan.first_unstable(max(d_m, state["scanned"] + 1), D)
+            state["scanned"] = D if u is None else u
+            if u is not None:
+                state["hi"] = min(state["hi"], u)
+                state["unstable"] = u
+        return D < state["unstable"]
+
+    def result(d_M: int | None, cert: Certificate | None) -> MaxDelayResult:
+        u = state["unstable"]
+        cmax = u - 1 if u <= d_cap else min(state["scanned"], d_cap)
+        r = MaxDelayResult(criterion, d_m, d_M, cert, int(cmax), tried)
+        r.constant_delay_scanned_to = int(min(state["scanned"], d_cap))
+        return r
 
     def test(D: int) -> bool:
+        if not necessary(D):
+            return False
         c = analyze(A, A_d, d_m, D, criterion, solvers, check_necessary=False)
         tried[D] = c.certified
         if c.certified:
             certs[D] = c
+        else:
+            state["hi"] = min(state["hi"], D)
         return c.certified
 
-    lo, hi = d_m, cmax + 1  # invariant: lo certified (or = d_m), hi not certifiable
+    lo = d_m  # invariant: lo certified (or = d_m), hi not certifiable
+    if not necessary(d_m + 1):
+        return result(None, None)
     if (known is not None and known.certified and known.criterion == criterion
-            and known.d_m == d_m and d_m < known.d_M <= cmax):
+            and known.d_m == d_m and d_m < known.d_M <= d_cap and necessary(known.d_M)):
         lo = known.d_M
         tried[lo] = True
         certs[lo] = known
-    elif start is not None and d_m < start <= cmax:
+    elif start is not None and d_m < start <= d_cap:
         if test(start):
             lo = start
-        else:
-            hi = start
     if from_top and lo == d_m:
-        top, i = hi - 1, 0
+        necessary(d_cap)
+        top, i = state["unstable"] - 1, 0
         while (D := top - (2**i - 1)) > d_m:    # top, top - 1, top - 3, top - 7, ...
             if test(D):
                 lo = D
                 break
-            hi, i = D, i + 1
+            i += 1
     if lo == d_m:
         if not test(d_m + 1):
-            return MaxDelayResult(criterion, d_m, None, None, cmax, tried)
+            return result(None, None)
         lo = d_m + 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
+    step = 1
+    while lo + step < state["hi"]:              # gallop up: lo + 1, lo + 2, lo + 4, ...
+        if not test(lo + step):
+            break
+        lo, step = lo + step, 2 * step
+    while state["hi"] - lo > 1:
+        mid = (lo + state["hi"]) // 2
         if test(mid):
             lo = mid
-        else:
-            hi = mid
     cert = certs[lo]
-    s = cert.scales
-    Az, Adz = scaling.to_balanced(A, A_d, s)
-    cert.verification.constant_delay_max_radius = verify.max_constant_delay_radius(Az, Adz, d_m, lo)
+    cert.verification.constant_delay_max_radius = scan.max_radius(d_m, lo)
     cert.verification.necessary_ok = cert.verification.constant_delay_max_radius < 1.0
-    return MaxDelayResult(criterion, d_m, lo, cert, cmax, tried)
+    return result(lo, cert)

@@ -129,7 +129,8 @@ def certificate_dict(r: analysis.MaxDelayResult, A: np.ndarray, A_d: np.ndarray)
         "block_scales": {k: np.asarray(v, float).tolist()
                          for k, v in (c.block_scales or {}).items()},
         "constant_delay_max_stable": int(r.constant_delay_max_stable),
-        "constant_delay_radius_at_d_M": float(
-            verify.constant_delay_radius(A, A_d, int(r.d_M))) if r.d_M is not None else float("nan"),
+        "constant_delay_scanned_to": int(r.constant_delay_scanned_to),
+        "constant_delay_radius_at_d_M": float(verify.constant_delay_scan(A, A_d).radius(
+            int(r.d_M))) if r.d_M is not None else float("nan"),
         "bisection": {str(k): bool(v) for k, v in sorted(r.tried.items())},
     }

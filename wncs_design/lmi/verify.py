@@ -254,7 +254,8 @@ def lifted_matrix(A: np.ndarray, A_d: np.ndarray, d: int) -> np.ndarray:
 
 
 def constant_delay_radius(A: np.ndarray, A_d: np.ndarray, d: int) -> float:
-    """Spectral radius of the closed loop with constant delay d (stable iff < 1)."""
+    """Spectral radius of the closed loop with constant delay d (stable iff < 1): dense
+    reference, max |eigvals| of the n(d+1) lifted matrix (:func:`lifted_matrix`)."""
     return float(np.abs(np.linalg.eigvals(lifted_matrix(A, A_d, d))).max())
 
 
@@ -263,8 +264,8 @@ def constant_delay_radius_poly(A: np.ndarray, A_d: np.ndarray, d: int) -> float:
 
     det(zI - A - A_d z^-d) = a(z) - z^-d (a(z) - c(z)), a = det(zI - A), c = det(zI - A - A_d)
     (the determinant is affine in a rank-one perturbation), so the closed-loop poles are the
-    roots of z^d a(z) - (a(z) - c(z)): degree n + d instead of an n(d+1) eigenproblem. Used for
-    screening only; certificates are checked with ``constant_delay_radius``.
+    roots of z^d a(z) - (a(z) - c(z)): degree n + d instead of an n(d+1) eigenproblem.
+    Cross-checked against :func:`constant_delay_radius` in tests/test_lmi.py.
     """
     a = np.poly(A)
     c = np.poly(A + A_d)
@@ -273,24 +274,102 @@ def constant_delay_radius_poly(A: np.ndarray, A_d: np.ndarray, d: int) -> float:
     return float(np.abs(np.roots(p)).max())
 
 
+class ConstantDelayScan:
+    """Spectral radii of x[k+1] = A x[k] + A_d x[k-d] for constant delays d, each computed
+    once (memoized) by a structured realization.
+
+    With A_d = U V' (rank r, from the SVD; r = 1 for a single-input loop A_d = Bd F0), the
+    delay line s_j[k+1] = s_{j+1}[k], s_d[k+1] = V' x[k] (r wide) gives
+    x[k+1] = A x[k] + U s_1[k] = A x[k] + A_d x[k-d]: an (n + r d)-square matrix with the same
+    nonzero eigenvalues as the n(d+1) lifted matrix (its characteristic polynomial is
+    lambda^((n-r) d) times smaller), as ``lti.spectra.reduced_matrix`` does for Phi (15).
+    Rank one uses the degree-(n + d) polynomial of :func:`constant_delay_radius_poly`.
+    Both are cross-checked against the dense lifted eigenvalues (tests/test_lmi.py).
+    """
+
+    def __init__(self, A: np.ndarray, A_d: np.ndarray) -> None:
+        self.A = np.asarray(A, dtype=float)
+        self.A_d = np.asarray(A_d, dtype=float)
+        U, sv, Vt = np.linalg.svd(self.A_d)
+        tol = max(self.A_d.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)
+        r = int(np.sum(sv > tol))
+        self.U = U[:, :r] * sv[:r]          # (n, r)
+        self.Vt = Vt[:r]                    # (r, n)
+        self.rank = r
+        self.radii: dict[int, float] = {}
+
+    def _compute(self, d: int) -> float:
+        n, r = self.A.shape[0], self.rank
+        if d == 0 or r == 0:
+            return float(np.abs(np.linalg.eigvals(self.A + self.A_d)).max())
+        if r == 1:
+            return constant_delay_radius_poly(self.A, self.A_d, d)
+        N = n + r * d
+        M = np.zeros((N, N))
+        M[:n, :n] = self.A
+        M[:n, n:n + r] = self.U
+        for j in range(1, d):
+            a = n + (j - 1) * r
+            M[a:a + r, a + r:a + 2 * r] = np.eye(r)
+        M[N - r:, :n] = self.Vt
+        return float(np.abs(np.linalg.eigvals(M)).max())
+
+    def radius(self, d: int) -> float:
+        """rho of the loop with constant delay d (computed once)."""
+        d = int(d)
+        if d not in self.radii:
+            self.radii[d] = self._compute(d)
+        return self.radii[d]
+
+    def first_unstable(self, d_lo: int, d_hi: int) -> int | None:
+        """Smallest d in [d_lo, d_hi] with rho >= 1 (None if all are stable), scanning upward
+        and stopping there: only the delays the caller's range needs."""
+        for d in range(int(d_lo), int(d_hi) + 1):
+            if self.radius(d) >= 1.0:
+                return d
+        return None
+
+    def max_radius(self, d_lo: int, d_hi: int) -> float:
+        """max of rho over constant d in [d_lo, d_hi]."""
+        return max(self.radius(d) for d in range(int(d_lo), int(d_hi) + 1))
+
+
+_SCANS: dict[bytes, ConstantDelayScan] = {}
+_SCANS_MAX = 64
+
+
+def constant_delay_scan(A: np.ndarray, A_d: np.ndarray) -> ConstantDelayScan:
+    """The shared :class:`ConstantDelayScan` of (A, A_d) (keyed by their exact bytes), so that
+    one command computes each delay once across criteria and searches. Holds the last
+    ``_SCANS_MAX`` systems."""
+    A = np.ascontiguousarray(A, dtype=float)
+    A_d = np.ascontiguousarray(A_d, dtype=float)
+    key = A.tobytes() + b"|" + A_d.tobytes() + repr(A.shape).encode()
+    sc = _SCANS.get(key)
+    if sc is None:
+        if len(_SCANS) >= _SCANS_MAX:
+            _SCANS.pop(next(iter(_SCANS)))
+        sc = _SCANS[key] = ConstantDelayScan(A, A_d)
+    return sc
+
+
 def max_constant_delay_radius(A: np.ndarray, A_d: np.ndarray, d_lo: int, d_hi: int) -> float:
-    """max over constant d in [d_lo, d_hi] of the closed-loop spectral radius."""
-    return max(constant_delay_radius(A, A_d, d) for d in range(d_lo, d_hi + 1))
+    """max over constant d in [d_lo, d_hi] of the closed-loop spectral radius (shared cache)."""
+    return constant_delay_scan(A, A_d).max_radius(d_lo, d_hi)
 
 
 def constant_delay_max_stable(
-    A: np.ndarray, A_d: np.ndarray, d_m: int, d_cap: int = 200, fast: bool = False
+    A: np.ndarray, A_d: np.ndarray, d_m: int, d_cap: int = 200, fast: bool = True,
+    shared: bool = False,
 ) -> int:
     """Largest D such that every constant delay d in [d_m, D] is stable; d_m - 1 if d_m itself is
-    unstable; capped at d_cap (returns d_cap if all up to it are stable). ``fast`` uses the
-    polynomial form (rank-one A_d only)."""
-    rad = constant_delay_radius
-    if fast and np.linalg.matrix_rank(A_d) <= 1:
-        rad = constant_delay_radius_poly
-    for d in range(d_m, d_cap + 1):
-        if rad(A, A_d, d) >= 1.0:
-            return d - 1
-    return d_cap
+    unstable; capped at d_cap (returns d_cap if all up to it are stable). Structured radii
+    (:class:`ConstantDelayScan`; ``fast`` is kept for compatibility, the structured method is
+    always used). ``shared``: use (and fill) the shared per-system cache (a system analyzed
+    repeatedly); otherwise a private scan (e.g. one candidate gain of a search)."""
+    sc = constant_delay_scan(A, A_d) if shared else ConstantDelayScan(A, A_d)
+    u = sc.first_unstable(d_m, d_cap)
+    return d_cap if u is None else u - 1
 
 
 def _check_necessary(ver: Verification, A: np.ndarray, A_d: np.ndarray, d_m: int,

@@ -1,0 +1,117 @@
+"""The margin SDP of ``analysis.CertProblem`` handed to Clarabel directly (no cvxpy).
+
+Each block constraint is already a sparse linear map of the decision vector (C_b, from
+``analysis.linear_maps``), so the conic form is assembled in one step: for x = [v; t],
+Clarabel's A x + s = b, s in K with, per block b of size N_b, the PSD triangle cone
+s = svec(M_b(v) - t I) (strict) or svec(M_b(v)) (non-strict), svec the upper triangle in
+column-major order with off-diagonals times sqrt(2) (Clarabel's convention), optionally
+svec(I - M_b) (LKF <= I), one zero cone (the trace normalization) and t <= 1.
+Measured on the 2-state benchmark (wirtinger, d_M = 20): cvxpy's canonicalization took
+most of each solve; this path builds the same problem in about a millisecond.
+
+Determinism: Clarabel has no randomization; its iterates are a function of the input bits,
+the settings and the floating-point results of its linear algebra (QDLDL for the KKT system,
+LAPACK syevr for the PSD-cone projections). The synthesis test compares gain files bit for bit
+across BLAS thread counts (tests/test_synth_determinism.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+_SQRT2 = float(np.sqrt(2.0))
+
+
+def svec_rows(N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Indices (i, j) of the upper triangle, column-major (Clarabel's svec order), and the
+    weights (1 on the diagonal, sqrt(2) off it)."""
+    ii, jj = [], []
+    for j in range(N):
+        for i in range(j + 1):
+            ii.append(i)
+            jj.append(j)
+    ii, jj = np.array(ii), np.array(jj)
+    w = np.where(ii == jj, 1.0, _SQRT2)
+    return ii, jj, w
+
+
+def svec_map(C: np.ndarray, N: int) -> np.ndarray:
+    """Rows of svec(sym(M)) for vec(M) = C v (C: (N^2, nv), row-major vec)."""
+    ii, jj, w = svec_rows(N)
+    return (0.5 * w)[:, None] * (C[ii * N + jj] + C[jj * N + ii])
+
+
+def smat(z: np.ndarray, N: int) -> np.ndarray:
+    """Inverse of svec: the symmetric (N, N) matrix of a PSD-triangle cone vector."""
+    ii, jj, w = svec_rows(N)
+    Z = np.zeros((N, N))
+    Z[ii, jj] = z / w
+    Z[jj, ii] = z / w
+    return Z
+
+
+def status_name(st) -> str:
+    """cvxpy's status names for Clarabel's statuses (what the rest of the code compares)."""
+    s = str(st).split(".")[-1]
+    return {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate",
+            "PrimalInfeasible": "infeasible", "DualInfeasible": "unbounded",
+            "AlmostPrimalInfeasible": "infeasible_inaccurate",
+            "AlmostDualInfeasible": "unbounded_inaccurate"}.get(s, s.lower())
+
+
+def solve_direct(blocks: list[tuple[str, int, np.ndarray, bool, bool]],
+                 traces: list[tuple[np.ndarray, int]] | None, nv: int
+                 ) -> tuple[str, float, np.ndarray | None, list[np.ndarray]]:
+    """Maximize t s.t. each block (name, N, C, strict, upper_I): M(v) [- t I] >= 0 (and
+    I - M >= 0 when upper_I), sum of the traces rows . v = total, t <= 1.
+
+    Returns (status, t, v or None, duals Z_b of the block constraints (N, N))."""
+    import clarabel
+
+    rows, b, cones = [], [], []
+    tcol = np.zeros((0, 1))
+    sizes = []
+    for _name, N, C, strict, _upper in blocks:
+        S = svec_map(C, N)
+        ii, jj, _ = svec_rows(N)
+        eye = (ii == jj).astype(float)[:, None]
+        rows.append(np.hstack([-S, eye if strict else np.zeros_like(eye)]))
+        b.append(np.zeros(S.shape[0]))
+        cones.append(clarabel.PSDTriangleConeT(N))
+        sizes.append((N, S.shape[0]))
+    for _name, N, C, _strict, upper in blocks:
+        if upper:
+            S = svec_map(C, N)
+            ii, jj, _ = svec_rows(N)
+            rows.append(np.hstack([S, np.zeros((S.shape[0], 1))]))
+            b.append((ii == jj).astype(float))
+            cones.append(clarabel.PSDTriangleConeT(N))
+    if traces:
+        tr = sum(r for r, _ in traces)
+        rows.append(np.hstack([tr[None, :], np.zeros((1, 1))]))
+        b.append(np.array([float(sum(N for _, N in traces))]))
+        cones.append(clarabel.ZeroConeT(1))
+    e = np.zeros((1, nv + 1))
+    e[0, -1] = 1.0
+    rows.append(e)
+    b.append(np.array([1.0]))
+    cones.append(clarabel.NonnegativeConeT(1))
+    del tcol
+    A = sp.csc_matrix(np.vstack(rows))
+    q = np.zeros(nv + 1)
+    q[-1] = -1.0
+    P = sp.csc_matrix((nv + 1, nv + 1))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    sol = clarabel.DefaultSolver(P, q, A, np.concatenate(b), cones, settings).solve()
+    status = status_name(sol.status)
+    x = np.asarray(sol.x, dtype=float)
+    if x.size != nv + 1 or not np.all(np.isfinite(x)):
+        return status, float("nan"), None, []
+    z = np.asarray(sol.z, dtype=float)
+    duals, off = [], 0
+    for N, m in sizes:
+        duals.append(smat(z[off:off + m], N))
+        off += m
+    return status, float(x[-1]), x[:-1], duals
