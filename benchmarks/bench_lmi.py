@@ -1,87 +1,146 @@
-"""Benchmark: full maximal-d_M search (bisection, numpy-verified) on the paper's plant (35).
+"""Benchmark of the LMI tools, before and after in one run (issue 16).
 
-Prints, for the nominal LQR gain (Q = diag(10, 1, 10, 1), R = 1000) and the paper's F0 (V-B),
-the certified d_M per criterion with margin, solver status and wall time, plus the constant-delay
-bound. Plain script: `.venv/bin/python benchmarks/bench_lmi.py [--quick] [--synth] [--long]`
-(--quick: Jensen only; --synth: also the default synthesis of `wncs synth-lmi` (scan,
-gain-scale search, short Nelder-Mead), with its certified d_M, margin and wall time, target
-< 60 s; --long: Nelder-Mead alone from the LQR gain for 600 s, the former method).
-Timings on a shared 2-core machine are noisy; the load average is printed with them.
+Measurements (each in a fresh subprocess, wall and CPU seconds of the call itself; the load
+average is printed, the machine is shared):
+
+- ``certify``: ``wncs certify`` on the classic 2-state benchmark (A = [[0.8, 0], [0.05, 0.9]],
+  A_d = [[-0.1, 0], [-0.2, -0.1]], d_m = 2), both criteria, maximal d_M (expected: Jensen 17,
+  Wirtinger 20), via ``lmi.certify.certify_all`` as the command calls it; target < 2 s.
+- ``analysis``: maximal d_M (both criteria) of the paper plant (35) with the LQR gain
+  (Q = diag(10, 1, 10, 1), R = 1000) and the paper's F0 (V-B); target < 10 s.
+- ``synth`` (with ``--synth``): the default synthesis of (14) (``synthesize_gainset`` on
+  specs/pendulum_manipulator.yaml); target < 20 s with d_M >= 36.
+
+Each also reports the number of SDP solves and the mean seconds per solve
+(``analysis.CertProblem.solve``). ``--before REV`` runs the same measurements on git revision
+REV (checked out in a temporary worktree, imported through PYTHONPATH) and prints both.
+Plain script: ``.venv/bin/python benchmarks/bench_lmi.py [--synth] [--before REV] [--repeat N]``.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
-import numpy as np
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_F0 = [[1.9624, 0.3927, 2.4459, 0.7679]]  # Section V-B
+EX_A = [[0.8, 0.0], [0.05, 0.9]]
+EX_AD = [[-0.1, 0.0], [-0.2, -0.1]]
 
-from wncs_design.lmi import analysis, verify
-from wncs_design.lti.servo import lqr_F0
-from wncs_design.spec.loader import default_spec_path, load_spec
 
-PAPER_F0 = np.array([[1.9624, 0.3927, 2.4459, 0.7679]])  # Section V-B
+def _count_sdps():
+    """Wrap CertProblem.solve to count solves and their seconds."""
+    from wncs_design.lmi import analysis
+
+    stats = {"n": 0, "s": 0.0}
+    real = analysis.CertProblem.solve
+
+    def solve(self, solver):
+        t = time.perf_counter()
+        try:
+            return real(self, solver)
+        finally:
+            stats["n"] += 1
+            stats["s"] += time.perf_counter() - t
+
+    analysis.CertProblem.solve = solve
+    return stats
+
+
+def child(kind: str) -> dict:
+    """One measurement in this process; returns a JSON-able dict."""
+    import numpy as np
+
+    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+    stats = _count_sdps()
+    t, c = time.perf_counter(), time.process_time()
+    out: dict = {}
+    if kind == "certify":
+        from wncs_design.lmi import certify
+
+        p = certify.DelayProblem(np.array(EX_A), np.array(EX_AD), 2, 200, "benchmark")
+        rows = certify.certify_all(p)
+        out["d_M"] = {r["criterion"]: r["d_M"] for r in rows}
+    elif kind == "analysis":
+        from wncs_design.lmi import analysis
+        from wncs_design.lti.servo import lqr_F0
+        from wncs_design.spec.loader import default_spec_path, load_spec
+
+        spec = load_spec(default_spec_path())
+        pl = spec.plant.build()
+        gains = {"lqr": lqr_F0(pl.Ad, pl.Bd, spec.design.Q, spec.design.R),
+                 "paper": np.array(PAPER_F0)}
+        out["d_M"] = {f"{g}/{cr}": analysis.max_certified_dM(pl.Ad, pl.Bd @ F, 5, cr).d_M
+                      for g, F in gains.items() for cr in ("jensen", "wirtinger")}
+    elif kind == "synth":
+        from wncs_design.design import synthesis
+        from wncs_design.spec.loader import default_spec_path, load_spec
+
+        gs = synthesis.synthesize_gainset(load_spec(default_spec_path()))
+        out["d_M"] = int(gs.d_M)
+        out["F0"] = np.asarray(gs.F0).ravel().tolist()
+        out["margin"] = float(gs.certificate["margin"])
+    else:
+        raise SystemExit(f"unknown measurement {kind!r}")
+    out.update(wall_s=time.perf_counter() - t, cpu_s=time.process_time() - c,
+               sdps=stats["n"], s_per_sdp=stats["s"] / max(stats["n"], 1))
+    return out
+
+
+def run(kind: str, tree: Path) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", kind],
+                       capture_output=True, text=True, env=env, cwd=tree)
+    if r.returncode != 0:
+        return {"error": (r.stderr.strip().splitlines() or ["?"])[-1]}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def cli_certify_wall() -> float:
+    """Wall seconds of the real command line ``wncs certify`` (interpreter start included)."""
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "ex.yaml"
+        f.write_text(f"A: {EX_A}\nA_d: {EX_AD}\nd_m: 2\n")
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "wncs_cli.main", "certify", str(f)], check=True,
+                       capture_output=True, cwd=ROOT)
+        return time.perf_counter() - t
 
 
 def main() -> None:
-    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-    crits = ("jensen",) if "--quick" in sys.argv else ("jensen", "wirtinger")
-    spec = load_spec(default_spec_path())
-    plant = spec.plant.build()
-    d_m = spec.design.d_m
-    gains = {"lqr(10,1,10,1;1000)": lqr_F0(plant.Ad, plant.Bd, spec.design.Q, spec.design.R),
-             "paper F0": PAPER_F0}
-    print(f"load average at start: {os.getloadavg()}")
-    total = time.perf_counter()
-    for name, F0 in gains.items():
-        A_d = plant.Bd @ F0
-        t = time.perf_counter()
-        cmax = verify.constant_delay_max_stable(plant.Ad, A_d, d_m, 200)
-        print(f"{name}: F0 = {np.round(F0, 4).tolist()}, constant delays stable for d in "
-              f"[{d_m}, {cmax}] ({time.perf_counter() - t:.2f} s)")
-        for c in crits:
-            t = time.perf_counter()
-            r = analysis.max_certified_dM(plant.Ad, A_d, d_m, c)
-            dt = time.perf_counter() - t
-            cert = r.certificate
-            extra = (f"margin {cert.margin:.3g}, {cert.solver} {cert.status}"
-                     if cert is not None else "no certificate")
-            print(f"  {c:10s} d_M = {r.d_M}  ({extra}; {len(r.tried)} SDPs, wall {dt:.1f} s)")
-    print(f"total wall time {time.perf_counter() - total:.1f} s; load average {os.getloadavg()}")
-    if "--synth" in sys.argv:
-        # the default synthesis of `wncs synth-lmi SPEC`: LQR start and scan (baseline),
-        # gain-scale search, Nelder-Mead for DEFAULT_IMPROVE_BUDGET_S, final analysis
-        from wncs_design.design import synthesis
-
-        t = time.perf_counter()
-        gs = synthesis.synthesize_gainset(
-            spec, progress=lambda m: print(f"  [{time.perf_counter() - t:5.1f} s] {m}"))
-        c = gs.certificate
-        print(f"default synthesis: F0 = {np.round(gs.F0, 4).tolist()}, certified d in "
-              f"[{gs.d_m}, {gs.d_M}] (margin {c['margin']:.3g}, {c['solver']} "
-              f"{c['solver_status']}), constant delays stable to "
-              f"{c['constant_delay_max_stable']}, LQR scan best {c['lqr_scan_best']['d_M']}; "
-              f"delay-free time constant {c['nominal_time_constant_s']:.2f} s (LQR "
-              f"{c['lqr_time_constant_s']:.2f} s, guard {c['max_time_constant_s']:.2f} s); "
-              f"wall {time.perf_counter() - t:.1f} s (target < 60 s); load average "
-              f"{os.getloadavg()}")
-    if "--long" in sys.argv:
-        from wncs_design.design import synthesis
-
-        F_lqr = gains["lqr(10,1,10,1;1000)"]
-        t = time.perf_counter()
-        r0 = analysis.max_certified_dM(plant.Ad, plant.Bd @ F_lqr, d_m, "wirtinger")
-        F, D, hist = synthesis.improve_nelder_mead(plant.Ad, plant.Bd, F_lqr, d_m, r0.d_M,
-                                                   "wirtinger", max_evals=5000,
-                                                   time_budget_s=600.0, progress=print)
-        r = analysis.max_certified_dM(plant.Ad, plant.Bd @ F, d_m, "wirtinger", start=D)
-        c = r.certificate
-        print(f"Nelder-Mead alone from the LQR gain: F0 = {np.round(F, 4).tolist()}, "
-              f"certified d_M = {r.d_M} (margin {c.margin:.3g}, {c.solver} {c.status}), "
-              f"constant delays stable to {r.constant_delay_max_stable}; {len(hist)} SDPs, "
-              f"wall {time.perf_counter() - t:.1f} s; load average {os.getloadavg()}")
+    if "--child" in sys.argv:
+        print(json.dumps(child(sys.argv[sys.argv.index("--child") + 1])))
+        return
+    kinds = ["certify", "analysis"] + (["synth"] if "--synth" in sys.argv else [])
+    repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 1
+    trees = {"after": ROOT}
+    tmp = None
+    if "--before" in sys.argv:
+        rev = sys.argv[sys.argv.index("--before") + 1]
+        tmp = Path(tempfile.mkdtemp(prefix="bench_lmi_before_"))
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp / "t"),
+                        rev], check=True, capture_output=True)
+        trees = {f"before ({rev})": tmp / "t", **trees}
+    try:
+        for kind in kinds:
+            for label, tree in trees.items():
+                for i in range(repeat):
+                    load = os.getloadavg()[0]
+                    print(f"{kind:9s} {label:22s} run {i + 1}: {json.dumps(run(kind, tree))} "
+                          f"(load {load:.1f})", flush=True)
+        for i in range(repeat):
+            print(f"wncs certify (command line, after) run {i + 1}: {cli_certify_wall():.2f} s "
+                  f"wall (load {os.getloadavg()[0]:.1f})", flush=True)
+    finally:
+        if tmp is not None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                            str(tmp / "t")], capture_output=True)
 
 
 if __name__ == "__main__":

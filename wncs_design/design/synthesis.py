@@ -172,7 +172,7 @@ class ScaleEntry:
 # The default improvement budget after the gain-scale search, in units of 50 Nelder-Mead margin
 # SDPs (``max_iters``; 50 x max_iters SDPs in total over all targets): a count, not seconds, so
 # the same spec gives the same gains on every machine
-DEFAULT_MAX_ITERS = 8
+DEFAULT_MAX_ITERS = 2
 
 DEFAULT_ALPHAS = tuple(float(a) for a in np.round(np.arange(1.25, 0.0, -0.025), 3))
 

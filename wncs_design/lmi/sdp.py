@@ -10,9 +10,11 @@ Measured on the 2-state benchmark (wirtinger, d_M = 20): cvxpy's canonicalizatio
 most of each solve; this path builds the same problem in about a millisecond.
 
 Determinism: Clarabel has no randomization; its iterates are a function of the input bits,
-the settings and the floating-point results of its linear algebra (QDLDL for the KKT system,
-LAPACK syevr for the PSD-cone projections). The synthesis test compares gain files bit for bit
-across BLAS thread counts (tests/test_synth_determinism.py).
+the settings and the floating-point results of its linear algebra (the faer sparse LDL of the
+KKT system, run here with ``max_threads = 1``, and the PSD-cone eigen-decompositions). It
+makes no promise of identical results across builds or CPUs (different SIMD paths may round
+differently): bit-identity is tested for the same installation across processes and BLAS
+thread counts (tests/test_synth_determinism.py).
 """
 
 from __future__ import annotations
@@ -104,6 +106,9 @@ def solve_direct(blocks: list[tuple[str, int, np.ndarray, bool, bool]],
     P = sp.csc_matrix((nv + 1, nv + 1))
     settings = clarabel.DefaultSettings()
     settings.verbose = False
+    # one thread: the factorization (faer) is then the same sequence of floating-point
+    # operations on every machine and load (with 2 threads it is split by the thread count)
+    settings.max_threads = 1
     sol = clarabel.DefaultSolver(P, q, A, np.concatenate(b), cones, settings).solve()
     status = status_name(sol.status)
     x = np.asarray(sol.x, dtype=float)
