@@ -312,8 +312,8 @@ def test_nelder_mead_improvement_is_verified_afresh():
     F = synthesis.lqr_gain(A, B, np.eye(2), np.array([[100.0]]))
     r0 = analysis.max_certified_dM(A, B @ F, 1, "jensen", d_cap=40)
     assert r0.d_M == 21  # measured; the constant-delay bound 22 caps it from above
-    F2, D, hist = synthesis.improve_nelder_mead(A, B, F, 1, r0.d_M, "jensen", time_budget_s=3)
-    assert D > r0.d_M and hist
+    F2, D, hist = synthesis.improve_nelder_mead(A, B, F, 1, r0.d_M, "jensen", max_evals=60)
+    assert D > r0.d_M and 0 < len(hist) <= 60        # the budget is a count of margin SDPs
     c = analysis.analyze(A, B @ F2, 1, D, "jensen")
     assert c.certified and c.verification.necessary_ok and c.status == "optimal"
 
