@@ -14,7 +14,8 @@ use an analysis-and-improve iteration, always closed by the step-1 analysis:
    default 5 x the LQR gain's), then asked with one SDP whether it beats the best, and only
    then bisected. This is the classical low-gain trade of delay robustness against speed.
 3. **Improve** (``method="nelder-mead"``, :func:`improve_nelder_mead`, budget
-   50 x ``max_iters`` margin SDPs in total, default ``DEFAULT_MAX_ITERS``): at the target D = (best certified) + 1, maximize the equilibrated SDP
+   50 x ``max_iters`` margin SDPs in total, default ``DEFAULT_MAX_ITERS``): at the target D =
+   (best certified) + 1, maximize the equilibrated SDP
    margin t*(F0) of the criterion over the gain by Nelder-Mead on log-multipliers of its
    entries; candidates that fail the constant-delay necessary condition on [d_m, D] or the
    guard are rejected without an SDP; when t* > 0 the gain is analyzed afresh and verified, and
@@ -34,7 +35,8 @@ the whole default synthesis then took about 48 s on an idle machine (when its st
 budgeted in seconds, and so gave 34 under load and 36 on an idle machine). Every stage is now
 budgeted in counts (grids, SDPs, steps), the start is the spec's LQR gain and the solver runs on
 one thread, so the same spec gives the same gains on every machine (``time_budget_s`` remains
-an optional upper bound that stops early; the gain file records the budget). Nelder-Mead from the LQR gain alone had reached
+an optional upper bound that stops early; the gain file records the budget). Nelder-Mead from
+the LQR gain alone had reached
 26 after ~130 s, 28 after ~300 s and 29 after ~510 s. Before the equilibration (trace
 normalization) t* was 0 at v = 0 for every infeasible target, which is why the former
 gradient ascent stalled at t* ~ -1e-9.
@@ -115,7 +117,8 @@ def synthesize(
 ) -> SynthesisResult:
     """Find F0 maximizing the certified d_M for d(k) in [d_m, d_M] (eq. 14).
 
-    Stages (modules ``search`` and ``improve``): the start gain and the LQR scan (baseline: the ``analyse_top`` best-screened scan
+    Stages (modules ``search`` and ``improve``): the start gain and the LQR scan (baseline: the
+    ``analyse_top`` best-screened scan
     gains are analyzed with ``criterion``), the gain-scale search
     (:func:`scale_search`, ``scale``), then the improvement (``method``; budget ``max_iters``:
     50 x max_iters margin SDPs in total for Nelder-Mead, max_iters steps for the gradient;
