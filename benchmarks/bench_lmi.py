@@ -11,10 +11,13 @@ average is printed, the machine is shared):
 - ``synth`` (with ``--synth``): the default synthesis of (14) (``synthesize_gainset`` on
   specs/pendulum_manipulator.yaml); target < 20 s with d_M >= 36.
 
+- ``sdp`` (alone, with ``--sdp``; after only): one margin SDP through cvxpy and handed to
+  Clarabel directly, on the benchmark and on the paper plant.
+
 Each also reports the number of SDP solves and the mean seconds per solve
 (``analysis.CertProblem.solve``). ``--before REV`` runs the same measurements on git revision
 REV (checked out in a temporary worktree, imported through PYTHONPATH) and prints both.
-Plain script: ``.venv/bin/python benchmarks/bench_lmi.py [--synth] [--before REV] [--repeat N]``.
+Plain script: ``.venv/bin/python benchmarks/bench_lmi.py [--synth | --sdp] [--before REV] [--repeat N]``.
 """
 
 from __future__ import annotations
@@ -86,6 +89,33 @@ def child(kind: str) -> dict:
         out["d_M"] = int(gs.d_M)
         out["F0"] = np.asarray(gs.F0).ravel().tolist()
         out["margin"] = float(gs.certificate["margin"])
+    elif kind == "sdp":
+        # one margin SDP, through cvxpy (canonicalization + Clarabel, the former path) and
+        # handed to Clarabel directly (sdp.solve_direct): same problem data, seconds per solve
+        from wncs_design.lmi import analysis, scaling
+        from wncs_design.lti.servo import lqr_F0
+        from wncs_design.spec.loader import default_spec_path, load_spec
+
+        spec = load_spec(default_spec_path())
+        pl = spec.plant.build()
+        F = lqr_F0(pl.Ad, pl.Bd, spec.design.Q, spec.design.R)
+        cases = {"ex1 wirtinger [2, 20]": (np.array(EX_A), np.array(EX_AD), 2, 20),
+                 "plant LQR wirtinger [5, 25]": (pl.Ad, pl.Bd @ F, 5, 25)}
+        import cvxpy  # noqa: F401 - imported before timing (its import is not the solve)
+
+        for name, (A, A_d, d_m, d_M) in cases.items():
+            s = scaling.balancing_scales(A, A_d)
+            Az, Adz = scaling.to_balanced(A, A_d, s)
+            for how in ("cvxpy", "direct"):
+                t1, c1 = time.perf_counter(), time.process_time()
+                prob = analysis.CertProblem("wirtinger", Az, Adz, d_m, d_M, block_scales={})
+                if how == "cvxpy":
+                    prob.problem.solve(solver="CLARABEL")
+                    st, tt = prob.problem.status, float(prob.t.value)
+                else:
+                    st, tt, _ = prob.solve("CLARABEL")
+                out[f"{name} {how}"] = {"s": time.perf_counter() - t1,
+                                        "cpu_s": time.process_time() - c1, "status": st, "t": tt}
     else:
         raise SystemExit(f"unknown measurement {kind!r}")
     out.update(wall_s=time.perf_counter() - t, cpu_s=time.process_time() - c,
@@ -118,6 +148,8 @@ def main() -> None:
         print(json.dumps(child(sys.argv[sys.argv.index("--child") + 1])))
         return
     kinds = ["certify", "analysis"] + (["synth"] if "--synth" in sys.argv else [])
+    if "--sdp" in sys.argv:
+        kinds = ["sdp"]
     repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 1
     trees = {"after": ROOT}
     tmp = None
