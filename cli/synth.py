@@ -28,7 +28,7 @@ def _progress(quiet: bool):
 @click.option("--no-scan", is_flag=True, help="Skip the LQR-weight scan (start from the spec's LQR).")
 @click.option("--max-iters", type=int, default=None,
               help="Improvement budget N (a count, so the result is the same on every machine): "
-                   "50 x N Nelder-Mead margin SDPs in total, or N gradient steps; 0 = no "
+                   "10 x N Nelder-Mead margin SDPs in total, or N gradient steps; 0 = no "
                    "improvement (default: design.synthesis.DEFAULT_MAX_ITERS).")
 @click.option("--improve", "method", type=click.Choice(["nelder-mead", "gradient"]),
               default="nelder-mead", show_default=True,

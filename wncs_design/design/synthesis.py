@@ -14,7 +14,7 @@ use an analysis-and-improve iteration, always closed by the step-1 analysis:
    default 5 x the LQR gain's), then asked with one SDP whether it beats the best, and only
    then bisected. This is the classical low-gain trade of delay robustness against speed.
 3. **Improve** (``method="nelder-mead"``, :func:`improve_nelder_mead`, budget
-   50 x ``max_iters`` margin SDPs in total, default ``DEFAULT_MAX_ITERS``): at the target D =
+   10 x ``max_iters`` margin SDPs in total, default ``DEFAULT_MAX_ITERS``): at the target D =
    (best certified) + 1, maximize the equilibrated SDP
    margin t*(F0) of the criterion over the gain by Nelder-Mead on log-multipliers of its
    entries; candidates that fail the constant-delay necessary condition on [d_m, D] or the
@@ -73,10 +73,11 @@ __all__ = ["DEFAULT_ALPHAS", "DEFAULT_MAX_ITERS", "QuadraticMaps", "ScaleEntry",
            "lqr_scan", "margin_and_gradient", "nominal_time_constant", "scale_search",
            "synthesize", "synthesize_gainset"]
 
-# The default improvement budget after the gain-scale search, in units of 50 Nelder-Mead margin
-# SDPs (``max_iters``; 50 x max_iters SDPs in total over all targets): a count, not seconds, so
+# The default improvement budget after the gain-scale search, in units of 10 Nelder-Mead margin
+# SDPs (``max_iters``; 10 x max_iters SDPs in total over all targets): a count, not seconds, so
 # the same spec gives the same gains on every machine
-DEFAULT_MAX_ITERS = 2
+DEFAULT_MAX_ITERS = 3
+SDPS_PER_ITER = 10
 
 
 @dataclass
@@ -121,7 +122,7 @@ def synthesize(
     ``analyse_top`` best-screened scan
     gains are analyzed with ``criterion``), the gain-scale search
     (:func:`scale_search`, ``scale``), then the improvement (``method``; budget ``max_iters``:
-    50 x max_iters margin SDPs in total for Nelder-Mead, max_iters steps for the gradient;
+    10 x max_iters margin SDPs in total for Nelder-Mead, max_iters steps for the gradient;
     ``time_budget_s`` only an optional upper bound that stops early), then the final
     analysis. ``max_time_constant`` [samples] bounds the slowest mode of the
     delay-free loop Ad + Bd F0 for every gain the scale search and Nelder-Mead may return
@@ -180,7 +181,7 @@ def synthesize(
                                        progress=progress)
     elif may_improve:
         F_best, D_best, hist = improve_nelder_mead(Ad, Bd, F_base, d_m, D_base, criterion,
-                                                   max_evals=50 * max_iters,
+                                                   max_evals=SDPS_PER_ITER * max_iters,
                                                    time_budget_s=time_budget_s,
                                                    progress=progress,
                                                    max_time_constant=max_time_constant,
@@ -253,7 +254,7 @@ def synthesize_gainset(
     used = sum(1 for h in res.history if "t" in h)
     cert["synthesis_budget"] = {
         "method": method, "max_iters": int(max_iters),
-        "improve_max_sdps": int(50 * max_iters) if method == "nelder-mead" else int(max_iters),
+        "improve_max_sdps": int(SDPS_PER_ITER * max_iters) if method == "nelder-mead" else int(max_iters),
         "improve_sdps_used": int(used),
         # -1: none (the default); otherwise an upper bound that may have stopped it early
         "time_budget_s": -1.0 if time_budget_s is None else float(time_budget_s),
