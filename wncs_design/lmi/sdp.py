@@ -6,15 +6,17 @@ Clarabel's A x + s = b, s in K with, per block b of size N_b, the PSD triangle c
 s = svec(M_b(v) - t I) (strict) or svec(M_b(v)) (non-strict), svec the upper triangle in
 column-major order with off-diagonals times sqrt(2) (Clarabel's convention), optionally
 svec(I - M_b) (LKF <= I), one zero cone (the trace normalization) and t <= 1.
-Measured on the 2-state benchmark (wirtinger, d_M = 20): cvxpy's canonicalization took
-most of each solve; this path builds the same problem in about a millisecond.
+Measured on the 2-state benchmark (``benchmarks/bench_lmi.py --sdp``): cvxpy's
+canonicalization took most of each solve there; on the paper plant the solve itself dominates.
 
 Determinism: Clarabel has no randomization; its iterates are a function of the input bits,
 the settings and the floating-point results of its linear algebra (the faer sparse LDL of the
 KKT system, run here with ``max_threads = 1``, and the PSD-cone eigen-decompositions). It
 makes no promise of identical results across builds or CPUs (different SIMD paths may round
-differently): bit-identity is tested for the same installation across processes and BLAS
-thread counts (tests/test_synth_determinism.py).
+differently), and the dense kernels (numpy's and the LAPACK Clarabel calls) round according to
+the BLAS thread split: measured on the default spec, the synthesized F0, G, K and d_M are
+bit-identical with OPENBLAS_NUM_THREADS=1 and 2 (tests/test_synth_determinism.py), while the
+certificate's margins differ in the second digit (8.9e-7 against 1.0e-6, both verified).
 """
 
 from __future__ import annotations
