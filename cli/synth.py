@@ -27,17 +27,17 @@ def _synth_options(f):
         criterion_option("Certifying criterion (default: the spec's design.criterion)."),
         click.option("--no-scan", is_flag=True,
                      help="Skip the LQR-weight scan (start from the spec's LQR)."),
-        click.option("--max-iters", type=int, default=8, show_default=True,
-                     help="Improvement effort: up to 50 x N margin evaluations per target d_M "
-                          "(Nelder-Mead) or N gradient steps; 0 = no improvement."),
+        click.option("--max-iters", type=int, default=None,
+                     help="Improvement budget N (a count, so the result is the same on every "
+                          "machine): 10 x N Nelder-Mead margin SDPs in total, or N gradient "
+                          "steps; 0 = no improvement (default: "
+                          "design.synthesis.DEFAULT_MAX_ITERS)."),
         click.option("--improve", "method", type=click.Choice(["nelder-mead", "gradient"]),
                      default="nelder-mead", show_default=True,
                      help="Improvement method on the equilibrated SDP margin t*(F0)."),
         click.option("--time-budget", type=float, default=None,
-                     help="Seconds of improvement after the gain-scale search (default 8: "
-                          "lmi.synthesis.DEFAULT_IMPROVE_BUDGET_S; paper plant, 2-core machine: "
-                          "from the scale search's 34, +1 after ~8 s, +2 after ~16 s, +3 after "
-                          "~50 s); 0 = none."),
+                     help="Optional upper bound [s] on the improvement: stops early (the gains "
+                          "then depend on the machine's speed). Default: none."),
         click.option("--no-scale", is_flag=True, help="Skip the gain-scale search (alpha F0)."),
         click.option("--max-time-constant", type=float, default=None,
                      help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 "
@@ -66,9 +66,9 @@ def _synthesize(spec: str, d_m, criterion, no_scan, max_iters, method, time_budg
                                  param_hint="--max-time-constant")
     gs = stages.synthesize(
         sp, solvers=solvers, progress=_progress(quiet),
-        command=command, d_m=d_m, criterion=criterion, scan=not no_scan, max_iters=max_iters,
-        method=method,
-        time_budget_s=synthesis.DEFAULT_IMPROVE_BUDGET_S if time_budget is None else time_budget,
+        command=command, d_m=d_m, criterion=criterion, scan=not no_scan,
+        max_iters=synthesis.DEFAULT_MAX_ITERS if max_iters is None else max_iters,
+        method=method, time_budget_s=time_budget,
         scale=not no_scale, max_time_constant_s=max_time_constant)
     return sp, gs
 
@@ -213,9 +213,12 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop
         click.echo(f"{source}: d_m = {problem.d_m}")
         for r in rows:
             dm = r["d_M"] if r["d_M"] is not None else "none"
+            # the search scans only the delays it needs: past the scan, the bound is a lower one
+            more = (f", scanned to {r['constant_delay_scanned_to']}"
+                    if r["constant_delay_max_stable"] >= r["constant_delay_scanned_to"] else "")
             click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = "
                        f"{r.get('margin', float('nan')):.3g}"
-                       f"  (constant delays stable up to {r['constant_delay_max_stable']})")
+                       f"  (constant delays stable up to {r['constant_delay_max_stable']}{more})")
         return
     _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D"), loop_criterion,
                    rtt_min, tradeoff_points, output, as_json)
@@ -268,9 +271,12 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
             click.echo(f"  law {r['law']}: not certified ({r['reason']})")
     for r in rows:
         dm = r["d_M"] if r["d_M"] is not None else "none"
+        # the search scans only the delays it needs: past the scan, the bound is a lower one
+        more = (f", scanned to {r['constant_delay_scanned_to']}"
+                if r["constant_delay_max_stable"] >= r["constant_delay_scanned_to"] else "")
         click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
                    f"[{problem.d_m}, {dm}] (constant delays stable up to "
-                   f"{r['constant_delay_max_stable']})")
+                   f"{r['constant_delay_max_stable']}{more})")
     if output:
         click.echo(f"wrote {output}")
 
