@@ -33,7 +33,7 @@ EXPECTED = {
     "load_network": "wncs_design.network.netspec.load_network",
     "read_trace": "wncs_design.network.traces.read_trace",
     "write_trace": "wncs_design.network.traces.write_trace",
-    "identify": "wncs_design.identify.fit.identify",
+    "identify_plant": "wncs_design.identify.fit.identify",
     "nominal_gainset": "wncs_design.design.gainset.nominal_gainset",
     "WncsError": "wncs_design.errors.WncsError",
     "SpecError": "wncs_design.errors.SpecError",
@@ -46,7 +46,7 @@ EXPECTED = {
 # Names whose docstrings live in files that other branches of issue 18 rewrite (synthesis,
 # lmi, identify, runtime/controller, sim/simulate, pipeline): strict xfail, so the test fails
 # (XPASS) as soon as the docstring is numpydoc and the name must leave this set.
-PENDING_DOCSTRINGS = {"synthesize", "verify", "identify", "Controller", "simulate", "run_pipeline"}
+PENDING_DOCSTRINGS = {"synthesize", "verify", "identify_plant", "Controller", "simulate", "run_pipeline"}
 
 
 def test_all_names_resolve_to_the_library_objects():
@@ -202,3 +202,15 @@ def test_example_script(tmp_path):
     assert np.array_equal(back.F0, gs.F0) and np.array_equal(back.G, gs.G)
     assert wncs.read_trace(tmp_path / "trace.h5").n == out["trace"].n == 800
     assert set(sim.runs) == {"A", "B", "C"} and all(r.stable for r in sim.runs.values())
+
+
+def test_no_api_name_is_shadowed_by_a_subpackage():
+    # a subpackage import sets the package attribute of the same name, so PEP 562's __getattr__
+    # would never run for it (wncs.identify was the identify/ package once anything imported it)
+    import pkgutil
+
+    subpackages = {m.name for m in pkgutil.iter_modules(wncs.__path__)}
+    assert not subpackages & set(wncs.__all__)
+    import wncs_design.identify.fit  # noqa: F401
+
+    assert callable(wncs.identify_plant)

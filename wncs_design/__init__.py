@@ -34,7 +34,8 @@ _API: dict[str, tuple[str, str]] = {
     "write_trace": ("wncs_design.network.traces", "write_trace"),
     "generate_trace": ("wncs_design.network.generate", "generate"),
     # design: spec -> GainSet
-    "identify": ("wncs_design.identify.fit", "identify"),
+    # not "identify": the subpackage wncs_design.identify takes that attribute once imported
+    "identify_plant": ("wncs_design.identify.fit", "identify"),
     "nominal_gainset": ("wncs_design.design.gainset", "nominal_gainset"),
     "synthesize": ("wncs_design.design.synthesis", "synthesize_gainset"),
     "tune_g": ("wncs_design.design.tune", "tune_g"),
@@ -91,7 +92,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs only: the same names, imported e
         WncsError,
     )
     from .formats.gainfile import GainSet, read_gains, write_gains  # noqa: F401
-    from .identify.fit import identify  # noqa: F401
+    from .identify.fit import identify as identify_plant  # noqa: F401
     from .lmi.verify import verify_certificate as verify  # noqa: F401
     from .network.generate import generate as generate_trace  # noqa: F401
     from .network.netspec import load_network  # noqa: F401

@@ -81,6 +81,9 @@ class GainSet:
         Per law ("A".."D"), the certificate of the loop the runtime runs: ``certified`` (bool,
         numpy re-verified), ``rtt_min_samples`` / ``rtt_max_samples`` (per node), the criterion,
         its margin and the matrices to re-verify it. Empty when none was computed.
+    output_bounds : ndarray or None
+        (p,) bound on |y_i| per row of C beyond which the runtime rejects a measurement as
+        implausible (from the spec's ``plant.output_bounds``); None: the runtime's fallback.
     """
 
     Ad: np.ndarray
