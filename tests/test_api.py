@@ -46,7 +46,7 @@ EXPECTED = {
 # Names whose docstrings live in files that other branches of issue 18 rewrite (synthesis,
 # lmi, identify, runtime/controller, sim/simulate, pipeline): strict xfail, so the test fails
 # (XPASS) as soon as the docstring is numpydoc and the name must leave this set.
-PENDING_DOCSTRINGS = {"synthesize", "verify", "identify_plant", "Controller", "simulate", "run_pipeline"}
+PENDING_DOCSTRINGS: set[str] = set()
 
 
 def test_all_names_resolve_to_the_library_objects():

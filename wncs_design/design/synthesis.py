@@ -220,15 +220,54 @@ def synthesize_gainset(
     max_time_constant_s: float | None = None,
     solvers: tuple[str, ...] | None = None,
 ):
-    """``wncs synth-lmi`` as a library call: F0 maximizing the certified d_M for ``spec``
-    (:func:`synthesize` from the spec's LQR gain, with the LQR-weight scan), its verified
-    certificate, and the servo gains F1, H0, G and K derived for that F0
-    (:func:`wncs_design.design.gainset.gainset_from_F0`). Returns a GainSet whose ``certificate`` group
-    holds the criterion, d_m, d_M, margin, solver facts and the LQR-scan baseline.
-    ``solvers``: the SDP solvers of every analysis, in order (None:
-    ``lmi.analysis.DEFAULT_SOLVERS``; single screening solves use the first).
+    """Synthesize a certified gain set for a spec (``wncs synth-lmi`` as a library call).
 
-    Raises InfeasibleError when nothing is certified for even [d_m, d_m + 1].
+    F0 maximizing the certified d_M for d(k) in [d_m, d_M] (14) (:func:`synthesize` from the
+    spec's LQR gain (8), with the LQR-weight scan), its numpy-verified certificate, and the
+    servo gains F1, H0 (10)-(11), G (9) and K (16) derived for that F0
+    (:func:`wncs_design.design.gainset.gainset_from_F0`).
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        A loaded spec (plant, design: d_m, d_M_range, LQR weights, criterion).
+    d_m : int, optional
+        Smallest loop delay [samples] (default: the spec's).
+    criterion : str, optional
+        ``"jensen"`` or ``"wirtinger"`` (default: the spec's).
+    scan : bool
+        Scan LQR weights for a better start than the spec's LQR gain.
+    max_iters : int
+        Improvement budget N, a count (0: none): 10 x N Nelder-Mead margin SDPs in total, or
+        N gradient steps (default ``DEFAULT_MAX_ITERS``), so the result does not depend on the
+        machine's speed.
+    method : str
+        Improvement method, ``"nelder-mead"`` or ``"gradient"``.
+    time_budget_s : float, optional
+        Optional wall-clock upper bound of the improvement [s]: stops early (default: none).
+    progress : callable, optional
+        Called with one line of progress text per step.
+    command : str
+        The command recorded in the provenance.
+    scale : bool
+        Run the gain-scale search (:func:`scale_search`).
+    max_time_constant_s : float, optional
+        Bound on the slowest delay-free closed-loop mode [s] (default: the spec's, else 5 x
+        the start gain's).
+    solvers : sequence of str, optional
+        SDP solvers of every analysis, in order (default ``lmi.analysis.DEFAULT_SOLVERS``;
+        single screening solves use the first).
+
+    Returns
+    -------
+    GainSet
+        F0 (m, n), F1, H0, G, K and d_M certified; its ``certificate`` group holds the
+        criterion, d_m, d_M, margin, solver facts and the LQR-scan baseline.
+
+    Raises
+    ------
+    InfeasibleError
+        When nothing is certified for even [d_m, d_m + 1].
     """
     from ..lmi import certify as cert_mod
     from .gainset import gainset_from_F0

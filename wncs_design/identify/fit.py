@@ -398,18 +398,41 @@ def identify(
     cond_limit: float = COND_LIMIT,
     progress: bool | None = None,
 ) -> IdentResult:
-    """Fit a1, a2, b1 (and L when ``estimate_delay``) of (31) to the experiments.
+    """Fit a1, a2, b1 (and L when ``estimate_delay``) of the joint model (31) to I/O logs.
 
-    exps : experiments sharing one sample time h [s]. L : the known input delay [samples]
-    (required unless estimate_delay). When estimating, L in 0..max_delay is chosen by minimum
-    output-error cost over a common set of samples: every candidate gets the cheap
-    Steiglitz-McBride start, the best three and the neighbours of the best get a full
-    output-error fit (``delay_costs`` lists them).
-    holdout : fraction of each log kept out of the fit (its tail) for the NRMSE; 0 = in-sample.
-    method : "casadi" (IPOPT) or "scipy" (least_squares); casadi falls back to scipy when it is
-    not installed or IPOPT does not converge (recorded in ``method`` and ``notes``).
-    prior : (a1, a2, b1) used as an alternative start (e.g. the spec's values).
-    progress : a tqdm bar on stderr for the delay search (None: when stderr is a terminal).
+    When estimating, L in 0..max_delay is chosen by minimum output-error cost over a common
+    set of samples: every candidate gets the cheap Steiglitz-McBride start, the best three and
+    the neighbours of the best get a full output-error fit (``delay_costs`` lists them).
+
+    Parameters
+    ----------
+    exps : list of Experiment
+        Experiments sharing one sample time h [s] (input u, joint angle y).
+    L : int, optional
+        The known input delay [samples] (required unless ``estimate_delay``).
+    estimate_delay : bool
+        Estimate L too.
+    max_delay : int
+        Largest L tried when estimating [samples].
+    holdout : float
+        Fraction of each log kept out of the fit (its tail) for the NRMSE; 0: in-sample.
+    method : str
+        ``"casadi"`` (IPOPT) or ``"scipy"`` (least_squares); casadi falls back to scipy when
+        it is not installed or IPOPT does not converge (recorded in ``method`` and ``notes``).
+    prior : (float, float, float), optional
+        (a1 [1/s], a2 [1/s^2], b1 [1/s^2]) used as an alternative start (e.g. the spec's).
+    tol : float
+        Convergence tolerance of the output-error fit.
+    cond_limit : float
+        Largest condition number of the sensitivity matrix for the parameters to count as
+        identifiable.
+    progress : bool, optional
+        A tqdm bar on stderr for the delay search (None: when stderr is a terminal).
+
+    Returns
+    -------
+    IdentResult
+        a1, a2, b1, L, the fit's NRMSE on the holdout, residual whiteness, conditioning, notes.
     """
     t_start = time.perf_counter()
     if not exps:

@@ -97,10 +97,35 @@ def verify_certificate(
     shift: float = 0.0,
     block_scales: dict[str, np.ndarray] | None = None,
 ) -> Verification:
-    """Re-verify a certificate of ``criterion`` for d(k) in [d_m, d_M] in numpy.
+    """Re-verify an LMI certificate of (14) for d(k) in [d_m, d_M] in numpy, with a margin.
 
-    A, A_d (n, n) are the matrices the solver saw (balanced coordinates: exact similarity);
-    ``values`` the solver's variable values by name.
+    Parameters
+    ----------
+    criterion : str
+        ``"jensen"`` or ``"wirtinger"`` (``criteria.CRITERIA``).
+    A : (n, n) ndarray
+        The delay-free matrix the solver saw (balanced coordinates: exact similarity).
+    A_d : (n, n) ndarray
+        The delayed-state matrix (Bd F0, balanced).
+    d_m, d_M : int
+        The delay interval [samples].
+    values : dict of str to ndarray
+        The solver's variable values by name (``Certificate.values``).
+    check_necessary : bool
+        Also check the necessary constant-delay condition rho < 1 on [d_m, d_M].
+    shift : float
+        Added to the diagonal of the LKF blocks before the check.
+    block_scales : dict of str to (N,) ndarray, optional
+        The equilibration of each block (powers of two), see below.
+
+    Returns
+    -------
+    Verification
+        ``ok`` (every block positive definite with the required margin), ``margin``,
+        ``slack`` and each block's smallest eigenvalue.
+
+    Notes
+    -----
 
     ``block_scales`` (equilibrated form, see ``analysis.equilibration``): {block: D (N,)} with
     power-of-two entries. Each block M is then checked as Y = D T' M T D (T: the 0/1 difference

@@ -444,5 +444,29 @@ def run_pipeline(spec_path: str | os.PathLike | None, outdir: str | os.PathLike,
                  options: Options | None = None, force: tuple[str, ...] = (),
                  only: str | None = None, echo: Callable[[str], None] | None = None
                  ) -> PipelineResult:
-    """Run ``wncs run``; see the module docstring."""
+    """Run the whole pipeline (``wncs run``), from a spec to the margin report.
+
+    Stages: identify, synth, tune, kalman, analyze, simulate, report; each is skipped when its
+    inputs are unchanged.
+
+    Parameters
+    ----------
+    spec_path : str or PathLike, optional
+        The system spec (None: the packaged default spec).
+    outdir : str or PathLike
+        Output folder: each stage's file, the manifest and the report.
+    options : Options, optional
+        Stage options (None: the spec's values and the defaults).
+    force : tuple of str
+        Stages rerun even when their inputs are unchanged.
+    only : str, optional
+        Run this stage only (its inputs must exist).
+    echo : callable, optional
+        Called with one line of progress text per stage.
+
+    Returns
+    -------
+    PipelineResult
+        The output folder, the manifest and one record per stage (status, wall time).
+    """
     return Pipeline(spec_path, outdir, options, force, only, echo).run()

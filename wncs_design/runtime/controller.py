@@ -64,29 +64,50 @@ class Arrival:
 class Controller:
     """Runtime two-DOF servo controller with dynamic state prediction (laws A-D).
 
-    gains : an object with Ad (n,n), Bd (n,m), C (p,n), C_track (q,n), F0 (m,n), F1 (q,n),
-            G (m,q), H0 (m,q), K (n,p), h [s], L [samples] (a ``gainfile.GainSet``).
-    predictors : one ``RttPredictor`` per node, or one multi-node predictor with ``n_nodes``
-            (laws B, C; A and D ignore them).
-    law : "A", "B", "C" or "D".
-    estimator : "kalman" (eq. (16)) or "direct" (full state, xhat = pinv(C) Y).
-    node_rows : rows of C owned by each node (default: one row per node, in C's order).
-    horizon_floor : minimum horizon of (B)/(C) (default L: Section V-C).
-    kalman_input_delay : input delay the filter (16) models: an int, or "auto" (default):
-            L + floor(rtt_1 / 2), the plant's delay plus the actuator-side half of RTT1 (the
-            symmetric-link reading of Section V-D, RTT1 = 2D); 0 is the literal (16).
-    monitor : action outside the certified RTT region (``runtime.monitor``): "alarm"
-            (default), "hold" (repeat the last command) or "switch" (to ``monitor_law``);
-            the region is the gain file's ``running_loop[law]`` unless ``region`` is given.
-            Without a certified region the monitor only alarms.
-    output_bounds : (p,) bound on |y_i| per row of C beyond which a value is implausible
-            (rejected, counted; see ``guards``); default: the gain file's ``output_bounds``
-            (from the spec's ``plant.output_bounds``), else ``guards.DEFAULT_OUTPUT_BOUND``;
-            a scalar applies to every row; inf: no bound.
-    clock_tolerance : ticks a node's sample clock may run ahead (read as k; default 1).
-    integrator_max_age : freeze the integrator w while the tracked outputs' newest packets are
-            older (RTT, ticks) than this (default: horizon_max, the oldest data (19) predicts
-            across).
+    Parameters
+    ----------
+    gains : GainSet
+        An object with Ad (n, n), Bd (n, m), C (p, n), C_track (q, n), F0 (m, n), F1 (q, n),
+        G (m, q), H0 (m, q), K (n, p), h [s], L [samples] (a ``gainfile.GainSet``).
+    predictors : sequence of RttPredictor
+        One predictor per node, or one multi-node predictor with ``n_nodes`` (laws B, C; A and
+        D ignore them).
+    law : str
+        ``"A"``, ``"B"``, ``"C"`` or ``"D"``.
+    estimator : str
+        ``"kalman"`` (eq. (16)) or ``"direct"`` (full state, xhat = pinv(C) Y).
+    node_rows : sequence of sequence of int, optional
+        Rows of C owned by each node (default: one row per node, in C's order).
+    horizon_floor : int, optional
+        Minimum horizon of (B)/(C) [samples] (default L: Section V-C).
+    horizon_max : int
+        Largest prediction horizon [samples] (the powers Ad^i of (19) are precomputed).
+    kalman_input_delay : int or str
+        Input delay the filter (16) models: an int, or ``"auto"`` (default):
+        L + floor(rtt_1 / 2), the plant's delay plus the actuator-side half of RTT1 (the
+        symmetric-link reading of Section V-D, RTT1 = 2D); 0 is the literal (16).
+    buffer : int
+        Length of the input and measurement ring buffers [samples], >= 2 horizon_max.
+    monitor : str
+        Action outside the certified RTT region (``runtime.monitor``): ``"alarm"`` (default),
+        ``"hold"`` (repeat the last command) or ``"switch"`` (to ``monitor_law``); the region is
+        the gain file's ``running_loop[law]`` unless ``region`` is given. Without a certified
+        region the monitor only alarms.
+    monitor_law : str, optional
+        The law used outside the region when ``monitor="switch"``.
+    region : dict, optional
+        A certified region (``rtt_min_samples``, ``rtt_max_samples`` per node, ``certified``)
+        instead of the gain file's.
+    output_bounds : array_like or float, optional
+        (p,) bound on |y_i| per row of C beyond which a value is implausible (rejected,
+        counted; see ``guards``); default: the gain file's ``output_bounds`` (from the spec's
+        ``plant.output_bounds``), else ``guards.DEFAULT_OUTPUT_BOUND``; a scalar applies to
+        every row; inf: no bound.
+    clock_tolerance : int
+        Ticks a node's sample clock may run ahead (read as k; default 1).
+    integrator_max_age : int, optional
+        Freeze the integrator w while the tracked outputs' newest packets are older (RTT,
+        ticks) than this (default: horizon_max, the oldest data (19) predicts across).
     """
 
     def __init__(

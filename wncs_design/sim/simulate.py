@@ -489,8 +489,36 @@ def simulate(
     diverge_deg: float = 30.0,
     controller_options: dict[str, Any] | None = None,
 ) -> SimResult:
-    """`wncs simulate`: read a gain file and a trace, run the chosen controllers side by side
-    (``controller_options``: keyword arguments of every ``Controller``, e.g. ``monitor``)."""
+    """Simulate controllers side by side on a recorded RTT trace (``wncs simulate``).
+
+    Parameters
+    ----------
+    gains_path : str
+        A gain file.
+    trace_path : str
+        An RTT trace (CSV or HDF5).
+    controllers : sequence of str
+        Law letters ``"A"`` .. ``"D"``, optionally ``"LAW:predictors"`` (e.g. ``"C:oracle"``).
+    duration_s : float, optional
+        Length [s] (default: the whole trace when it is on the gains' clock).
+    seed : int
+        Seed of the measurement noise.
+    predictors : str, optional
+        RTT predictors of laws B, C: ``"gru"``, ``"persistence"``, ``"oracle"`` (default: the
+        shipped GRU if present, else persistence).
+    split2 : str
+        How RTT2 splits into up- and downlink delays (eq. (2)-(3)).
+    diverge_deg : float
+        |alpha| [deg] beyond which a run counts as diverged.
+    controller_options : dict, optional
+        Keyword arguments of every ``Controller`` (e.g. ``monitor``, ``monitor_law``).
+
+    Returns
+    -------
+    SimResult
+        t [s], the reference, the delays and one ControllerRun per controller (states, inputs,
+        horizons, stable, RMS tracking error [deg]).
+    """
     from ..formats.gainfile import read_gains
     from ..network.traces import read_trace
 
