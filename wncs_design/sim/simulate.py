@@ -30,6 +30,7 @@ there); :mod:`wncs_design.sim.plots` draws it.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -478,8 +479,8 @@ def run_simulation(
 
 
 def simulate(
-    gains_path: str,
-    trace_path: str,
+    gains: Any,
+    trace: Any,
     controllers: Sequence[str] = ("A", "B", "C"),
     *,
     duration_s: float | None = None,
@@ -493,10 +494,10 @@ def simulate(
 
     Parameters
     ----------
-    gains_path : str
-        A gain file.
-    trace_path : str
-        An RTT trace (CSV or HDF5).
+    gains : str, PathLike or GainSet
+        A gain file or a GainSet.
+    trace : str, PathLike or Trace
+        An RTT trace file (CSV or HDF5) or a Trace (``wncs_design.network.generate``).
     controllers : sequence of str
         Law letters ``"A"`` .. ``"D"``, optionally ``"LAW:predictors"`` (e.g. ``"C:oracle"``).
     duration_s : float, optional
@@ -522,8 +523,8 @@ def simulate(
     from ..formats.gainfile import read_gains
     from ..network.traces import read_trace
 
-    gs = read_gains(gains_path)
-    tr = read_trace(trace_path)
+    gs = read_gains(gains) if isinstance(gains, (str, os.PathLike)) else gains
+    tr = read_trace(trace) if isinstance(trace, (str, os.PathLike)) else trace
     n = None if duration_s is None else int(round(duration_s / gs.h))
     if n is None and tr.h is not None and abs(tr.h - gs.h) < 1e-9:
         n = len(tr.t)
@@ -531,7 +532,8 @@ def simulate(
     kind = predictors or default_predictor_kind()
     res = run_simulation(gs, delays, controllers, seed=seed, predictors=kind,
                          diverge_deg=diverge_deg, controller_options=controller_options)
-    res.attrs.update({"trace": str(trace_path), "gains": str(gains_path), "predictors": kind})
+    name = lambda src: str(src) if isinstance(src, (str, os.PathLike)) else "(in memory)"  # noqa: E731
+    res.attrs.update({"trace": name(trace), "gains": name(gains), "predictors": kind})
     return res
 
 
