@@ -16,6 +16,15 @@ SHARED = ROOT.parent / "shared"
 #: relative to the repository root. It is not copied into the repository (that README asks so, and
 #: it is GPL-3.0 data): the tests that read it are skipped, saying so, where it is absent.
 SHARED_WIFI = SHARED / "data" / "wifi_rtt_ros2_static.csv"
+#: A synthetic stand-in in the same format (tests/data/make_wifi_like.py): the real-trace tests run
+#: their reading, resampling and fitting path on it everywhere, CI included.
+WIFI_LIKE = ROOT / "tests" / "data" / "wifi_like_rtt_sequence.csv"
+#: the sequences a real-trace test runs on: the stand-in always, the real trace where present
+WIFI_SEQUENCES = [
+    pytest.param(WIFI_LIKE, id="wifi-like"),
+    pytest.param(SHARED_WIFI, id="real", marks=pytest.mark.skipif(
+        not SHARED_WIFI.exists(), reason=f"shared real WiFi trace {SHARED_WIFI} is absent: not run")),
+]
 
 # eq. (35), printed to 4 decimals
 PAPER_AD = np.array([[1.0003, 0.0050, 0.0091, 0.0009],

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SHARED_WIFI
+from conftest import WIFI_SEQUENCES
 
 from wncs_design.network.fit import ROUND_TRIP_TOL, fit_column, fit_trace, within_tolerance
 from wncs_design.network.generate import generate
@@ -60,12 +60,11 @@ def test_held_trace_is_fitted_on_its_round_trips():
         assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-3)
 
 
-@pytest.mark.skipif(not SHARED_WIFI.exists(), reason=f"shared real WiFi trace {SHARED_WIFI} is absent: "
-                    "fit to real data not checked")
-def test_fit_real_wifi_trace_regenerates_its_quantiles():
+@pytest.mark.parametrize("path", WIFI_SEQUENCES)
+def test_fit_wifi_trace_regenerates_its_quantiles(path):
     # each round trip of the ping-pong measurement weighs once (sequence_as_packets); its
     # spikes are isolated packets, so no merging of gaps between congested samples (merge_s=0)
-    x = read_rtt_sequence(SHARED_WIFI)
+    x = read_rtt_sequence(path)
     p, diag = fit_trace(sequence_as_packets(x, H), merge_s=0.0)["rtt1"]
     net = Network([Node("sensor1", p, "fitted")], correlated=False, rtt1_doubled=False, seed=1)
     sim = generate(net, 50 * x.size * H, H).column("rtt1")

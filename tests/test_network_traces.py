@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SHARED_WIFI
+from conftest import SHARED_WIFI, WIFI_SEQUENCES
 
 from wncs_design.errors import DataError
 from wncs_design.network.traces import (
@@ -131,11 +131,16 @@ def test_read_rtt_sequence_errors(tmp_path):
 
 
 @pytest.mark.skipif(not SHARED_WIFI.exists(), reason=f"shared real WiFi trace {SHARED_WIFI} is absent: "
-                    "real-data resampling not checked")
-def test_real_wifi_sequence_on_5ms_clock():
+                    "its published facts not checked")
+def test_real_wifi_sequence_facts():
     x = read_rtt_sequence(SHARED_WIFI)
     assert x.size == 8958  # data README: 8,958 round trips
     assert np.median(x) == pytest.approx(4.6, abs=0.1)  # README: median about 4.6 ms
+
+
+@pytest.mark.parametrize("path", WIFI_SEQUENCES)
+def test_wifi_sequence_on_5ms_clock(path):
+    x = read_rtt_sequence(path)
     tr = resample_rtt_sequence(x, H)
     # the clock covers the sum of all round trips
     assert tr.t[-1] == pytest.approx((x.sum() - x[0]) / 1000.0, abs=H)
