@@ -94,7 +94,7 @@ def test_cli_run_rerun_without_torch_and_bad_spec(wncs, setup, tmp_path):
             f"main({args!r})\n")
     # bring the manifest up to date with the source as it is now (in this shared tree other
     # modules may be edited while the tests run; the code hash is cached per process)
-    pipeline._code_cache.clear()
+    pipeline.clear_code_cache()
     run_pipeline(setup["spec"], setup["out"], options=o)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=300)

@@ -110,6 +110,11 @@ class PipelineResult:
 _code_cache: dict[str, str] = {}
 
 
+def clear_code_cache() -> None:
+    """Forget the per-process cache of :func:`code_hash` (after the source changed on disk)."""
+    _code_cache.clear()
+
+
 def code_hash(modules: tuple[str, ...]) -> str:
     """SHA-256 over the source files of ``modules`` (packages: every .py below them)."""
     h = hashlib.sha256()
