@@ -39,68 +39,88 @@ import numpy as np
 from ..errors import InputError
 from ..runtime.controller import LAWS, Arrival, Controller
 from ..runtime.predictor import OraclePredictor, PersistencePredictor, RttPredictor
-
-DEG = math.pi / 180.0
-
+from .setup import DEG, Reference, SimSetup, default_setup, reference_matrix, reference_signal
 
 # ----------------------------------------------------------------------------- delays
 
 
 @dataclass
 class LinkDelays:
-    """Per-packet delays in samples by send tick (-1 = lost). ca: controller->plant command,
-    sc1: plant->controller theta, cs2: controller->Sensor2 poll, sc2: Sensor2->controller alpha.
-    rtt_ms (N, 2): the trace values they came from (NaN where unknown)."""
+    """Per-packet delays in samples by send tick (-1 = lost), one column per network node:
+    down (N, nodes): controller -> node (node 0: the command to the plant, others: the poll);
+    up (N, nodes): node -> controller (the measurement packet). rtt_ms (N, nodes): the trace
+    values they came from (NaN where unknown). The paper's names: ca = down[:, 0],
+    sc1 = up[:, 0], cs2 = down[:, 1], sc2 = up[:, 1] (-1 everywhere when there is no node 1)."""
 
-    ca: np.ndarray
-    sc1: np.ndarray
-    cs2: np.ndarray
-    sc2: np.ndarray
+    down: np.ndarray
+    up: np.ndarray
     rtt_ms: np.ndarray
     split2: str = "uplink"
 
+    def __post_init__(self) -> None:
+        self.down = np.asarray(self.down, dtype=np.int64).reshape(len(self.down), -1)
+        self.up = np.asarray(self.up, dtype=np.int64).reshape(self.down.shape)
+
     @property
     def n(self) -> int:
-        return len(self.ca)
+        return len(self.down)
+
+    @property
+    def nnodes(self) -> int:
+        return self.down.shape[1]
+
+    def _col(self, a: np.ndarray, i: int) -> np.ndarray:
+        return a[:, i] if i < a.shape[1] else np.full(len(a), -1, dtype=np.int64)
+
+    ca = property(lambda self: self._col(self.down, 0))
+    sc1 = property(lambda self: self._col(self.up, 0))
+    cs2 = property(lambda self: self._col(self.down, 1))
+    sc2 = property(lambda self: self._col(self.up, 1))
 
     @classmethod
-    def constant(cls, n: int, ca: int, sc1: int, cs2: int = 0, sc2: int | None = None
-                 ) -> LinkDelays:
+    def constant(cls, n: int, ca: int, sc1: int, cs2: int = 0, sc2: int | None = None,
+                 nnodes: int = 2) -> LinkDelays:
+        """Constant delays: node 0 (ca, sc1), every other node (cs2, sc2 (default sc1))."""
         sc2 = sc1 if sc2 is None else sc2
-        f = lambda v: np.full(n, int(v), dtype=np.int64)  # noqa: E731
-        return cls(f(ca), f(sc1), f(cs2), f(sc2), np.full((n, 2), np.nan))
+        down = np.array([ca] + [cs2] * (nnodes - 1), dtype=np.int64)
+        up = np.array([sc1] + [sc2] * (nnodes - 1), dtype=np.int64)
+        return cls(np.tile(down, (n, 1)), np.tile(up, (n, 1)), np.full((n, nnodes), np.nan))
+
+    @classmethod
+    def from_round_trips(cls, Q: np.ndarray, split2: str = "uplink",
+                         rtt_ms: np.ndarray | None = None) -> LinkDelays:
+        """Round trips in samples (N, nodes) per send tick (NaN = lost) -> one-way delays:
+        node 0 split d_ca = floor(q/2) down, q - d_ca up (RTT1 = 2D, Section V-D); the other
+        nodes by ``split2``: "uplink" (the whole RTT on the measurement) or "half" (as node 0)."""
+        if split2 not in ("uplink", "half"):
+            raise InputError(f"split2 must be 'uplink' or 'half', got {split2!r}")
+        Q = np.asarray(Q, dtype=float)
+        Q = Q.reshape(len(Q), -1)
+        lost = ~np.isfinite(Q)
+        a = np.where(lost, 0, Q).astype(np.int64)
+        down = a // 2
+        if split2 == "uplink":
+            down[:, 1:] = 0
+        up = a - down
+        down[lost] = -1
+        up[lost] = -1
+        if rtt_ms is None:
+            rtt_ms = np.full(Q.shape, np.nan)
+        return cls(down, up, np.asarray(rtt_ms, dtype=float), split2)
 
     @classmethod
     def from_samples(cls, q1: np.ndarray, q2: np.ndarray, split2: str = "uplink",
                      rtt_ms: np.ndarray | None = None) -> LinkDelays:
-        """Round trips in samples per send tick (NaN/negative = lost) -> one-way delays."""
-        q1 = np.asarray(q1, dtype=float)
-        q2 = np.asarray(q2, dtype=float)
-        lost1, lost2 = ~np.isfinite(q1), ~np.isfinite(q2)
-        a1 = np.where(lost1, 0, q1).astype(np.int64)
-        a2 = np.where(lost2, 0, q2).astype(np.int64)
-        ca = a1 // 2
-        sc1 = a1 - ca
-        if split2 == "uplink":
-            cs2 = np.zeros_like(a2)
-            sc2 = a2
-        elif split2 == "half":
-            cs2 = a2 // 2
-            sc2 = a2 - cs2
-        else:
-            raise InputError(f"split2 must be 'uplink' or 'half', got {split2!r}")
-        for arr, lost in ((ca, lost1), (sc1, lost1), (cs2, lost2), (sc2, lost2)):
-            arr[lost] = -1
-        if rtt_ms is None:
-            rtt_ms = np.full((len(q1), 2), np.nan)
-        return cls(ca, sc1, cs2, sc2, np.asarray(rtt_ms, dtype=float), split2)
+        """Two nodes' round trips in samples per send tick (NaN = lost) -> one-way delays."""
+        return cls.from_round_trips(np.column_stack([np.asarray(q1, float),
+                                                     np.asarray(q2, float)]), split2, rtt_ms)
 
     @classmethod
     def from_trace(cls, trace: Any, h: float, split2: str = "uplink",
-                   n: int | None = None) -> LinkDelays:
-        """From a Trace (``wncs_design.network.traces``) on the h clock with >= 2 columns
-        (rtt1 = Sensor1 link, rtt2 = Sensor2 link); a 1-column trace is used for both links.
-        Tiled (repeated) when shorter than n ticks."""
+                   n: int | None = None, nnodes: int = 2) -> LinkDelays:
+        """From a Trace (``wncs_design.network.traces``) on the h clock, one column per node
+        (rtt1 = node 0's link, rtt2 = node 1's, ...); a trace with fewer columns than nodes
+        repeats its last column. Tiled (repeated) when shorter than n ticks."""
         from ..network.traces import quantize
 
         if trace.h is not None and abs(trace.h - h) > 1e-9:
@@ -110,15 +130,14 @@ class LinkDelays:
         r = np.asarray(trace.rtt_ms, dtype=float)
         if r.ndim == 1:
             r = r[:, None]
-        if r.shape[1] == 1:
-            r = np.column_stack([r[:, 0], r[:, 0]])
-        r = r[:, :2]
+        if r.shape[1] < nnodes:
+            r = np.column_stack([r] + [r[:, -1]] * (nnodes - r.shape[1]))
+        r = r[:, :nnodes]
         if n is not None and len(r) < n:
             r = np.tile(r, (int(math.ceil(n / len(r))), 1))
         if n is not None:
             r = r[:n]
-        q = quantize(r, h)
-        return cls.from_samples(q[:, 0], q[:, 1], split2, r)
+        return cls.from_round_trips(quantize(r, h), split2, r)
 
 
 # ----------------------------------------------------------------------------- reference
@@ -128,47 +147,34 @@ def reference_profile(n: int, h: float, amp_deg: float = 5.0, hold_s: float = 8.
                       ramp_s: float = 2.0, start_s: float = 1.0) -> np.ndarray:
     """Theta reference [rad] (Section V-D): 0 until ``start_s``, ramp to +amp, then between
     +amp and -amp with linear ramps of ``ramp_s`` every ``hold_s + ramp_s`` seconds."""
-    t = np.arange(n) * h
-    r = np.zeros(n)
-    tt = t - start_s
-    first = (tt >= 0) & (tt < ramp_s)
-    r[first] = amp_deg * tt[first] / ramp_s
-    per = hold_s + ramp_s
-    after = tt >= ramp_s
-    s = tt[after] - ramp_s
-    cyc = np.floor(s / per)
-    ph = s - cyc * per
-    sign = np.where(cyc % 2 == 0, 1.0, -1.0)
-    val = np.where(ph < hold_s, sign * amp_deg,
-                   sign * amp_deg - sign * 2 * amp_deg * (ph - hold_s) / ramp_s)
-    r[after] = val
-    return r * DEG
+    ref = Reference("trapezoid", amp_deg, start_s, ramp_s, hold_s)
+    return reference_signal(ref, n, h) * DEG
 
 
 # ----------------------------------------------------------------------------- one loop
 
 
 class _Loop:
-    """Plant (35) + input delay line + the two sensor nodes, for one controller."""
+    """Plant (35) + input delay line + the network nodes, for one controller."""
 
-    def __init__(self, ctrl: Controller, Ad, Bd, C, L: int, n: int, pad: int) -> None:
-        self.ctrl, self.Ad, self.Bd, self.C, self.L = ctrl, Ad, Bd, C, int(L)
-        nx = Ad.shape[0]
+    def __init__(self, ctrl: Controller, n: int, nx: int, m: int, p: int, nn: int,
+                 pad: int) -> None:
+        self.ctrl = ctrl
         self.x = np.zeros(nx)
         self.inbox_c: list[list] = [[] for _ in range(n + pad)]  # controller arrivals
-        self.inbox_p: list[list] = [[] for _ in range(n + pad)]  # plant: (ts, u)
-        self.inbox_s: list[list] = [[] for _ in range(n + pad)]  # Sensor2: ts
-        self.held_ts, self.held_u = -1, 0.0
-        self.poll_ts = -1
-        self.line = [0.0] * max(self.L, 0)  # u_plant[k-L], ..., u_plant[k-1]
+        self.inbox_p: list[list] = [[] for _ in range(n + pad)]  # plant (node 0): (ts, u)
+        self.inbox_s: list[list] = [[] for _ in range(n + pad)]  # other nodes: (node, ts)
+        self.held_ts, self.held_u = -1, np.zeros(m)
+        self.poll_ts = [-1] * nn
+        self.line: list[np.ndarray] = []  # u_plant[k-L], ..., u_plant[k-1]
         self.alive = True
         self.X = np.full((n, nx), np.nan)
-        self.U = np.full(n, np.nan)
-        self.UP = np.full(n, np.nan)
-        self.AM = np.full(n, np.nan)
+        self.U = np.full((n, m), np.nan)
+        self.UP = np.full((n, m), np.nan)
+        self.YM = np.full((n, p), np.nan)
         self.H = np.full(n, -1, dtype=np.int64)
-        self.Hhat = np.full((n, 2), -1, dtype=np.int64)
-        self.RTT = np.full((n, 2), -1, dtype=np.int64)
+        self.Hhat = np.full((n, max(nn, 2)), -1, dtype=np.int64)
+        self.RTT = np.full((n, max(nn, 2)), -1, dtype=np.int64)
         self.XH = np.full((n, nx), np.nan)
         self.XL = np.full((n, nx), np.nan)
         self.INSIDE = np.zeros(n, dtype=np.int8)  # runtime monitor, per tick
@@ -179,73 +185,101 @@ def simulate_loops(
     controllers: dict[str, Controller],
     Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, L: int,
     delays: LinkDelays, reference: np.ndarray, noise: np.ndarray,
-    *, diverge_deg: float = 30.0, alpha_row: int = 1, theta_row: int = 0,
+    *, diverge_deg: float = 30.0, diverge: np.ndarray | None = None,
     x0: np.ndarray | None = None,
 ) -> dict[str, _Loop]:
     """Run every controller on its own copy of the plant over the same delays and noise.
 
-    C : (2, n) rows [theta, alpha] (Sensor1, Sensor2). noise (N,) [rad] added to alpha.
+    The network nodes are those of the controllers (``Controller.node_rows``: the rows of C
+    each node measures; node 0 also holds the actuator and echoes the command it holds, the
+    others echo the newest poll they received); node i's packets take ``delays`` column i.
+    C : (p, n). reference (N,) or (N, q) [model units]. noise (N, p) added to the measured
+    outputs, or (N,) added to row 1 (the paper's alpha). diverge : (p,) the run stops when
+    |y_i| = |C_i x| exceeds it (inf: not checked); default: ``diverge_deg`` on row 1 (alpha).
     Returns the per-controller loop records (arrays of length N = delays.n).
     """
     N = delays.n
     Ad = np.asarray(Ad, float)
-    Bd = np.asarray(Bd, float).reshape(Ad.shape[0])
-    C = np.asarray(C, float)
-    c1, c2 = C[theta_row], C[alpha_row]
-    pad = int(max(delays.ca.max(), delays.sc1.max(), delays.cs2.max(), delays.sc2.max(), 0)) + 2
-    loops = {name: _Loop(c, Ad, Bd, C, L, N, pad) for name, c in controllers.items()}
+    nx = Ad.shape[0]
+    Bd = np.asarray(Bd, float).reshape(nx, -1)
+    m = Bd.shape[1]
+    C = np.atleast_2d(np.asarray(C, float))
+    p = C.shape[0]
+    node_rows = [list(r) for r in next(iter(controllers.values())).node_rows]
+    if any([list(r) for r in c.node_rows] != node_rows for c in controllers.values()):
+        raise InputError("every controller of one simulation must have the same node_rows")
+    nn = len(node_rows)
+    if delays.nnodes < nn:
+        raise InputError(f"the delays have {delays.nnodes} link(s) for {nn} node(s)")
+    noise = np.asarray(noise, float)
+    if noise.ndim == 1:
+        z = np.zeros((N, p))
+        z[:, 1 if p > 1 else 0] = noise
+        noise = z
+    if diverge is None:
+        diverge = np.full(p, math.inf)
+        diverge[1 if p > 1 else 0] = diverge_deg * DEG
+    lim = np.asarray(diverge, float).reshape(p)
+    check = np.isfinite(lim)
+    Cc, limc = C[check], lim[check]
+    pad = int(max(delays.down.max(), delays.up.max(), 0)) + 2
+    loops = {name: _Loop(c, N, nx, m, p, nn, pad) for name, c in controllers.items()}
     for lp in loops.values():
         if x0 is not None:
             lp.x = np.asarray(x0, float).copy()
-    lim = diverge_deg * DEG
-    ca, sc1, cs2, sc2 = delays.ca, delays.sc1, delays.cs2, delays.sc2
+    down, up = delays.down, delays.up
+    L = int(L)
+    single = [len(r) == 1 for r in node_rows]
     for k in range(N):
         r = reference[k]
+        dk, uk = down[k], up[k]
         for lp in loops.values():
             if not lp.alive:
                 continue
             x = lp.x
-            # (1) sensor nodes sample x[k]; Sensor1 echoes the command the plant holds
-            theta = float(c1 @ x)
-            if lp.held_ts >= 0 and sc1[k] >= 0:
-                lp.inbox_c[k + sc1[k]].append(Arrival(0, lp.held_ts, theta, k))
-            am = float(c2 @ x) + noise[k]
-            lp.AM[k] = am
-            if lp.poll_ts >= 0 and sc2[k] >= 0:
-                lp.inbox_c[k + sc2[k]].append(Arrival(1, lp.poll_ts, am, k))
-            # (2) controller: packets arrived by k -> u[k]; command and poll sent
+            # (1) nodes sample x[k]; node 0 echoes the command the plant holds, the others
+            # the newest poll
+            y = C @ x + noise[k]
+            lp.YM[k] = y
+            for i, rows in enumerate(node_rows):
+                ts = lp.held_ts if i == 0 else lp.poll_ts[i]
+                if ts >= 0 and uk[i] >= 0:
+                    v = float(y[rows[0]]) if single[i] else y[rows]
+                    lp.inbox_c[k + uk[i]].append(Arrival(i, ts, v, k))
+            # (2) controller: packets arrived by k -> u[k]; command and polls sent
             arr = lp.inbox_c[k]
             lp.inbox_c[k] = []
-            u = float(lp.ctrl.step(k, arr, r)[0])
+            u = lp.ctrl.step(k, arr, r)
             st = lp.ctrl
             lp.H[k] = st.H
-            lp.Hhat[k, : len(st.Hhat)] = st.Hhat[:2]
-            lp.RTT[k, : len(st.rtt)] = st.rtt[:2]
+            lp.Hhat[k, : len(st.Hhat)] = st.Hhat
+            lp.RTT[k, : len(st.rtt)] = st.rtt
             lp.XH[k] = st.xhat
             lp.XL[k] = st.xlaw
             lp.INSIDE[k] = st.monitor.inside
-            if ca[k] >= 0:
-                lp.inbox_p[k + ca[k]].append((k, u))
-            if cs2[k] >= 0:
-                lp.inbox_s[k + cs2[k]].append(k)
+            if dk[0] >= 0:
+                lp.inbox_p[k + dk[0]].append((k, u))
+            for i in range(1, nn):
+                if dk[i] >= 0:
+                    lp.inbox_s[k + dk[i]].append((i, k))
             # (3) nodes take what arrived by k: newest by ts (eq. (3)); plant delay line
             for ts, uu in lp.inbox_p[k]:
                 if ts > lp.held_ts:
                     lp.held_ts, lp.held_u = ts, uu
             lp.inbox_p[k] = []
-            for ts in lp.inbox_s[k]:
-                lp.poll_ts = max(lp.poll_ts, ts)
+            for i, ts in lp.inbox_s[k]:
+                lp.poll_ts[i] = max(lp.poll_ts[i], ts)
             lp.inbox_s[k] = []
-            if lp.L > 0:
+            if L > 0:
                 lp.line.append(lp.held_u)
-                u_act = lp.line.pop(0)
+                u_act = lp.line.pop(0) if len(lp.line) > L else np.zeros(m)
             else:
                 u_act = lp.held_u
             lp.U[k], lp.UP[k] = u, u_act
             lp.X[k] = x
             # (3) plant (35)
-            xn = Ad @ x + Bd * u_act
-            if not (np.all(np.isfinite(xn)) and abs(xn[alpha_row_state(C)]) <= lim):
+            xn = Ad @ x + (Bd[:, 0] * u_act[0] if m == 1 else Bd @ u_act)
+            if not (np.all(np.isfinite(xn)) and np.all(np.abs(Cc @ xn) <= limc)):
                 lp.alive = False
                 lp.diverged_at = k + 1
             lp.x = xn
@@ -261,24 +295,24 @@ def monitor_summary(ctrl: Controller, h: float) -> dict[str, Any]:
             "longest_excursion_s": m.longest * h}
 
 
-def alpha_row_state(C: np.ndarray) -> int:
-    """State index of alpha: the state the Sensor2 row measures (paper: 0)."""
-    return int(np.argmax(np.abs(C[1])))
-
-
 # ----------------------------------------------------------------------------- results
 
 
 @dataclass
 class ControllerRun:
-    """One controller's trajectory and figures (see the module docstring for units)."""
+    """One controller's trajectory and figures (units: the model's; figures in display units,
+    keys named after the spec's signals, e.g. ``rms_tracking_deg``, ``max_abs_alpha_deg``).
+
+    x (N, n); u, u_plant (N,) for one input, (N, m) for several; y_meas (N, p) the measured
+    outputs with noise; alpha_meas: y_meas's noisy row of the paper's layout (row 1), kept
+    for RUN.h5 "wncs-run/1"."""
 
     name: str
     law: str
     x: np.ndarray
     u: np.ndarray
     u_plant: np.ndarray
-    alpha_meas: np.ndarray
+    y_meas: np.ndarray
     H: np.ndarray
     Hhat: np.ndarray
     rtt: np.ndarray
@@ -286,19 +320,29 @@ class ControllerRun:
     xlaw: np.ndarray
     stable: bool
     diverged_at_s: float
-    rms_tracking_deg: float
-    max_abs_alpha_deg: float
-    max_abs_u: float
+    figures: dict
     rejected: int = 0
     stale: int = 0
     inside_region: np.ndarray | None = None
     monitor: dict = field(default_factory=dict)
 
+    @property
+    def alpha_meas(self) -> np.ndarray:
+        return self.y_meas[:, 1 if self.y_meas.shape[1] > 1 else 0]
+
+    @property
+    def max_abs_u(self) -> float:
+        return self.figures["max_abs_u"]
+
+    def __getattr__(self, key: str) -> Any:  # rms_tracking_deg, max_abs_alpha_deg, ...
+        figs = self.__dict__.get("figures") or {}
+        if key in figs:
+            return figs[key]
+        raise AttributeError(key)
+
     def summary(self) -> dict[str, Any]:
         return {"law": self.law, "stable": self.stable, "diverged_at_s": self.diverged_at_s,
-                "rms_tracking_deg": self.rms_tracking_deg,
-                "max_abs_alpha_deg": self.max_abs_alpha_deg, "max_abs_u": self.max_abs_u,
-                "rejected": self.rejected, "stale": self.stale, **self.monitor}
+                **self.figures, "rejected": self.rejected, "stale": self.stale, **self.monitor}
 
 
 @dataclass
@@ -315,52 +359,75 @@ class SimResult:
     diverge_deg: float = 30.0
     noise_deg: float = 1.0
     attrs: dict[str, Any] = field(default_factory=dict)
+    setup: SimSetup | None = None
 
     def summary(self) -> dict[str, dict[str, Any]]:
         return {name: r.summary() for name, r in self.runs.items()}
 
 
-def _figures(lp: _Loop, ref: np.ndarray, h: float, theta_state: int, alpha_state: int,
-             settle: int) -> dict[str, Any]:
+def _figures(lp: _Loop, ref: np.ndarray, h: float, C: np.ndarray, C_track: np.ndarray,
+             setup: SimSetup, settle: int) -> dict[str, Any]:
+    """RMS tracking error per tracked output (after ``settle`` ticks; inf if diverged), max
+    |y_i| per measured output, max |u|, in display units, keyed by the signals' names."""
     ok = np.isfinite(lp.X[:, 0])
     stable = lp.diverged_at < 0
-    th = lp.X[ok, theta_state]
-    e = th - ref[ok]
-    e = e[settle:] if e.size > settle else e
-    rms = float(np.sqrt(np.mean(e**2)) / DEG) if e.size else float("nan")
-    return {
-        "stable": bool(stable),
-        "diverged_at_s": float("nan") if stable else lp.diverged_at * h,
-        "rms_tracking_deg": rms if stable else float("inf"),
-        "max_abs_alpha_deg": float(np.max(np.abs(lp.X[ok, alpha_state])) / DEG)
-        if ok.any() else float("nan"),
-        "max_abs_u": float(np.nanmax(np.abs(lp.U))) if ok.any() else float("nan"),
-    }
+    X = lp.X[ok]
+    R = np.asarray(ref, float).reshape(len(ref), -1)[ok]
+    out: dict[str, Any] = {"stable": bool(stable),
+                           "diverged_at_s": float("nan") if stable else lp.diverged_at * h}
+    rms = []
+    for j, sig in enumerate(setup.tracked):
+        row = C_track[j]
+        hit = np.flatnonzero(row)
+        yt = X[:, hit[0]] * row[hit[0]] if len(hit) == 1 and row[hit[0]] == 1.0 else X @ row
+        e = yt - R[:, j]
+        e = e[settle:] if e.size > settle else e
+        v = float(np.sqrt(np.mean(e**2)) / sig.per_unit) if e.size else float("nan")
+        rms.append(v if stable else float("inf"))
+    if len(rms) == 1:
+        out["rms_tracking" + (f"_{setup.tracked[0].unit}" if setup.tracked[0].unit else "")] = rms[0]
+    else:
+        for sig, v in zip(setup.tracked, rms, strict=True):
+            out[sig.key("rms_tracking")] = v
+    for i, sig in enumerate(setup.outputs):
+        row = C[i]
+        hit = np.flatnonzero(row)
+        yi = X[:, hit[0]] * row[hit[0]] if len(hit) == 1 and row[hit[0]] == 1.0 else X @ row
+        out[sig.key("max_abs")] = (float(np.max(np.abs(yi)) / sig.per_unit) if ok.any()
+                                   else float("nan"))
+    out["max_abs_u"] = float(np.nanmax(np.abs(lp.U))) if ok.any() else float("nan")
+    for j, sig in enumerate(setup.inputs):
+        if sig.key("max_abs") != "max_abs_u":
+            out[sig.key("max_abs")] = (float(np.nanmax(np.abs(lp.U[:, j])) / sig.per_unit)
+                                       if ok.any() else float("nan"))
+    return out
 
 
 # ----------------------------------------------------------------------------- predictors
 
 
-def make_predictors(kind: str, h: float, delays: LinkDelays | None = None) -> list[RttPredictor]:
-    """Predictors for (Sensor1, Sensor2) of ``kind``: "persistence", "oracle" (the true
-    round trips of the packets being sent, eq. (30) without error), "const:N", "gru" (the
-    shipped GRU predictor), or a predictor file (one two-node file, or "PATH1,PATH2")."""
+def make_predictors(kind: str, h: float, delays: LinkDelays | None = None,
+                    nnodes: int = 2) -> list[RttPredictor]:
+    """Predictors for the ``nnodes`` nodes (paper: Sensor1, Sensor2) of ``kind``: "persistence",
+    "oracle" (the true round trips of the packets being sent, eq. (30) without error),
+    "const:N", "gru" (the shipped GRU predictor, two nodes), or a predictor file (one
+    multi-node file, or "PATH1,PATH2,...", one per node)."""
     if kind == "persistence":
-        return [PersistencePredictor(h), PersistencePredictor(h)]
+        return [PersistencePredictor(h) for _ in range(nnodes)]
     if kind == "oracle":
         if delays is None:
             raise InputError("the oracle predictor needs the delays")
-        q1 = np.where(delays.ca >= 0, delays.ca + delays.sc1, 0)
-        q2 = np.where(delays.sc2 >= 0, delays.cs2 + delays.sc2, 0)
-        return [OraclePredictor(q1), OraclePredictor(q2)]
+        return [OraclePredictor(np.where(delays.up[:, i] >= 0,
+                                         delays.down[:, i] + delays.up[:, i], 0))
+                for i in range(nnodes)]
     from ..runtime.predictor import load_predictor
 
     paths = kind.split(",")
     if len(paths) == 1:
         if kind.startswith("const:"):
-            return [load_predictor(kind, h), load_predictor(kind, h)]
+            return [load_predictor(kind, h) for _ in range(nnodes)]
         return [load_predictor(kind, h)]  # one multi-node predictor file (rtt1, rtt2)
-    return [load_predictor(p, h) for p in paths[:2]]
+    return [load_predictor(p, h) for p in paths[:nnodes]]
 
 
 class SharedPredictor:
@@ -427,21 +494,43 @@ def run_simulation(
     *,
     seed: int = 0,
     predictors: str | Callable[[], list[RttPredictor]] = "persistence",
-    noise_deg: float = 1.0,
-    diverge_deg: float = 30.0,
+    noise_deg: float | None = None,
+    diverge_deg: float | None = None,
     reference: np.ndarray | None = None,
     controller_options: dict[str, Any] | None = None,
+    setup: SimSetup | None = None,
 ) -> SimResult:
     """Section V-C/V-D experiment for a GainSet on given delays; controllers are law letters
-    (optionally "C:oracle" style "LAW:predictors" overrides). Noise: uniform +-noise_deg on
-    alpha (seeded)."""
+    (optionally "C:oracle" style "LAW:predictors" overrides).
+
+    setup : names, units, nodes, reference, noise, divergence (``sim.setup``); default
+        ``default_setup(gains)`` (the paper's for a gain file of the pendulum's layout).
+    noise_deg, diverge_deg : the paper's knobs, override the setup's noise / divergence limit
+        of row 1 (alpha) [display units]. Noise: uniform +-noise per output (seeded).
+    """
     h, L = float(gains.h), int(gains.L)
     N = delays.n
+    su = setup or default_setup(gains)
+    p = len(su.outputs)
+    if noise_deg is not None or diverge_deg is not None:
+        row = 1 if p > 1 else 0
+        nz, dv = su.noise.copy(), su.diverge.copy()
+        if noise_deg is not None:
+            nz[row] = noise_deg
+        if diverge_deg is not None:
+            dv[row] = diverge_deg
+        su = su.replace(noise=nz, diverge=dv)
     rng = np.random.default_rng(seed)
-    noise = rng.uniform(-noise_deg, noise_deg, N) * DEG
-    ref = reference_profile(N, h) if reference is None else np.asarray(reference, float)
+    noise = su.noise_samples(N, rng)
+    ref = (reference_matrix(su, N, h, su.extra.get("base_dir", ".")) if reference is None
+           else np.asarray(reference, float))
+    nn = len(su.node_rows)
     ctrls: dict[str, Controller] = {}
     opts = dict(controller_options or {})
+    opts.setdefault("node_rows", [list(r) for r in su.node_rows])
+    for key in ("u_min", "u_max", "u_rate"):
+        if getattr(su, key, None) is not None and key not in opts:
+            opts[key] = getattr(su, key)
     shared: dict[Any, list[SharedPredictor]] = {}
     for spec in controllers:
         name = spec
@@ -456,25 +545,29 @@ def run_simulation(
             if kind not in shared:
                 def fac(i: int, kind=kind):
                     return lambda: (kind() if callable(kind)
-                                    else make_predictors(kind, h, delays))[i]
-                n_p = len(kind() if callable(kind) else make_predictors(kind, h, delays))
+                                    else make_predictors(kind, h, delays, nn))[i]
+                n_p = len(kind() if callable(kind) else make_predictors(kind, h, delays, nn))
                 shared[kind] = [SharedPredictor(fac(i)) for i in range(n_p)]
             preds = [sp.proxy() for sp in shared[kind]]
         ctrls[name] = Controller(gains, preds, law, **opts)
     loops = simulate_loops(ctrls, gains.Ad, gains.Bd, gains.C, L, delays, ref, noise,
-                           diverge_deg=diverge_deg)
-    C = np.asarray(gains.C, float)
-    a_state = alpha_row_state(C)
-    t_state = int(np.argmax(np.abs(np.asarray(gains.C_track, float).reshape(-1))))
+                           diverge=su.diverge_model)
+    C = np.atleast_2d(np.asarray(gains.C, float))
+    Ct = np.atleast_2d(np.asarray(gains.C_track, float)).reshape(-1, C.shape[1])
     settle = int(round(1.0 / h))
     runs = {}
     for name, lp in loops.items():
-        fig = _figures(lp, ref, h, t_state, a_state, settle)
+        fig = _figures(lp, ref, h, C, Ct, su, settle)
+        stable, div = fig.pop("stable"), fig.pop("diverged_at_s")
         c = lp.ctrl
-        runs[name] = ControllerRun(name, c.law, lp.X, lp.U, lp.UP, lp.AM, lp.H, lp.Hhat,
-                                   lp.RTT, lp.XH, lp.XL, rejected=c.rejected, stale=c.stale,
-                                   inside_region=lp.INSIDE, monitor=monitor_summary(c, h), **fig)
-    return SimResult(h, L, np.arange(N) * h, ref, delays, runs, seed, diverge_deg, noise_deg)
+        U, UP = (lp.U[:, 0], lp.UP[:, 0]) if lp.U.shape[1] == 1 else (lp.U, lp.UP)
+        runs[name] = ControllerRun(name, c.law, lp.X, U, UP, lp.YM, lp.H, lp.Hhat,
+                                   lp.RTT, lp.XH, lp.XL, stable, div, fig, rejected=c.rejected,
+                                   stale=c.stale, inside_region=lp.INSIDE,
+                                   monitor=monitor_summary(c, h))
+    row = 1 if p > 1 else 0
+    return SimResult(h, L, np.arange(N) * h, ref, delays, runs, seed, float(su.diverge[row]),
+                     float(su.noise[row]), setup=su)
 
 
 def simulate(
@@ -486,23 +579,27 @@ def simulate(
     seed: int = 0,
     predictors: str | None = None,
     split2: str = "uplink",
-    diverge_deg: float = 30.0,
+    diverge_deg: float | None = None,
     controller_options: dict[str, Any] | None = None,
+    setup: SimSetup | None = None,
 ) -> SimResult:
     """`wncs simulate`: read a gain file and a trace, run the chosen controllers side by side
-    (``controller_options``: keyword arguments of every ``Controller``, e.g. ``monitor``)."""
+    (``controller_options``: keyword arguments of every ``Controller``, e.g. ``monitor``;
+    ``setup``: see :func:`run_simulation`, e.g. ``setup.setup_from_spec(spec)``)."""
     from ..formats.gainfile import read_gains
     from ..network.traces import read_trace
 
     gs = read_gains(gains_path)
     tr = read_trace(trace_path)
+    su = setup or default_setup(gs)
     n = None if duration_s is None else int(round(duration_s / gs.h))
     if n is None and tr.h is not None and abs(tr.h - gs.h) < 1e-9:
         n = len(tr.t)
-    delays = LinkDelays.from_trace(tr, gs.h, split2, n)
+    delays = LinkDelays.from_trace(tr, gs.h, split2, n, len(su.node_rows))
     kind = predictors or default_predictor_kind()
     res = run_simulation(gs, delays, controllers, seed=seed, predictors=kind,
-                         diverge_deg=diverge_deg, controller_options=controller_options)
+                         diverge_deg=diverge_deg, controller_options=controller_options,
+                         setup=su)
     res.attrs.update({"trace": str(trace_path), "gains": str(gains_path), "predictors": kind})
     return res
 
