@@ -38,8 +38,13 @@ def _split(s: str) -> list[str]:
                    "'const:N' (default: the shipped GRU if present, else persistence).")
 @click.option("--split2", type=click.Choice(["uplink", "half"]), default="uplink",
               show_default=True, help="How RTT2 splits between poll and alpha packet.")
-@click.option("--diverge-deg", type=float, default=30.0, show_default=True,
-              help="|alpha| beyond which a run counts as diverged.")
+@click.option("--spec", "spec", type=click.Path(dir_okay=False), default=None,
+              help="System spec: signal names and units, nodes, reference, noise, divergence, "
+                   "actuator limits (docs/specs.md; default: the paper's for a gain file of the "
+                   "pendulum's layout, else x1.., u1.., y1.., a unit step).")
+@click.option("--diverge-deg", type=float, default=None,
+              help="Paper layout: |alpha| [deg] beyond which a run counts as diverged "
+                   "(default 30; other plants: the spec's simulation.diverge).")
 @click.option("--monitor", "monitor", default="alarm", show_default=True,
               help="Runtime monitor's action outside the gain file's certified RTT region: "
                    "alarm, hold, or switch:LAW (as the spec's monitor section).")
@@ -50,7 +55,7 @@ def _split(s: str) -> list[str]:
               help="Figure like Fig. 9b/10b (png/pdf/svg).")
 @json_option("Print the figures as JSON.")
 def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, predictors,
-                 split2, diverge_deg, monitor, scheduler, workers, output, plot, as_json) -> None:
+                 split2, spec, diverge_deg, monitor, scheduler, workers, output, plot, as_json) -> None:
     """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
     import h5py  # noqa: F401  (heavy import inside the command)
 
@@ -61,6 +66,12 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
     from wncs_design.sim.plots import plot_run
 
     ctrls = _split(controllers)
+    setup = None
+    if spec is not None:
+        from wncs_design.sim.setup import setup_from_spec
+        from wncs_design.spec.loader import load_spec
+
+        setup = setup_from_spec(load_spec(spec))
     out: dict = {}
     res = None
     if trace is None and runs <= 0:
@@ -76,7 +87,8 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
                              f"{', '.join(LAWS)}), got {monitor!r}")
         res = sim.simulate(gains, trace, ctrls, duration_s=duration, seed=seed,
                            predictors=predictors, split2=split2, diverge_deg=diverge_deg,
-                           controller_options={"monitor": action, "monitor_law": mlaw or None})
+                           controller_options={"monitor": action, "monitor_law": mlaw or None},
+                           setup=setup)
         out.update(res.summary())
     mc = None
     if runs > 0:
@@ -86,12 +98,15 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
         mc = monte_carlo(gs, _split(severities), runs, ctrls, seed=seed,
                          duration_s=duration or 8.0,
                          predictors=predictors or sim.default_predictor_kind(), split2=split2,
-                         diverge_deg=diverge_deg, scheduler=scheduler, workers=workers)
+                         diverge_deg=diverge_deg, scheduler=scheduler, workers=workers,
+                         setup=setup)
         out["montecarlo"] = mc["table"]
     if output:
         write_output(output, res, mc)
     if plot and res is not None:
         plot_run(res, plot)
+    if not as_json and output:
+        click.echo(f"wrote {output}" + (f", {plot}" if plot and res is not None else ""))
     if as_json:
         echo_json(out)
     else:
@@ -108,9 +123,8 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
                 mon = (f", outside the certified region {s['time_outside_s']:.2f} s (longest "
                        f"{s['longest_excursion_s']:.2f} s)" if s.get("region_certified")
                        else ", no certified region")
-                click.echo(f"{name:10s} {st:22s} rms tracking {s['rms_tracking_deg']:.3f} deg, "
-                           f"max |alpha| {s['max_abs_alpha_deg']:.2f} deg, "
-                           f"max |u| {s['max_abs_u']:.3f}{mon}")
+                figs = ", ".join(sim.describe_figures(s, res.setup if res else None))
+                click.echo(f"{name:10s} {st:22s} {figs}{mon}")
 
 
 @click.command("hil")

@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent / "data"))
@@ -205,3 +206,259 @@ def test_paper_system_same_figures_as_before(case):
                s["max_abs_u"]] + [fingerprint(getattr(r, a)) for a in ARRAYS]
         want = BEFORE[f"{case}/{name}"]
         assert _close(got, want), (case, name, got, want)
+
+
+# ------------------------------------------------------------------ generic plants
+
+DC_MOTOR = """\
+name: dc_motor
+plant:
+  type: state_space
+  domain: continuous
+  h: 0.01
+  L: 1
+  states: [angle, speed, current]
+  inputs: [voltage]
+  outputs: [angle]
+  tracked: [angle]
+  units: {angle: rad, speed: rad/s, current: A, voltage: V}
+  A: [[0, 1, 0], [0, -10, 1], [0, -0.02, -2]]
+  B: [[0], [0], [2]]
+  C: [[1, 0, 0]]
+  C_track: [[1, 0, 0]]
+  u_min: -12
+  u_max: 12
+design:
+  d_m: 1
+  d_M_range: [2, 10]
+  lqr: {Q: [100, 1, 1], R: 0.01}
+  integral: {Omega: 1, Theta: 1}
+  kalman: {input_noise: 1, V: [0.0001]}
+simulation:
+  reference: {type: step, amplitude: 1.0, start_s: 0.5}
+  noise: [0.001]
+  diverge: [50]
+"""
+
+TWO_INPUT = """\
+name: two_tanks
+plant:
+  type: state_space
+  domain: continuous
+  h: 0.05
+  L: 1
+  states: [h1, h2, h3]
+  inputs: [q1, q2]
+  outputs: [h1, h2, h3]
+  tracked: [h1, h2]
+  units: {h1: m, h2: m, h3: m, q1: m3/s, q2: m3/s}
+  nodes: [[h1, h3], [h2]]
+  A: [[-0.5, 0.1, 0], [0.1, -0.4, 0.1], [0, 0.1, -0.3]]
+  B: [[1, 0], [0, 1], [0.2, 0.2]]
+  C: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+  C_track: [[1, 0, 0], [0, 1, 0]]
+design:
+  d_m: 1
+  d_M_range: [2, 10]
+  lqr: {Q: [10, 10, 1], R: [1, 1]}
+  integral: {Omega: [1, 1], Theta: [1, 1]}
+  kalman: {input_noise: 1, V: [0.001, 0.001, 0.001]}
+simulation:
+  reference:
+    - {type: step, amplitude: 0.5, start_s: 0.5}
+    - {type: sine, amplitude: 0.2, period_s: 5, start_s: 1}
+"""
+
+
+def _spec(tmp_path, text, name="s.yaml"):
+    from wncs_design.spec.loader import load_spec
+
+    p = tmp_path / name
+    p.write_text(text)
+    return load_spec(p)
+
+
+def _run(spec, ctrls=("A", "C", "D"), delays=None, seconds=6.0, **kw):
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.sim.setup import setup_from_spec
+    from wncs_design.sim.simulate import LinkDelays, run_simulation
+
+    gs = nominal_gainset(spec)
+    su = setup_from_spec(spec)
+    n = int(round(seconds / gs.h))
+    d = delays or LinkDelays.constant(n, 1, 1, 0, 2, nnodes=len(su.node_rows))
+    return gs, su, run_simulation(gs, d, list(ctrls), seed=1, setup=su, **kw)
+
+
+def test_one_input_one_output_one_node_tracks_its_reference(tmp_path):
+    spec = _spec(tmp_path, DC_MOTOR)
+    gs, su, res = _run(spec, seconds=12.0)
+    assert [s.name for s in su.outputs] == ["angle"] and su.node_rows == ((0,),)
+    for name, r in res.runs.items():
+        s = r.summary()
+        assert s["stable"], name
+        assert set(s) >= {"rms_tracking_rad", "max_abs_angle_rad", "max_abs_voltage_V"}
+        assert r.u.shape == (len(res.t),) and r.y_meas.shape == (len(res.t), 1)
+        # the step of 1 rad at 0.5 s is reached: the last second within 2 %
+        tail = r.x[-int(1 / gs.h):, 0]
+        assert np.all(np.abs(tail - 1.0) < 0.02), (name, tail.min(), tail.max())
+        assert np.nanmax(np.abs(r.u)) <= 12 + 1e-12  # the spec's saturation
+
+
+def test_two_inputs_a_node_carrying_two_outputs(tmp_path):
+    from wncs_design.sim.simulate import LinkDelays
+
+    spec = _spec(tmp_path, TWO_INPUT)
+    n = 200
+    # node 0 (h1, h3 and the actuator) on a calm link, node 1 (h2) with a longer varying one
+    Q = np.column_stack([np.full(n, 2.0), 2.0 + (np.arange(n) % 5)])
+    d = LinkDelays.from_round_trips(Q)
+    gs, su, res = _run(spec, ctrls=("C", "D"), delays=d, seconds=n * 0.05)  # A: unstable here
+    assert su.node_rows == ((0, 2), (1,))
+    ref = res.reference
+    assert ref.shape == (n, 2)
+    for name, r in res.runs.items():
+        s = r.summary()
+        assert s["stable"], name
+        assert {"rms_tracking_h1_m", "rms_tracking_h2_m", "max_abs_q2_m3_per_s"} <= set(s)
+        assert r.u.shape == (n, 2) and r.rtt.shape[1] == 2
+        y = r.x @ gs.C_track.T
+        assert abs(y[-1, 0] - 0.5) < 0.02, (name, y[-1])     # step on h1 reached
+        c = np.corrcoef(y[-100:, 1], ref[-100:, 1])[0, 1]
+        assert c > 0.8, (name, c)  # the sine on h2 is followed (with some phase lag)
+
+
+def test_one_node_per_output_equals_the_paper_layout_on_constant_delays():
+    """The same loop through the generic node code with the paper's gains and setup but
+    built from generic_setup's nodes: identical to the paper's default setup (both node 0 =
+    theta, node 1 = alpha)."""
+    from test_runtime import paper_gains
+
+    from wncs_design.sim.setup import generic_setup, paper_setup
+    from wncs_design.sim.simulate import LinkDelays, run_simulation
+
+    gs = paper_gains()
+    d = LinkDelays.constant(600, 1, 1, 0, 2)
+    a = run_simulation(gs, d, ["C"], seed=2)
+    g = generic_setup(gs)
+    ps = paper_setup()
+    b = run_simulation(gs, d, ["C"], seed=2, setup=g.replace(
+        reference=ps.reference, tracked=ps.tracked, outputs=ps.outputs, noise=ps.noise,
+        diverge=ps.diverge))
+    np.testing.assert_array_equal(a.runs["C"].x, b.runs["C"].x)
+
+
+def test_rate_limit_and_anti_windup(tmp_path):
+    """Saturation + rate limit in the runtime controller; with conditional integration the
+    integrator does not wind up: the overshoot is smaller than with a frozen-free integrator
+    (same limits, no anti-windup through a huge u_rate only on the clamp test)."""
+    from wncs_design.runtime.controller import Controller
+
+    spec = _spec(tmp_path, DC_MOTOR.replace("u_min: -12", "u_min: -1.5").replace(
+        "u_max: 12", "u_max: 1.5\n  u_rate: 0.2"))
+    gs, su, res = _run(spec, ctrls=("A",), seconds=12.0)
+    r = res.runs["A"]
+    assert np.nanmax(np.abs(r.u)) <= 1.5 + 1e-12
+    assert np.nanmax(np.abs(np.diff(r.u))) <= 0.2 + 1e-12
+    assert r.summary()["stable"]
+    overshoot_aw = float(np.nanmax(r.x[:, 0]) - 1.0)
+    # the same limits without anti-windup: clamp disabled by never reporting an excess
+    class NoAW(Controller):
+        def _finish(self):
+            self._u_excess = None
+            super()._finish()
+
+    from wncs_design.sim import simulate as simmod
+
+    orig = simmod.Controller
+    simmod.Controller = NoAW
+    try:
+        _, _, res2 = _run(spec, ctrls=("A",), seconds=12.0)
+    finally:
+        simmod.Controller = orig
+    overshoot_plain = float(np.nanmax(res2.runs["A"].x[:, 0]) - 1.0)
+    assert overshoot_aw < overshoot_plain, (overshoot_aw, overshoot_plain)
+
+
+def test_spec_errors_list_allowed_values(tmp_path):
+    from wncs_design.errors import SpecError
+
+    with pytest.raises(SpecError, match="continuous.*discrete"):
+        _spec(tmp_path, DC_MOTOR.replace("  domain: continuous\n", ""))
+    with pytest.raises(SpecError, match="outputs are"):
+        _spec(tmp_path, TWO_INPUT.replace("[[h1, h3], [h2]]", "[[h1, h4], [h2]]"))
+    with pytest.raises(SpecError, match="exactly one node"):
+        _spec(tmp_path, TWO_INPUT.replace("[[h1, h3], [h2]]", "[[h1], [h2]]"))
+    from wncs_design.sim.setup import setup_from_spec
+
+    bad = _spec(tmp_path, DC_MOTOR.replace("type: step", "type: square"))
+    with pytest.raises(SpecError, match="step, ramp, trapezoid, sine, csv"):
+        setup_from_spec(bad)
+
+
+def test_reference_shapes_and_csv(tmp_path):
+    from wncs_design.sim.setup import Reference, reference_signal
+
+    h, n = 0.01, 500
+    st = reference_signal(Reference("step", 2.0, 1.0), n, h)
+    assert st[99] == 0 and st[100] == 2.0
+    rp = reference_signal(Reference("ramp", start_s=1.0, slope=0.5), n, h)
+    assert abs(rp[300] - 1.0) < 1e-12
+    sn = reference_signal(Reference("sine", 1.0, 0.0, period_s=4.0), n, h)
+    assert abs(sn[100] - 1.0) < 1e-12
+    (tmp_path / "r.csv").write_text("t,value\n0,0\n1.5,3\n")
+    cs = reference_signal(Reference("csv", file="r.csv"), n, h, str(tmp_path))
+    assert cs[149] == 0 and cs[150] == 3 and cs[-1] == 3
+
+
+def test_monte_carlo_single_node_plant(tmp_path):
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.sim.montecarlo import monte_carlo
+    from wncs_design.sim.setup import setup_from_spec
+
+    spec = _spec(tmp_path, DC_MOTOR)
+    mc = monte_carlo(nominal_gainset(spec), ["calm"], 2, ["A", "C"], duration_s=3.0,
+                     start_s=1.0, workers=1, progress=False, setup=setup_from_spec(spec))
+    assert mc["table"]["calm"]["A"]["runs"] == 2
+
+
+def test_plot_generic(tmp_path):
+    from wncs_design.sim.plots import plot_run
+
+    spec = _spec(tmp_path, TWO_INPUT)
+    _, _, res = _run(spec, seconds=3.0)
+    p = plot_run(res, tmp_path / "f.png")
+    assert p.stat().st_size > 10_000
+
+
+# ------------------------------------------------------------------ the spec format
+
+
+def test_docs_specs_md_is_generated_from_the_schema():
+    """docs/specs.md is rendered from spec/schema.py, whose keys the loader validates against;
+    regenerate with `python -m wncs_design.spec.schema > docs/specs.md`."""
+    from wncs_design.spec import schema
+
+    page = Path(__file__).parents[1] / "docs" / "specs.md"
+    assert page.read_text() == schema.render_markdown() + "\n", "docs/specs.md is stale"
+
+
+def test_loader_rejects_keys_outside_the_schema_and_accepts_every_documented_one(tmp_path):
+    from wncs_design.errors import SpecError
+    from wncs_design.spec import schema
+
+    with pytest.raises(SpecError, match="unknown key 'bogus'"):
+        _spec(tmp_path, DC_MOTOR.replace("  h: 0.01\n", "  h: 0.01\n  bogus: 1\n"))
+    assert {"u_min", "u_max", "u_rate", "units", "nodes", "inputs"} <= schema.keys("plant")
+    e = pytest.raises(SpecError, _spec, tmp_path, "plant:\n  h: 0.1\n  L: 0\n").value
+    assert "missing required field 'type'" in str(e) and "state_space" in str(e)
+
+
+def test_transfer_function_plant(tmp_path):
+    """G(s) = 2 / (s^2 + 3 s + 2): the realization has the same DC gain and poles."""
+    spec = _spec(tmp_path, "plant:\n  type: transfer_function\n  domain: continuous\n"
+                           "  h: 0.01\n  L: 0\n  num: [2]\n  den: [1, 3, 2]\n")
+    pl = spec.plant
+    assert sorted(np.linalg.eigvals(pl.A).real) == pytest.approx([-2, -1])
+    dc = (pl.C @ np.linalg.solve(-pl.A, pl.B))[0, 0]
+    assert dc == pytest.approx(1.0)

@@ -398,6 +398,7 @@ class Pipeline:
         from ..formats.run import write_run
         from ..network.generate import generate
         from ..network.traces import write_trace
+        from ..sim.setup import setup_from_spec
         from ..sim.simulate import default_predictor_kind, simulate
 
         spec = self.design_spec
@@ -415,11 +416,12 @@ class Pipeline:
         res = simulate(str(gp), str(self.path("trace.h5")), ctrls, duration_s=duration,
                        seed=int(sim.get("seed", _stages.DEFAULT_SEED) if seed is None else seed),
                        predictors=kind,
-                       controller_options={"monitor": mon["action"], "monitor_law": mon["law"]})
+                       controller_options={"monitor": mon["action"], "monitor_law": mon["law"]},
+                       setup=setup_from_spec(spec))
         write_run(self.path("run.h5"), res)
         return {"duration_s": duration, "predictors": kind, "controllers": list(ctrls),
-                "summary": {k: {kk: v[kk] for kk in ("stable", "diverged_at_s",
-                                                     "rms_tracking_deg")}
+                "summary": {k: {kk: vv for kk, vv in v.items()
+                                if kk in ("stable", "diverged_at_s") or kk.startswith("rms_tracking")}
                             for k, v in res.summary().items()}}
 
     def _report(self) -> dict:

@@ -22,7 +22,11 @@ Per tick k the caller passes the packets that arrived during the tick. The contr
 4. stores u for (19); the estimator (16) and integrator updates for k + 1 follow in
    ``prepare_next()`` (after u is sent: off the latency path) or first in the next ``step``;
    the integrator is frozen while the tracked outputs' RTT exceeds ``integrator_max_age``
-   (no wind-up in an outage). No saturation of u: the spec has no actuator limits yet.
+   (no wind-up in an outage). Actuator limits (``u_min``, ``u_max``, ``u_rate``): u[k] is clipped
+   to [u_min, u_max] and to |u[k] - u[k-1]| <= u_rate; the limited u is what is sent and what
+   (19) predicts with; anti-windup by conditional integration: the integrator w is not updated
+   in a tick where a limited input's integral action G (r - y) would push it further past the
+   limit.
 Units: those of the gain file (u [rad]); RTTs in ms to the predictors, horizons in samples.
 """
 
@@ -87,6 +91,8 @@ class Controller:
     integrator_max_age : freeze the integrator w while the tracked outputs' newest packets are
             older (RTT, ticks) than this (default: horizon_max, the oldest data (19) predicts
             across).
+    u_min, u_max : (m,) or scalar actuator saturation [units of u]; u_rate : (m,) or scalar max
+            |u[k] - u[k-1]| per tick. Default: the gain file's (``gains.u_min`` ...), else none.
     """
 
     def __init__(
@@ -107,6 +113,9 @@ class Controller:
         output_bounds: Sequence[float] | np.ndarray | None = None,
         clock_tolerance: int = 1,
         integrator_max_age: int | None = None,
+        u_min: Sequence[float] | float | None = None,
+        u_max: Sequence[float] | float | None = None,
+        u_rate: Sequence[float] | float | None = None,
     ) -> None:
         law = law.upper()
         if law not in LAWS:
@@ -196,6 +205,19 @@ class Controller:
         if self.law_out in ("B", "C") and npred < (1 if self.law_out == "B" else self.nnodes):
             raise ValueError(f"monitor law {self.law_out} needs predictors")
         self.law_active = law
+        lims = []
+        for v, nm, sign in ((u_min, "u_min", -1.0), (u_max, "u_max", 1.0), (u_rate, "u_rate", 1.0)):
+            v = getattr(gains, nm, None) if v is None else v
+            v = np.full(m, sign * math.inf) if v is None else np.asarray(v, dtype=float)
+            v = np.full(m, float(v)) if v.ndim == 0 else v.reshape(-1)
+            if v.shape != (m,):
+                raise ValueError(f"{nm}: expected {m} values (one per input), got {v.shape}")
+            lims.append(v)
+        self.u_min, self.u_max, self.u_rate = lims
+        if np.any(self.u_min >= self.u_max) or np.any(self.u_rate <= 0):
+            raise ValueError("actuator limits: expected u_min < u_max and u_rate > 0")
+        self.limited = bool(np.isfinite(lims[0]).any() or np.isfinite(lims[1]).any()
+                            or np.isfinite(lims[2]).any())
         self.fusion = None
         if "D" in (law, self.law_out):
             self.fusion = FusionEstimator(self.Ad, self.Bd, self.C, self.K, self.L,
@@ -240,6 +262,7 @@ class Controller:
         self.rejected = 0
         self.stale = 0
         self._pending: tuple | None = None
+        self._u_excess: np.ndarray | None = None
         self.monitor.reset()
         self.guards.reset()
         self.est.reset()
@@ -401,6 +424,15 @@ class Controller:
             self.rejected += 1
         if out and mon.action == "hold":
             u = self.u.copy()
+        self._u_excess = None
+        if self.limited:
+            raw = u
+            lo = np.maximum(self.u_min, self.u - self.u_rate) if k > 0 else self.u_min
+            hi = np.minimum(self.u_max, self.u + self.u_rate) if k > 0 else self.u_max
+            u = np.minimum(np.maximum(raw, lo), hi)
+            if not np.array_equal(u, raw):
+                self._u_excess = raw - u      # > 0: limited from above
+                self.guards.counts["u_limited"] = self.guards.counts.get("u_limited", 0) + 1
         self.u = u
         self.zeta = zeta
         self.xlaw = xl
@@ -427,7 +459,13 @@ class Controller:
             self.guards.counts["integrator_frozen"] += 1   # no wind-up on stale data
             return
         yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
-        self.w = self.w + (r - yt)
+        dw = r - yt
+        ex = self._u_excess
+        if ex is not None and np.any((self.G @ dw) * ex > 0):
+            self.guards.counts["integrator_clamped"] = (
+                self.guards.counts.get("integrator_clamped", 0) + 1)   # anti-windup
+            return
+        self.w = self.w + dw
 
     def prepare_next(self) -> None:
         """Optional, after u[k] has been sent: the updates of the estimator (16) and the

@@ -63,19 +63,28 @@ class McTask:
     start_s: float
     predictors: str
     split2: str
-    diverge_deg: float
+    diverge_deg: float | None
+    setup: Any = None
 
 
 def run_task(t: McTask) -> dict[str, Any]:
     """Simulate one generated trace; returns per-controller summaries and the trace peak."""
+    from .setup import default_setup
     from .simulate import LinkDelays, run_simulation
 
+    su = t.setup or default_setup(t.gains)
+    nn = len(su.node_rows)
     tr = make_trace(t.severity, t.seed, t.duration_s, t.gains.h, t.start_s)
-    d = LinkDelays.from_trace(tr, t.gains.h, t.split2)
+    if nn == 1:  # one node: its link carries the episode (the generated Sensor2 link)
+        from dataclasses import replace
+
+        tr = replace(tr, rtt_ms=np.asarray(tr.rtt_ms)[:, 1:2], names=["rtt1"])
+    d = LinkDelays.from_trace(tr, t.gains.h, t.split2, nnodes=nn)
     res = run_simulation(t.gains, d, t.controllers, seed=t.seed, predictors=t.predictors,
-                         diverge_deg=t.diverge_deg)
+                         diverge_deg=t.diverge_deg, setup=su)
+    ep = d.down[:, -1] + d.up[:, -1]
     return {"severity": t.severity, "seed": t.seed,
-            "peak_rtt2_samples": int(np.max(d.cs2 + d.sc2)),
+            "peak_rtt2_samples": int(np.max(ep)),
             "episode": tr.meta.get("episode"),
             "runs": res.summary()}
 
@@ -91,19 +100,22 @@ def monte_carlo(
     start_s: float = 3.0,
     predictors: str = "persistence",
     split2: str = "uplink",
-    diverge_deg: float = 30.0,
+    diverge_deg: float | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool | None = None,
+    setup: Any = None,
 ) -> dict[str, Any]:
-    """P(stable) per severity and controller with 95 % Wilson intervals, and the raw runs."""
+    """P(stable) per severity and controller with 95 % Wilson intervals, and the raw runs.
+    ``setup``: the simulation setup (``sim.setup``; default: ``default_setup(gains)``); the
+    episode is on the last node's link (the paper's Sensor2)."""
     for s in severities:
         if s not in SEVERITIES:
             from ..errors import InputError
 
             raise InputError(f"unknown severity {s!r}; expected one of {', '.join(SEVERITIES)}")
     tasks = [McTask(gains, s, seed + i, tuple(controllers), duration_s, start_s, predictors,
-                    split2, diverge_deg)
+                    split2, diverge_deg, setup)
              for s in severities for i in range(runs)]
     out = map_tasks(run_task, tasks, scheduler=scheduler, workers=workers,
                     desc="monte carlo", progress=progress)

@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..spec import schema as _schema
 
 DEG = math.pi / 180.0
 #: display units with a known factor from the model's SI unit (model units per display unit)
 PER_UNIT = {"deg": DEG, "deg/s": DEG, "mm": 1e-3, "mm/s": 1e-3, "ms": 1e-3}
 #: reference shapes (``simulation.reference[i].type``)
-REFERENCE_TYPES = ("step", "ramp", "trapezoid", "sine", "csv", "zero")
+REFERENCE_TYPES = _schema.REFERENCE_TYPES
 
 
 @dataclass(frozen=True)
@@ -231,3 +232,100 @@ def reference_matrix(setup: SimSetup, n: int, h: float, base_dir: str = ".") -> 
     cols = [reference_signal(r, n, h, base_dir) * s.per_unit
             for r, s in zip(setup.reference, setup.tracked, strict=True)]
     return cols[0] if len(cols) == 1 else np.column_stack(cols)
+
+
+# ----------------------------------------------------------------------------- from a spec
+
+#: keys of ``simulation.reference[i]`` (display units of the tracked output; times in s)
+REFERENCE_KEYS = _schema.keys("simulation.reference[]")
+
+
+def setup_from_spec(spec: Any) -> SimSetup:
+    """The simulation setup of a loaded spec (``spec.loader.SystemSpec``): names and units from
+    ``plant`` (states, inputs, outputs, tracked, units, nodes, u_min/u_max/u_rate), and from
+    ``simulation``: ``reference`` (one mapping per tracked output, see :func:`reference_signal`),
+    ``noise`` (one half-width per output, display units), ``diverge`` (one limit per output,
+    display units; null = not checked). Defaults: the paper's for the pendulum, else those of
+    :func:`generic_setup`. Raises SpecError naming the field."""
+    pl = spec.plant
+    paper = pl.kind == "pendulum_manipulator" and tuple(pl.outputs) == ("theta", "alpha") \
+        and tuple(pl.tracked) == ("theta",)
+    base = paper_setup() if paper else generic_setup(pl.build())
+    sig = lambda names: _signals(names, pl.units)  # noqa: E731
+    outputs = sig(pl.outputs)
+    tracked = _signals(pl.tracked, {t: pl.units.get(_tracked_state(pl, j), "")
+                                    for j, t in enumerate(pl.tracked)} | pl.units)
+    sim = spec.simulation or {}
+    p, q = len(pl.outputs), len(pl.tracked)
+    ref = base.reference if len(base.reference) == q else generic_setup(pl.build()).reference
+    if "reference" in sim:
+        v = sim["reference"]
+        v = [v] if isinstance(v, dict) else v
+        if not isinstance(v, list) or len(v) != q:
+            raise spec.error("simulation.reference", f"expected one mapping per tracked output "
+                                                     f"{list(pl.tracked)} (keys {sorted(REFERENCE_KEYS)})")
+        ref = tuple(_reference(spec, f"simulation.reference[{i}]", r) for i, r in enumerate(v))
+    noise = _per_output(spec, sim, "noise", p, base.noise if paper else np.zeros(p), pl.outputs)
+    div = _per_output(spec, sim, "diverge", p, base.diverge if paper else np.full(p, 100.0),
+                      pl.outputs)
+    return SimSetup(states=sig(pl.states), inputs=sig(pl.inputs), outputs=outputs,
+                    tracked=tracked, node_rows=tuple(pl.node_rows), reference=ref, noise=noise,
+                    diverge=div, u_min=pl.u_min, u_max=pl.u_max, u_rate=pl.u_rate,
+                    name=str(spec.raw.get("name", pl.kind)),
+                    extra={"base_dir": str(spec.path.parent)})
+
+
+def _tracked_state(pl: Any, j: int) -> str:
+    row = np.asarray(pl.C_track)[j]
+    hit = np.flatnonzero(row)
+    return pl.states[hit[0]] if len(hit) == 1 else ""
+
+
+def _per_output(spec: Any, sim: dict, key: str, p: int, dflt: np.ndarray,
+                outputs: Sequence[str]) -> np.ndarray:
+    if key not in sim:
+        return np.asarray(dflt, float).copy()
+    v = sim[key]
+    v = [v] * p if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+    if not isinstance(v, list) or len(v) != p:
+        raise spec.error(f"simulation.{key}", f"expected a number or a list of {p} numbers "
+                                              f"(one per output {list(outputs)}), got {sim[key]!r}")
+    out = []
+    for i, x in enumerate(v):
+        if x is None and key == "diverge":
+            out.append(math.inf)
+        elif isinstance(x, (int, float)) and not isinstance(x, bool) and x >= 0:
+            out.append(float(x))
+        else:
+            raise spec.error(f"simulation.{key}[{i}]", "expected a number >= 0"
+                             + (" or null (not checked)" if key == "diverge" else "") + f", got {x!r}")
+    return np.array(out)
+
+
+def _reference(spec: Any, path: str, r: Any) -> Reference:
+    if not isinstance(r, dict):
+        raise spec.error(path, f"expected a mapping with type: one of {', '.join(REFERENCE_TYPES)}")
+    bad = set(r) - REFERENCE_KEYS
+    if bad:
+        raise spec.error(f"{path}.{sorted(bad)[0]}", f"unknown key; expected one of "
+                                                     f"{sorted(REFERENCE_KEYS)}")
+    t = r.get("type")
+    if t not in REFERENCE_TYPES:
+        raise spec.error(f"{path}.type", f"expected one of {', '.join(REFERENCE_TYPES)}, got {t!r}")
+    kw: dict[str, Any] = {"type": t}
+    for k in ("amplitude", "start_s", "ramp_s", "hold_s", "period_s", "slope"):
+        if k in r:
+            x = r[k]
+            if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
+                raise spec.error(f"{path}.{k}", f"expected a number, got {x!r}")
+            if k in ("ramp_s", "hold_s", "period_s") and x <= 0:
+                raise spec.error(f"{path}.{k}", f"expected a positive number [s], got {x!r}")
+            kw[k] = float(x)
+    if t == "trapezoid":
+        kw.setdefault("amplitude", 1.0)
+    if t == "csv":
+        if not isinstance(r.get("file"), str):
+            raise spec.error(f"{path}.file", "expected a CSV file path (columns t [s], value)")
+        kw["file"] = r["file"]
+        kw["column"] = str(r.get("column", ""))
+    return Reference(**kw)

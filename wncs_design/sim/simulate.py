@@ -286,6 +286,28 @@ def simulate_loops(
     return loops
 
 
+def describe_figures(summary: dict[str, Any], setup: SimSetup | None) -> list[str]:
+    """Human-readable figures of a run summary, with the signals' names and units:
+    "rms tracking 1.328 deg", "max |alpha| 0.73 deg", "max |u| 0.113"."""
+    out = []
+    su = setup
+    if su is None:
+        return [f"{k} {v:.4g}" for k, v in summary.items()
+                if k.startswith(("rms_tracking", "max_abs")) and isinstance(v, float)]
+    for sig in su.tracked:
+        for key in (sig.key("rms_tracking"), "rms_tracking" + (f"_{sig.unit}" if sig.unit else "")):
+            if key in summary:
+                lab = "rms tracking" + ("" if len(su.tracked) == 1 else f" {sig.name}")
+                out.append(f"{lab} {summary[key]:.3f}{' ' + sig.unit if sig.unit else ''}")
+                break
+    for sig in su.outputs:
+        if sig.key("max_abs") in summary:
+            out.append(f"max |{sig.name}| {summary[sig.key('max_abs')]:.3g}"
+                       f"{' ' + sig.unit if sig.unit else ''}")
+    out.append(f"max |u| {summary['max_abs_u']:.3f}")
+    return out
+
+
 def monitor_summary(ctrl: Controller, h: float) -> dict[str, Any]:
     """The runtime monitor's figures of a run: region certified, ticks and seconds outside,
     longest excursion (ticks, seconds)."""
@@ -566,6 +588,7 @@ def run_simulation(
                                    stale=c.stale, inside_region=lp.INSIDE,
                                    monitor=monitor_summary(c, h))
     row = 1 if p > 1 else 0
+    su = su.replace(extra={**su.extra, "C": C, "C_track": Ct})
     return SimResult(h, L, np.arange(N) * h, ref, delays, runs, seed, float(su.diverge[row]),
                      float(su.noise[row]), setup=su)
 

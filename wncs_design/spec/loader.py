@@ -34,6 +34,7 @@ import yaml
 
 from ..errors import SpecError
 from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
+from . import schema as _schema
 
 PENDULUM_STATES = ("alpha", "alpha_dot", "theta", "theta_dot")
 PENDULUM_PARAMS = ("m1", "l1", "J1", "D", "L0", "a1", "a2", "b1", "g")
@@ -123,8 +124,22 @@ def _check_keys(ctx: _Ctx, path: str, d: Any, allowed: set[str], required: set[s
             raise ctx.error(f"{path}.{k}" if path else k, msg)
     for k in sorted(required):
         if k not in d:
-            raise ctx.error(path, f"missing required field {k!r}")
+            hint = FIELD_HINTS.get(f"{path}.{k}" if path else k) or _schema.hint(
+                re.sub(r"\[\d+\]", "[]", path), k)
+            raise ctx.error(path, f"missing required field {k!r}" + (f" ({hint})" if hint else ""))
     return d
+
+
+#: what a missing required field expects (appended to "missing required field ..." errors)
+FIELD_HINTS = {
+    "plant": "a mapping with type: pendulum_manipulator or state_space",
+    "plant.h": "the sample time [s], a positive number",
+    "plant.L": "the constant input delay [samples], an integer >= 0",
+    "plant.A": "the (n, n) state matrix, a list of n rows",
+    "plant.B": "the (n, m) input matrix, a list of n rows of m numbers",
+    "plant.C": "the (p, n) measured-output matrix, a list of p rows of n numbers",
+    "plant.params": "the pendulum's parameters m1, l1, J1, L0, a1, a2, b1 (g, D optional)",
+}
 
 
 def _yaml12_float(v: Any) -> Any:
@@ -216,6 +231,11 @@ def _names(ctx: _Ctx, path: str, v: Any) -> tuple[str, ...]:
     return tuple(v)
 
 
+#: display units of the pendulum's signals (the model is in rad, rad/s; "deg" shows rad x 180/pi)
+PENDULUM_UNITS = {"alpha": "deg", "theta": "deg", "alpha_dot": "deg/s", "theta_dot": "deg/s",
+                  "u": "deg"}
+
+
 # ----------------------------------------------------------------------------- plant
 @dataclass(frozen=True)
 class PlantSpec:
@@ -239,6 +259,16 @@ class PlantSpec:
     #: default for the pendulum PENDULUM_ANGLE_BOUND (angles) / ... / (10 h) (rates), for a
     #: state-space plant None (the runtime's guards.DEFAULT_OUTPUT_BOUND)
     output_bounds: np.ndarray | None = None
+    #: input names (default u1.. ; the pendulum's "u")
+    inputs: tuple[str, ...] = ()
+    #: display unit per signal name (states, inputs, outputs): ``plant.units``
+    units: dict = field(default_factory=dict)
+    #: rows of C per network node (``plant.nodes``: output names per node; default one per output)
+    node_rows: tuple[tuple[int, ...], ...] = ()
+    #: actuator limits (m,) [model units] or None: ``plant.u_min``, ``u_max``, ``u_rate`` (per tick)
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    u_rate: np.ndarray | None = None
 
     def build(self) -> Plant:
         return Plant(
@@ -259,17 +289,34 @@ def _selector(ctx: _Ctx, path: str, names: tuple[str, ...], states: tuple[str, .
     return C
 
 
+def _sampled(domain: str, M: np.ndarray, Bm: np.ndarray, h: float) -> tuple:
+    """(A, B, Ad, Bd): a continuous (M, Bm) sampled by the ZOH (5); a discrete one as given
+    (A, B None)."""
+    if domain == "continuous":
+        return (M, Bm, *zoh(M, Bm, h))
+    return None, None, M, Bm
+
+
+def _coeffs(ctx: _Ctx, path: str, v: Any) -> np.ndarray:
+    if not isinstance(v, list) or not v or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise ctx.error(path, f"expected a list of polynomial coefficients, highest power "
+                              f"first (e.g. [1, 3, 2] for s^2 + 3 s + 2), got {v!r}")
+    return np.array([float(x) for x in v])
+
+
 def _parse_plant(ctx: _Ctx, d: Any) -> PlantSpec:
     if not isinstance(d, dict):
         raise ctx.error("plant", "expected a mapping")
     kind = d.get("type")
-    if kind not in ("pendulum_manipulator", "state_space"):
-        raise ctx.error("plant.type", f"expected 'pendulum_manipulator' or 'state_space', got {kind!r}")
-    common = {"type", "h", "L", "outputs", "tracked", "note", "provenance", "output_bounds"}
+    if "type" not in d:
+        raise ctx.error("plant", f"missing required field 'type' ({_schema.hint('plant', 'type')})")
+    if kind not in _schema.PLANT_TYPES:
+        raise ctx.error("plant.type", f"expected {_schema.hint('plant', 'type')}, got {kind!r}")
     if kind == "pendulum_manipulator":
-        _check_keys(ctx, "plant", d, common | {"params"}, {"h", "L", "params"})
-        p = _check_keys(ctx, "plant.params", d["params"], set(PENDULUM_PARAMS) | {"note"},
-                        set(PENDULUM_PARAMS) - {"g", "D"})
+        _check_keys(ctx, "plant", d, _schema.keys("plant", kind), _schema.required("plant", kind))
+        p = _check_keys(ctx, "plant.params", d["params"], _schema.keys("plant.params"),
+                        _schema.required("plant.params"))
         params = {k: _number(ctx, f"plant.params.{k}", p[k]) for k in PENDULUM_PARAMS if k in p}
         params.setdefault("g", 9.81)
         params.setdefault("D", 0.0)
@@ -286,12 +333,43 @@ def _parse_plant(ctx: _Ctx, d: Any) -> PlantSpec:
         tracked = _names(ctx, "plant.tracked", d.get("tracked", ["theta"]))
         C = _selector(ctx, "plant.outputs", outputs, states)
         C_track = _selector(ctx, "plant.tracked", tracked, states)
+    elif kind == "transfer_function":
+        _check_keys(ctx, "plant", d, _schema.keys("plant", kind), _schema.required("plant", kind))
+        domain = d["domain"]
+        if domain not in _schema.DOMAINS:
+            raise ctx.error("plant.domain", f"expected {_schema.hint('plant', 'domain')}, got {domain!r}")
+        h = _number(ctx, "plant.h", d["h"], positive=True)
+        num = _coeffs(ctx, "plant.num", d["num"])
+        den = _coeffs(ctx, "plant.den", d["den"])
+        while len(num) > 1 and num[0] == 0:
+            num = num[1:]
+        if den[0] == 0 or len(den) < 2:
+            raise ctx.error("plant.den", "expected a polynomial of degree >= 1 with a non-zero "
+                                         "leading coefficient (highest power first)")
+        if len(num) >= len(den):
+            raise ctx.error("plant.num", f"expected a strictly proper transfer function: degree "
+                                         f"of num ({len(num) - 1}) < degree of den ({len(den) - 1})")
+        n = len(den) - 1
+        a_, b_ = den[1:] / den[0], np.concatenate([np.zeros(n - len(num)), num]) / den[0]
+        M = np.zeros((n, n))               # controllable canonical form
+        M[:-1, 1:] = np.eye(n - 1)
+        M[-1] = -a_[::-1]
+        Bm = np.zeros((n, 1))
+        Bm[-1, 0] = 1.0
+        C = b_[::-1].reshape(1, n)
+        C_track = C.copy()
+        states = tuple(f"x{i + 1}" for i in range(n))
+        outputs = _names(ctx, "plant.outputs", d["outputs"]) if "outputs" in d else ("y1",)
+        tracked = _names(ctx, "plant.tracked", d["tracked"]) if "tracked" in d else outputs
+        if len(outputs) != 1 or len(tracked) != 1:
+            raise ctx.error("plant.outputs", "a transfer function has one output: one name")
+        A, B, Ad, Bd = _sampled(domain, M, Bm, h)
+        params = {"num": num.tolist(), "den": den.tolist()}
     else:
-        _check_keys(ctx, "plant", d, common | {"domain", "A", "B", "C", "C_track", "states"},
-                    {"h", "L", "A", "B", "C", "domain"})
+        _check_keys(ctx, "plant", d, _schema.keys("plant", kind), _schema.required("plant", kind))
         domain = d["domain"]
         if domain not in ("continuous", "discrete"):
-            raise ctx.error("plant.domain", f"expected 'continuous' or 'discrete', got {domain!r}")
+            raise ctx.error("plant.domain", f"expected {_schema.hint('plant', 'domain')}, got {domain!r}")
         h = _number(ctx, "plant.h", d["h"], positive=True)
         M = _matrix(ctx, "plant.A", d["A"])
         if M.shape[0] != M.shape[1]:
@@ -310,12 +388,7 @@ def _parse_plant(ctx: _Ctx, d: Any) -> PlantSpec:
             raise ctx.error("plant.outputs", f"expected {C.shape[0]} output names (rows of C)")
         tracked = _names(ctx, "plant.tracked", d["tracked"]) if "tracked" in d else tuple(
             f"r{i + 1}" for i in range(C_track.shape[0]))
-        if domain == "continuous":
-            A, B = M, Bm
-            Ad, Bd = zoh(A, B, h)
-        else:
-            A = B = None
-            Ad, Bd = M, Bm
+        A, B, Ad, Bd = _sampled(domain, M, Bm, h)
         params = {}
     L = _integer(ctx, "plant.L", d["L"], minimum=0)
     if "output_bounds" in d:
@@ -330,9 +403,60 @@ def _parse_plant(ctx: _Ctx, d: Any) -> PlantSpec:
                            for s in outputs])
     else:
         bounds = None
+    m = np.asarray(Bd).reshape(len(states), -1).shape[1]
+    dflt_in = ("u",) if kind == "pendulum_manipulator" else tuple(f"u{i + 1}" for i in range(m))
+    inputs = _names(ctx, "plant.inputs", d["inputs"]) if "inputs" in d else dflt_in
+    if len(inputs) != m:
+        raise ctx.error("plant.inputs", f"expected {m} input names (columns of B), got {len(inputs)}")
+    units = dict(PENDULUM_UNITS) if kind == "pendulum_manipulator" else {}
+    if "units" in d:
+        v = d["units"]
+        known = set(states) | set(inputs) | set(outputs)
+        if not isinstance(v, dict):
+            raise ctx.error("plant.units", "expected a mapping of signal name to unit, e.g. "
+                                           "{theta: deg}")
+        for k, u in v.items():
+            if k not in known:
+                raise ctx.error(f"plant.units.{k}", f"unknown signal {k!r}; signals are "
+                                                    f"{sorted(known)}")
+            if not isinstance(u, str):
+                raise ctx.error(f"plant.units.{k}", f"expected a unit string, got {u!r}")
+            units[k] = u
+    if "nodes" in d:
+        v = d["nodes"]
+        if not isinstance(v, list) or not v or not all(isinstance(r, list) and r for r in v):
+            raise ctx.error("plant.nodes", f"expected a list of nodes, each a list of output "
+                                           f"names from {list(outputs)}, e.g. {[[o] for o in outputs]}")
+        node_rows = []
+        for i, r in enumerate(v):
+            for j, o in enumerate(r):
+                if o not in outputs:
+                    raise ctx.error(f"plant.nodes[{i}][{j}]", f"unknown output {o!r}; outputs "
+                                                               f"are {list(outputs)}")
+            node_rows.append(tuple(outputs.index(o) for o in r))
+        flat = sorted(i for r in node_rows for i in r)
+        if flat != list(range(len(outputs))):
+            raise ctx.error("plant.nodes", f"every output {list(outputs)} must be carried by "
+                                           f"exactly one node")
+        node_rows = tuple(node_rows)
+    else:
+        node_rows = tuple((i,) for i in range(len(outputs)))
+    lim = {}
+    for k in ("u_min", "u_max", "u_rate"):
+        if k in d:
+            v = d[k]
+            v = [v] * m if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+            if not isinstance(v, list) or len(v) != m:
+                raise ctx.error(f"plant.{k}", f"expected a number or a list of {m} numbers "
+                                              f"(one per input {list(inputs)}), got {d[k]!r}")
+            lim[k] = np.array([_number(ctx, f"plant.{k}[{i}]", x, positive=(k == "u_rate"))
+                               for i, x in enumerate(v)])
+    if "u_min" in lim and "u_max" in lim and np.any(lim["u_min"] >= lim["u_max"]):
+        raise ctx.error("plant.u_max", "expected u_max > u_min for every input")
     return PlantSpec(kind=kind, h=h, L=L, A=A, B=B, Ad=Ad, Bd=Bd, C=C, C_track=C_track,
                      states=states, outputs=outputs, tracked=tracked, params=params, raw=d,
-                     output_bounds=bounds)
+                     output_bounds=bounds, inputs=inputs, units=units, node_rows=node_rows,
+                     u_min=lim.get("u_min"), u_max=lim.get("u_max"), u_rate=lim.get("u_rate"))
 
 
 # ----------------------------------------------------------------------------- design
@@ -375,8 +499,7 @@ def _psd(ctx: _Ctx, path: str, M: np.ndarray, strict: bool) -> np.ndarray:
 
 def _parse_design(ctx: _Ctx, d: Any, plant: PlantSpec) -> DesignSpec:
     d = {} if d is None else d
-    _check_keys(ctx, "design", d, {"d_m", "d_M_range", "lqr", "integral", "kalman", "G_bracket",
-                                   "criterion", "solver", "max_time_constant_s", "note"}, set())
+    _check_keys(ctx, "design", d, _schema.keys("design"), _schema.required("design"))
     n, m = plant.Bd.shape
     p, q = plant.C.shape[0], plant.C_track.shape[0]
     d_m = _integer(ctx, "design.d_m", d.get("d_m", plant.L), minimum=0)
@@ -384,18 +507,19 @@ def _parse_design(ctx: _Ctx, d: Any, plant: PlantSpec) -> DesignSpec:
                 lambda c, pth, v: _integer(c, pth, v, minimum=0))
     if rng[0] < d_m:
         raise ctx.error("design.d_M_range", f"expected low >= d_m = {d_m}, got {rng[0]}")
-    lqr = _check_keys(ctx, "design.lqr", d.get("lqr", {}), {"Q", "R"}, set())
+    lqr = _check_keys(ctx, "design.lqr", d.get("lqr", {}), _schema.keys("design.lqr"), set())
     Q = _psd(ctx, "design.lqr.Q", _matrix(ctx, "design.lqr.Q", lqr.get("Q", [10.0, 1.0, 10.0, 1.0]
              if n == 4 else 1.0), (n, n), diag_ok=True), strict=False)
     R = _psd(ctx, "design.lqr.R", _matrix(ctx, "design.lqr.R", lqr.get("R", 1000.0), (m, m),
              diag_ok=True), strict=True)
-    integ = _check_keys(ctx, "design.integral", d.get("integral", {}), {"Omega", "Theta"}, set())
+    integ = _check_keys(ctx, "design.integral", d.get("integral", {}),
+                        _schema.keys("design.integral"), set())
     Omega = _psd(ctx, "design.integral.Omega", _matrix(ctx, "design.integral.Omega",
                  integ.get("Omega", 1.0), (q, q), diag_ok=True), strict=True)
     Theta = _psd(ctx, "design.integral.Theta", _matrix(ctx, "design.integral.Theta",
                  integ.get("Theta", 2.5e5), (m, m), diag_ok=True), strict=True)
     kal = _check_keys(ctx, "design.kalman", d.get("kalman", {}),
-                      {"W", "V", "input_noise", "note"}, set())
+                      _schema.keys("design.kalman"), set())
     W = _psd(ctx, "design.kalman.W", _matrix(ctx, "design.kalman.W", kal.get("W", 0.0),
              (n, n), diag_ok=True), strict=False)
     input_noise = _number(ctx, "design.kalman.input_noise", kal.get("input_noise", 1000.0),
@@ -409,8 +533,7 @@ def _parse_design(ctx: _Ctx, d: Any, plant: PlantSpec) -> DesignSpec:
     if not isinstance(criterion, str):
         raise ctx.error("design.criterion", f"expected a criterion name, got {criterion!r}")
     solver = d.get("solver", {})
-    _check_keys(ctx, "design.solver", solver, {"name", "fallback", "eps", "max_iters", "verbose",
-                                               "margin"}, set())
+    _check_keys(ctx, "design.solver", solver, _schema.keys("design.solver"), set())
     tc = d.get("max_time_constant_s")
     if tc is not None:
         tc = _number(ctx, "design.max_time_constant_s", tc)
@@ -435,24 +558,26 @@ class NetworkSpec:
 
 def parse_network(ctx: _Ctx, d: Any, path: str = "network") -> NetworkSpec:
     """Validate the shape of a network section (also used for standalone network YAML files)."""
-    _check_keys(ctx, path, d, {"nodes", "correlated", "rtt1_doubled", "seed", "h", "note"},
-                {"nodes"})
+    _check_keys(ctx, path, d, _schema.keys("network"), _schema.required("network"))
     nodes = d["nodes"]
     if not isinstance(nodes, list) or not nodes:
         raise ctx.error(f"{path}.nodes", "expected a non-empty list of nodes")
     for i, nd in enumerate(nodes):
         pth = f"{path}.nodes[{i}]"
-        _check_keys(ctx, pth, nd, {"name", "model", "trace", "note"}, {"name"})
+        _check_keys(ctx, pth, nd, _schema.keys("network.nodes[]"),
+                    _schema.required("network.nodes[]"))
         if not isinstance(nd["name"], str):
             raise ctx.error(f"{pth}.name", "expected a node name")
         if ("model" in nd) == ("trace" in nd):
             raise ctx.error(pth, "expected exactly one of 'model' or 'trace'")
         if "model" in nd:
-            _check_keys(ctx, f"{pth}.model", nd["model"], {"preset", "params"}, set())
+            _check_keys(ctx, f"{pth}.model", nd["model"], _schema.keys("network.nodes[].model"),
+                        set())
             if "params" in nd["model"] and not isinstance(nd["model"]["params"], dict):
                 raise ctx.error(f"{pth}.model.params", "expected a mapping of parameters")
         else:
-            _check_keys(ctx, f"{pth}.trace", nd["trace"], {"file", "column"}, {"file"})
+            _check_keys(ctx, f"{pth}.trace", nd["trace"], _schema.keys("network.nodes[].trace"),
+                        _schema.required("network.nodes[].trace"))
             if not isinstance(nd["trace"]["file"], str):
                 raise ctx.error(f"{pth}.trace.file", "expected a file path")
     flags = {}
@@ -467,7 +592,7 @@ def parse_network(ctx: _Ctx, d: Any, path: str = "network") -> NetworkSpec:
 
 
 # ----------------------------------------------------------------------------- requirements
-REQUIREMENT_KEYS = {"min_d_M", "max_rho", "stable_delays", "note"}
+REQUIREMENT_KEYS = _schema.keys("requirements")
 
 
 def _parse_requirements(ctx: _Ctx, d: Any) -> dict:
@@ -515,8 +640,7 @@ class SystemSpec:
         return p if p.is_absolute() else self.path.parent / p
 
 
-TOP_KEYS = {"name", "description", "plant", "design", "network", "requirements", "logs",
-            "simulation", "monitor", "provenance", "note"}
+TOP_KEYS = _schema.keys("")
 
 
 def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
@@ -527,7 +651,7 @@ def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
     from ..runtime.monitor import ACTIONS as MONITOR_ACTIONS
 
     d = {} if d is None else d
-    _check_keys(ctx, "monitor", d, {"action", "law", "note"}, set())
+    _check_keys(ctx, "monitor", d, _schema.keys("monitor"), set())
     action = d.get("action", "alarm")
     if action not in MONITOR_ACTIONS:
         raise ctx.error("monitor.action", f"expected one of {', '.join(MONITOR_ACTIONS)}, "
@@ -586,7 +710,7 @@ def load_spec(path: str | Path) -> SystemSpec:
     value, ctx, data = read_yaml(p)
     if not isinstance(value, dict):
         raise SpecError("expected a mapping at the top level (plant:, design:, ...)", file=str(p))
-    _check_keys(ctx, "", value, TOP_KEYS, {"plant"})
+    _check_keys(ctx, "", value, TOP_KEYS, _schema.required(""))
     plant = _parse_plant(ctx, value["plant"])
     design = _parse_design(ctx, value.get("design"), plant)
     network = parse_network(ctx, value["network"]) if value.get("network") is not None else None
@@ -596,8 +720,7 @@ def load_spec(path: str | Path) -> SystemSpec:
         raise ctx.error("logs", "expected a list of log file paths")
     logs = [(Path(s) if Path(s).is_absolute() else p.parent / s) for s in logs_raw]
     simulation = value.get("simulation", {}) or {}
-    if not isinstance(simulation, dict):
-        raise ctx.error("simulation", "expected a mapping")
+    _check_keys(ctx, "simulation", simulation, _schema.keys("simulation"), set())
     return SystemSpec(path=p, sha256=hashlib.sha256(data).hexdigest(), plant=plant,
                       design=design, network=network, requirements=requirements, logs=logs,
                       simulation=simulation, raw=value, lines=ctx.lines,
