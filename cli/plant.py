@@ -61,7 +61,11 @@ def design_cmd(spec: str, output: str, as_json: bool) -> None:
 @click.command("spec")
 @click.argument("spec", type=click.Path(dir_okay=False))
 def spec_cmd(spec: str) -> None:
-    """Validate SPEC and print a one-line summary (exit 2 with the error otherwise)."""
+    """Validate SPEC and print a one-line summary (exit 2 with the error otherwise).
+
+    The format, every key with type, default, unit and allowed values, is docs/specs.md
+    (generated from wncs_design/spec/schema.py, the schema the loader validates against);
+    `wncs init KIND -o SPEC` writes a commented start; specs/examples/ has a gallery."""
     from wncs_design.spec.loader import load_spec
 
     s = load_spec(spec)
@@ -77,4 +81,25 @@ def _print_gains(d: dict) -> None:
                 click.echo(f"{k} =\n{np.asarray(d[k])}")
 
 
-COMMANDS = [plant_cmd, design_cmd, spec_cmd]
+@click.command("init")
+@click.argument("kind", type=click.Choice(["pendulum", "state_space", "transfer_function"]))
+@output_option("Spec file to write (YAML); refused if it exists.")
+def init_cmd(kind: str, output: str) -> None:
+    """Write a commented starting spec: the paper's pendulum, a generic continuous
+    state-space plant, or a transfer function (format: docs/specs.md)."""
+    from pathlib import Path
+
+    from wncs_design._util.atomic import write_text
+    from wncs_design.errors import InputError
+    from wncs_design.spec.templates import template
+
+    p = Path(output)
+    if p.exists():
+        raise InputError(f"{output}: exists; not overwritten")
+    if not p.parent.is_dir():
+        raise InputError(f"{output}: folder {p.parent} does not exist")
+    write_text(p, template(kind))
+    click.echo(f"wrote {output} ({kind}); check it with `wncs spec {output}`")
+
+
+COMMANDS = [plant_cmd, design_cmd, spec_cmd, init_cmd]
