@@ -17,7 +17,7 @@ plant:
   B: [[1, 0], [0, 1], [0.2, 0.2]]
   C: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
   C_track: [[1, 0, 0], [0, 1, 0]]
-  u_min: [0, 0]                   # pumps only push
+  u_min: [-2, -2]                 # reversible pumps [m3/s]
   u_max: [2, 2]
 design:
   d_m: 1
