@@ -462,3 +462,16 @@ def test_transfer_function_plant(tmp_path):
     assert sorted(np.linalg.eigvals(pl.A).real) == pytest.approx([-2, -1])
     dc = (pl.C @ np.linalg.solve(-pl.A, pl.B))[0, 0]
     assert dc == pytest.approx(1.0)
+
+
+def test_shipped_gru_not_used_silently_at_another_h():
+    from wncs_design.formats.predictor import default_predictor_path
+    from wncs_design.sim.simulate import default_predictor_kind
+
+    if not default_predictor_path().exists():
+        pytest.skip("no shipped predictor in this tree")
+    assert default_predictor_kind(0.005, 2) == "gru"
+    with pytest.warns(UserWarning, match="trained at h = 5 ms"):
+        assert default_predictor_kind(0.01, 2) == "persistence"
+    with pytest.warns(UserWarning, match="1 node"):
+        assert default_predictor_kind(0.005, 1) == "persistence"

@@ -411,13 +411,15 @@ class Pipeline:
         trace = generate(spec, duration, h=gs.h, seed=seed)
         write_trace(self.path("trace.h5"), trace)
         ctrls = tuple(self.opts.controllers or sim.get("controllers", _stages.DEFAULT_CONTROLLERS))
-        kind = self.opts.predictors or sim.get("predictors") or default_predictor_kind()
+        setup = setup_from_spec(spec)
+        kind = (self.opts.predictors or sim.get("predictors")
+                or default_predictor_kind(gs.h, len(setup.node_rows)))
         mon = getattr(spec, "monitor", None) or {"action": "alarm", "law": None}
         res = simulate(str(gp), str(self.path("trace.h5")), ctrls, duration_s=duration,
                        seed=int(sim.get("seed", _stages.DEFAULT_SEED) if seed is None else seed),
                        predictors=kind,
                        controller_options={"monitor": mon["action"], "monitor_law": mon["law"]},
-                       setup=setup_from_spec(spec))
+                       setup=setup)
         write_run(self.path("run.h5"), res)
         return {"duration_s": duration, "predictors": kind, "controllers": list(ctrls),
                 "summary": {k: {kk: vv for kk, vv in v.items()

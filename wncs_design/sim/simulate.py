@@ -499,11 +499,27 @@ class _SharedProxy:
         pass
 
 
-def default_predictor_kind() -> str:
-    """The shipped GRU predictor if present ("gru"), else "persistence"."""
+#: sample time [s] the shipped GRU predictor was trained at (two nodes, the paper's links)
+SHIPPED_PREDICTOR_H = 0.005
+
+
+def default_predictor_kind(h: float | None = None, nnodes: int = 2) -> str:
+    """The shipped GRU predictor if present ("gru"), else "persistence". For a plant with
+    another sample time ``h`` [s] or another number of nodes than the GRU's (trained at
+    h = 5 ms on two nodes) "persistence", with a warning saying so."""
     from ..formats.predictor import default_predictor_path
 
-    return "gru" if default_predictor_path().exists() else "persistence"
+    if not default_predictor_path().exists():
+        return "persistence"
+    if (h is not None and abs(h - SHIPPED_PREDICTOR_H) > 1e-9) or nnodes != 2:
+        import warnings
+
+        warnings.warn(f"the shipped GRU RTT predictor was trained at h = "
+                      f"{SHIPPED_PREDICTOR_H * 1e3:g} ms on 2 nodes; this plant has h = "
+                      f"{(h or SHIPPED_PREDICTOR_H) * 1e3:g} ms, {nnodes} node(s): using the "
+                      f"persistence predictor", stacklevel=2)
+        return "persistence"
+    return "gru"
 
 
 # ----------------------------------------------------------------------------- top level
@@ -619,7 +635,7 @@ def simulate(
     if n is None and tr.h is not None and abs(tr.h - gs.h) < 1e-9:
         n = len(tr.t)
     delays = LinkDelays.from_trace(tr, gs.h, split2, n, len(su.node_rows))
-    kind = predictors or default_predictor_kind()
+    kind = predictors or default_predictor_kind(gs.h, len(su.node_rows))
     res = run_simulation(gs, delays, controllers, seed=seed, predictors=kind,
                          diverge_deg=diverge_deg, controller_options=controller_options,
                          setup=su)
