@@ -9,6 +9,9 @@ plant:
   L: 5                            # constant TCP/IP input delay to the in-house controller [samples]
   outputs: [theta, alpha]         # measured outputs in node order: Sensor1 = theta, Sensor2 = alpha
   tracked: [theta]                # the servo tracks the first joint angle
+  inputs: [u]                     # the joint angle command of (31) [rad]
+  nodes: [[theta], [alpha]]       # Sensor1 (with the actuator) carries theta, Sensor2 alpha
+  units: {alpha: deg, theta: deg, alpha_dot: deg/s, theta_dot: deg/s, u: deg}  # model in rad
   params:
     m1: 0.224       # pendulum mass [kg] (Table 1)
     # Table 1 prints l1 = 0.594 m as the "distance from O2 to the centre of gravity", but eq. (35)
@@ -66,3 +69,6 @@ requirements:
 simulation:
   duration: 60.0
   controllers: [A, B, C]
+  reference: {type: trapezoid, amplitude: 5.0, start_s: 1.0, ramp_s: 2.0, hold_s: 8.0}  # deg, V-D
+  noise: [0, 1.0]                 # uniform +-1 deg on alpha (Sensor2), none on theta
+  diverge: [null, 30]             # |alpha| > 30 deg: the pendulum has fallen

@@ -475,3 +475,25 @@ def test_shipped_gru_not_used_silently_at_another_h():
         assert default_predictor_kind(0.01, 2) == "persistence"
     with pytest.warns(UserWarning, match="1 node"):
         assert default_predictor_kind(0.005, 1) == "persistence"
+
+
+def test_paper_spec_setup_reproduces_the_figures_before():
+    """The names, units, nodes, reference, noise and divergence written in
+    specs/pendulum_manipulator.yaml give the same figures as before the change."""
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.sim.montecarlo import make_trace
+    from wncs_design.sim.setup import paper_setup, setup_from_spec
+    from wncs_design.sim.simulate import LinkDelays, run_simulation
+    from wncs_design.spec.loader import default_spec_path, load_spec
+
+    su = setup_from_spec(load_spec(default_spec_path()))
+    assert su.reference == paper_setup().reference and su.node_rows == ((0,), (1,))
+    gs = read_gains(Path(__file__).parent / "data" / "baseline_default.h5")
+    sev, seed, dur, start = CASES["moderate"]
+    d = LinkDelays.from_trace(make_trace(sev, seed, dur, gs.h, start), gs.h)
+    res = run_simulation(gs, d, ["A", "D"], seed=seed, predictors="persistence", setup=su)
+    for name, r in res.runs.items():
+        s = r.summary()
+        got = [s["stable"], s["diverged_at_s"], s["rms_tracking_deg"], s["max_abs_alpha_deg"],
+               s["max_abs_u"]] + [fingerprint(getattr(r, a)) for a in ARRAYS]
+        assert _close(got, BEFORE[f"moderate/{name}"]), name
