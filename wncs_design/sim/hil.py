@@ -197,8 +197,17 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     from ..network.traces import resample_trace
     from ..runtime import Controller, packets
     from ..runtime.controller import Arrival  # noqa: F401  (decoded packets are Arrivals)
+    from .setup import is_paper_shaped
     from .simulate import DEG, make_predictors, monitor_summary, reference_profile
 
+    if not is_paper_shaped(gains):
+        from ..errors import InputError
+
+        C = np.atleast_2d(gains.C)
+        raise InputError(f"wncs hil runs the paper's two-node layout (4 states, 1 input, theta on "
+                         f"Sensor1, alpha on Sensor2); this gain file has {C.shape[1]} states, "
+                         f"{np.asarray(gains.Bd).reshape(C.shape[1], -1).shape[1]} input(s), "
+                         f"{C.shape[0]} output(s): use `wncs simulate` (any plant)")
     h = float(gains.h)
     n = int(round(duration_s / h))
     tr = resample_trace(trace, h) if trace.h is None or abs(trace.h - h) > 1e-9 else trace
