@@ -304,6 +304,8 @@ class Pipeline:
                 continue
             if st.needs and not getattr(spec, st.needs[0]):
                 self._mark(st.name, "not needed", st.needs[1])
+                self.echo(f"[{STAGES.index(st.name) + 1}/{len(STAGES)}] {st.name}: not needed "
+                          f"({st.needs[1]})")
                 continue
             self._run_stage(st)
             if st.name == "identify":
