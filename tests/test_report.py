@@ -9,6 +9,7 @@ constant 4-sample round trip (wncs_design.sim.simulate).
 from __future__ import annotations
 
 import base64
+import os
 import re
 import shutil
 import subprocess
@@ -20,7 +21,6 @@ import pytest
 from wncs_design.analysis import check as C
 from wncs_design.formats.gainfile import read_gains, write_gains
 
-CHROMIUM = Path("/usr/bin/chromium")
 EXPECTED_FIGURES = {"fig-rho-phi", "fig-dh-map", "fig-poles", "fig-rtt-0", "fig-response-0"}
 
 
@@ -70,35 +70,114 @@ def test_pdf_pages_and_figures(report):
 
     r = PdfReader(report.pdf)
     texts = [p.extract_text() or "" for p in r.pages]
-    assert len(texts) >= 9 + len(EXPECTED_FIGURES)  # >= one text page per section + figures
-    for name in EXPECTED_FIGURES:  # each figure's page carries its name in the footer
-        pages = [i for i, t in enumerate(texts) if f"[{name}]" in t]
-        assert len(pages) == 1, name
+    assert 3 <= len(texts) <= 10  # typeset: a short document, not a page per table
+    # page 1: the title block, the verdict and the requirement table
+    p1 = texts[0]
+    for item in ("spec SHA-256", "gain file", "tool version", "date", "ALL MARGINS HOLD",
+                 "Verdict and requirements", "requirement", "d_M (idealised (14))"):
+        assert item in p1, item
+    # the d_M row's requirement is the spec's min_d_M (14 here), in samples and ms
+    assert ">= 14 samples (70 ms) (spec)" in " ".join(p1.split())
     assert r.metadata.title.startswith("wncs margin report")
     assert set(r.metadata["/Keywords"].split()) == EXPECTED_FIGURES
-    whole = "\n".join(texts)
-    for title in ("rho(Phi(d)) of eq. (15)", "rho(Phi'(d, H)) of eq. (41)", "Margin summary",
-                  "LMI certificate", "Gains and provenance", "Plant and discretization",
-                  "RTT traces and predictions", "Simulation responses (A, B, C)"):
+    whole = " ".join("\n".join(texts).split())
+    for title in ("rho(Phi(d)) of eq. (15)", "rho(Phi'(d, H)) of eq. (41)", "LMI certificate",
+                  "Gains and provenance", "Plant and discretization",
+                  "RTT traces and predictions", "Control laws and their simulated responses",
+                  "no compensation", "state prediction", "no certificate of the running loop"):
         assert title in whole, title
-    assert "ALL MARGINS HOLD" in whole
     assert "1.9624" in whole  # F0 printed in the gains section
+    for k, t in enumerate(texts):
+        assert f"page {k + 1}" in t  # a page number on every page
+    # every figure: a numbered caption, and a reference from the text before or after it
+    n = len(EXPECTED_FIGURES) + ("fig-gain-scale" in report.figures)
+    for j in range(1, n + 1):
+        assert whole.count(f"Figure {j}:") >= 1, j          # caption (and maybe the text)
+        assert whole.count(f"Figure {j}") >= 2, j           # caption + a reference
 
 
-@pytest.mark.skipif(shutil.which("pdftoppm") is None,
-                    reason="pdftoppm (poppler-utils) not installed: PDF rasterization skipped")
-def test_pdf_renders_with_pdftoppm(report, tmp_path):
+def test_model_references_every_figure(inputs):
+    from wncs_design.report.build import build_report
+    from wncs_design.report.model import Report
+
+    gs = read_gains(inputs["gains"])
+    from wncs_design.analysis.sweep import read_sweep
+    from wncs_design.formats.run import read_run
+
+    run = read_run(inputs["run"])
+    run["label"] = "run 1"
+    rep: Report = build_report(gs, inputs["check"], sweep=read_sweep(inputs["sweep"]), runs=[run])
+    try:
+        names = {f.name for f in rep.figures}
+        assert rep.referenced() == names  # every figure referenced, no dangling reference
+        assert [rep.fig_no(f.name) for f in rep.figures] == list(range(1, len(names) + 1))
+        with pytest.raises(KeyError):
+            rep.resolve("{fig:no-such-figure}")
+    finally:
+        rep.close()
+
+
+def test_same_numbers_are_explained_from_the_run(inputs):
+    # constant 4-sample round trips, persistence predictors: Hhat1 = Hhat2, so B and C use the
+    # same horizon at every tick; the reason is computed from the run's H columns
+    from wncs_design.formats.run import read_run
+    from wncs_design.report.build import same_laws
+
+    run = read_run(inputs["run"])
+    pairs = same_laws(run["controllers"], L=read_gains(inputs["gains"]).L)
+    assert [(a, b) for a, b, _ in pairs] == [("B", "C")]
+    H = run["controllers"]["B"]["H"]
+    assert f"({int(H.min())} .. {int(H.max())} samples)" in pairs[0][2]
+    # a changed trajectory is not reported as equal
+    run["controllers"]["C"]["x"] = run["controllers"]["C"]["x"] + 1e-9
+    assert same_laws(run["controllers"], L=1) == []
+
+
+def _need(tool: str) -> str | None:
+    """The tool's path; under CI (CI=true) a missing tool fails the test instead of skipping."""
+    path = shutil.which(tool)
+    if path is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"{tool} not installed but CI=true: .ci/run must install it")
+        pytest.skip(f"{tool} not installed")
+    return path
+
+
+ARTIFACTS = Path(__file__).resolve().parents[1] / "reports" / "screenshots"
+
+
+def test_pdf_pages_render_and_no_text_runs_off(report):
+    """Every page rendered (pdftoppm) and kept as an artefact; each word's box (pdftotext
+    -bbox, independent of the PDF's writer) inside the page; the verdict on page 1."""
     from matplotlib.image import imread
     from pypdf import PdfReader
 
+    ppm, ptt = _need("pdftoppm"), _need("pdftotext")
     n = len(PdfReader(report.pdf).pages)
-    subprocess.run(["pdftoppm", "-r", "30", "-png", str(report.pdf), str(tmp_path / "p")],
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    for old in ARTIFACTS.glob("report-page-*.png"):
+        old.unlink()
+    subprocess.run([ppm, "-r", "50", "-png", str(report.pdf), str(ARTIFACTS / "report-page")],
                    check=True, capture_output=True, timeout=120)
-    pngs = sorted(tmp_path.glob("p-*.png"))
+    pngs = sorted(ARTIFACTS.glob("report-page-*.png"))
     assert len(pngs) == n
     for p in pngs:  # every page has ink: not a blank render
-        img = imread(p)
-        assert img.std() > 0.01, p.name
+        assert imread(p).std() > 0.01, p.name
+    xml = subprocess.run([ptt, "-bbox", str(report.pdf), "-"], check=True, capture_output=True,
+                         text=True, timeout=120).stdout
+    pages = re.findall(r'<page width="([\d.]+)" height="([\d.]+)">(.*?)</page>', xml, re.S)
+    assert len(pages) == n
+    word = re.compile(r'<word xMin="([-\d.]+)" yMin="([-\d.]+)" xMax="([-\d.]+)" '
+                      r'yMax="([-\d.]+)">([^<]*)</word>')
+    for k, (w, h, body) in enumerate(pages):
+        W, H = float(w), float(h)
+        words = word.findall(body)
+        assert words, f"page {k + 1} has no text"
+        for x0, y0, x1, y1, txt in words:
+            assert 0 <= float(x0) and float(x1) <= W and 0 <= float(y0) and float(y1) <= H, \
+                f"page {k + 1}: {txt!r} at ({x0}, {y0})-({x1}, {y1}) leaves the {W} x {H} page"
+        if k == 0:
+            assert "HOLD" in [t for *_, t in words]  # the verdict on page 1
 
 
 def test_html_is_self_contained(report):
@@ -113,13 +192,13 @@ def test_html_is_self_contained(report):
     assert "ALL MARGINS HOLD" in html and 'class="fail"' not in html
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium not installed: "
-                    "headless browser check skipped")
 def test_html_opens_in_headless_chromium(report, tmp_path):
     from matplotlib.image import imread
 
-    shot = tmp_path / "shot.png"
-    cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+    chromium = _need("chromium")
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    shot = ARTIFACTS / "report-html.png"
+    cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr",
            "--window-size=1200,2400", f"--screenshot={shot}",
@@ -132,6 +211,12 @@ def test_html_opens_in_headless_chromium(report, tmp_path):
     # page errors (a missing resource, a script error) are logged as such
     for bad in ("Failed to load resource", "Uncaught", "ERR_FILE_NOT_FOUND"):
         assert bad not in r.stderr, bad
+    html = report.html.read_text()
+    # the verdict before the first section; every figure captioned and referenced in the text
+    assert html.index('id="verdict"') < html.index("<section")
+    for f in re.findall(r'<figure id="([^"]+)"', html):
+        no = re.search(rf'<figure id="{f}">.*?<figcaption>Figure (\d+):', html, re.S).group(1)
+        assert html.count(f"Figure {no}") >= 2, f
 
 
 def test_missing_stages_say_not_available(inputs):
@@ -206,8 +291,7 @@ from wncs_design.report.model import Report, Section
 f = F.fig_poles("fig-poles", "poles", {{"loop": [0.5 + 0.1j, 0.9]}})
 assert f.png()[:4] == b"\\x89PNG"
 P.write_pdf({str(tmp_path / "r.pdf")!r}, Report("t", "s", "now", [Section("k", "K", figures=[f])]))
-# the report's TrueType setting reached the PDF (type 42 fonts are FontFile2 streams)
-assert b"FontFile2" in open({str(tmp_path / "r.pdf")!r}, "rb").read()
+assert open({str(tmp_path / "r.pdf")!r}, "rb").read()[:5] == b"%PDF-"
 after = dict(matplotlib.rcParams)
 changed = sorted(k for k in before if before[k] != after[k])
 print(matplotlib.get_backend(), changed, plt.get_fignums() == [mine.number])

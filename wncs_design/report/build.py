@@ -43,9 +43,58 @@ def _short(v: Any, n: int = 90) -> str:
     return s if len(s) <= n else s[: n - 3] + "..."
 
 
+def dly(k: Any, h: float) -> str:
+    """A delay of ``k`` samples as "k samples (k h ms)"; a pair (lo, hi) as a range."""
+    if isinstance(k, (list, tuple)) and len(k) == 2:
+        return f"{int(k[0])} .. {int(k[1])} samples ({k[0] * h * 1e3:g} .. {k[1] * h * 1e3:g} ms)"
+    if k is None:
+        return "n/a"
+    return f"{int(k)} samples ({int(k) * h * 1e3:g} ms)"
+
+
+#: plain-words description of each control law (runtime/controller.py)
+LAW_TEXT = {
+    "A": "no compensation: u = F0 xhat + H0 r + G zeta with the Kalman estimate xhat (16) of "
+         "the current state; the loop delay is ignored",
+    "B": "state prediction (19) over the horizon H = Hhat1, the predicted RTT of Sensor1 "
+         "(floored at the constant delay L)",
+    "C": "state prediction (19) over H = max(Hhat1, Hhat2), the worse of the two predicted "
+         "RTTs (floored at L), eq. (20)",
+    "D": "timestamp-aware estimation: measurements fused at their sampling ticks, the state "
+         "propagated to the actuation tick with the stored inputs (H = the data's true age)",
+}
+
+
+def _limit(it: Any, check: CheckResult, h: float) -> str:
+    """Each requirement's own limit (the spec's or the option's), not the design's own value."""
+    th = check.thresholds
+    src = f" ({th.sources[k]})" if (k := {"d_M": "min_d_M", "rho(Phi(d_M))": "max_rho",
+                                          "stable_delays": "stable_delays"}.get(it.name)) \
+        and k in th.sources else ""
+    if it.name == "d_M":
+        if th.min_d_M is not None:
+            return f">= {dly(th.min_d_M, h)}{src}"
+        return f">= {dly(it.limit, h)} (the gain file's own claim; no min_d_M)"
+    if it.name == "rho(Phi(d_M))":
+        return f"< {fmt(it.limit)}{src}"
+    if it.name == "stable_delays":
+        return f"Schur on {dly(it.limit, h)}{src}"
+    return fmt(it.limit)
+
+
+def _value(it: Any, h: float) -> str:
+    if it.name in ("d_M", "stable_delays", "max stable delay vs baseline") and it.value is not None:
+        return dly(it.value, h)
+    return fmt(it.value)
+
+
 # ----------------------------------------------------------------------------- sections
-def section_summary(check: CheckResult, runs: list[dict], spec: Any) -> Section:
-    sec = Section("summary", "Margin summary")
+def section_summary(check: CheckResult, runs: list[dict], spec: Any,
+                    gs: GainSet | None = None) -> Section:
+    """Page 1: the requirement table (Table 1: each margin against the spec's own limit, then
+    one row per simulated controller) and, with ``gs``, certified against simulated (Table 2)."""
+    sec = Section("summary", "Verdict and requirements")
+    h = gs.h if gs is not None else float("nan")
     req = dict(getattr(spec, "requirements", None) or {})
     if spec is None:
         sec.paragraphs.append("No spec found (give --spec, or keep the spec named in the gain "
@@ -57,7 +106,8 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any) -> Section:
                                  or "none (defaults: max_rho = 1, d_M as claimed)") + ".")
     rows, status = [], []
     for it in check.items:
-        rows.append([it.name, fmt(it.value), fmt(it.limit), fmt(it.baseline),
+        name = it.name + (" (idealised (14))" if it.name == "d_M" else "")
+        rows.append([name, _value(it, h), _limit(it, check, h), fmt(it.baseline),
                      "PASS" if it.ok and it.kind != "info" else ("info" if it.kind == "info"
                                                                  else "FAIL"), it.message])
         status.append("info" if it.kind == "info" else ("pass" if it.ok else "fail"))
@@ -75,15 +125,73 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any) -> Section:
                         "; no certified running-loop region for this law (monitor: every tick "
                         "uncertified)")
             rows.append([f"simulation {r['label']}: controller {name}", "stable" if st else
-                         "diverged", "", "", "info", msg])
+                         "diverged", "(simulated only)", "", "info", msg])
             status.append("info")
-    sec.tables.append(Table("Margins (recomputed from the gains) and their requirements",
-                            ["margin", "value", "limit", "baseline", "status", "detail"], rows,
-                            status))
-    verdict = "ALL MARGINS HOLD" if check.ok else ("FAILED: " + ", ".join(
-        i.name for i in check.failed))
-    sec.paragraphs.insert(0, verdict)
+    sec.tables.append(Table("Table 1: margins recomputed from the gains against the spec's "
+                            "requirements (source: analysis.check in the report stage, from the "
+                            "gain file; d_M is of the idealised loop (14), every delay d(k) in "
+                            "[d_m, d_M])",
+                            ["margin", "value", "requirement", "baseline", "status", "detail"],
+                            rows, status))
+    if gs is not None:
+        sec.tables.append(_certified_vs_simulated(gs, check, runs))
+    sec.paragraphs.append(
+        "Provenance: requirements from the spec file; the margins recomputed by the report "
+        "stage (analysis.check: the LMI certificate of (14) re-verified in numpy, rho(Phi(d)) of "
+        "(15) by lti.spectra) from the gain file written by the synth/tune/kalman stages; the "
+        "(d, H) map and rho curve from the sweep file of the analyze stage; the simulation "
+        "figures from the RUN.h5 file of the simulate stage (sim.simulate on the spec's network "
+        "trace). Delays in samples, with h from the gain file; ms = samples x h.")
     return sec
+
+
+def _certified_vs_simulated(gs: GainSet, check: CheckResult, runs: list[dict]) -> Table:
+    """Per law: what is certified (the running loop's RTT box, when the gain file has one) and
+    what is only simulated (the runs)."""
+    h = gs.h
+    m = check.margins
+    laws: list[str] = []
+    for r in runs:
+        laws += [k for k in r["controllers"] if k not in laws]
+    for k in sorted((gs.running_loop or {}).keys()):
+        if k not in laws:
+            laws.append(k)
+    rows, status = [], []
+    rows.append(["loop (14), x[k+1] = Ad x + Bd F0 x[k - d(k)]",
+                 (f"certified for d(k) in {dly((m.d_m, m.d_M), h)} (idealised (14))" if
+                  m.certified else "NOT certified (idealised (14))"), "not simulated (a model)"])
+    status.append("pass" if m.certified else "fail")
+    for law in laws:
+        rl = (gs.running_loop or {}).get(law) or {}
+        if rl and rl.get("certified"):
+            lo, hi = rl.get("rtt_min_samples"), rl.get("rtt_max_samples")
+            cert = (f"running loop certified for per-node RTT boxes min {fmt(np.asarray(lo))}, "
+                    f"max {fmt(np.asarray(hi))} samples (x {h * 1e3:g} ms)")
+        elif rl:
+            cert = f"running-loop certificate present but not verified ({rl.get('reason', '')})"
+        else:
+            cert = "no certificate of the running loop"
+        sims = []
+        for r in runs:
+            c = r["controllers"].get(law)
+            if c is None:
+                continue
+            a = c.get("attrs", {})
+            st = bool(a.get("stable", False))
+            rtt = np.asarray(c.get("rtt", np.zeros((0, 0))), dtype=float)
+            mx = (f", RTT seen up to {dly(int(np.nanmax(rtt)), h)}"
+                  if rtt.size and np.isfinite(rtt).any() else "")
+            msg = ("stable" if st else f"diverged at {fmt(a.get('diverged_at_s'))} s") + \
+                f", rms tracking {fmt(a.get('rms_tracking_deg'), 4)} deg{mx}"
+            if "region_certified" in a and a["region_certified"]:
+                msg += (f"; outside the certified region {fmt(a.get('time_outside_s'))} s, "
+                        f"longest excursion {fmt(a.get('longest_excursion_s'))} s")
+            sims.append(f"{r['label']}: {msg}")
+        rows.append([f"law {law}: {LAW_TEXT.get(law, law).split(':')[0]}", cert,
+                     "; ".join(sims) or "not simulated"])
+        status.append("info")
+    return Table("Table 2: certified and only simulated, side by side",
+                 ["loop", "certified (numpy re-verified)", "simulated only (RUN.h5)"], rows, status)
 
 
 def section_plant(gs: GainSet, spec: Any) -> Section:
@@ -177,8 +285,11 @@ def section_certificate(gs: GainSet, check: CheckResult) -> Section:
                                   fmt(v.get("delta"))] for k, v in blocks.items()],
                                 ["pass" if v.get("lambda_min", -1) >= v.get("delta", 0) else
                                  "fail" for v in blocks.values()]))
-    stored = [[k, _short(v)] for k, v in _flat(gs.certificate)
-              if not k.startswith("verification.blocks")]
+    # the writer's claim, without the synthesis records (section "Synthesis") and the
+    # re-verification data (block scales, attempts): those stay in the gain file
+    skip = ("verification.blocks", "block_scales", "scale_search", "lqr_scan", "bisection",
+            "solver_attempts", "balancing_scales", "lqr_start_F0")
+    stored = [[k, _short(v)] for k, v in _flat(gs.certificate) if not k.startswith(skip)]
     if stored:
         sec.tables.append(Table("Certificate as stored in the gain file (the writer's claim)",
                                 ["key", "value"], stored))
@@ -202,7 +313,7 @@ def section_synthesis(gs: GainSet) -> Section:
         "gain tolerates longer delays until the delay-free loop Ad + Bd F0 becomes too slow. "
         "Gains slower than the guard are never analyzed; the constant-delay bound is a "
         "necessary condition (no certificate beyond it), so only gains whose bound beats the "
-        "best so far are analyzed.")
+        "best so far are analyzed ({fig:fig-gain-scale}).")
     rows = [["reported F0: certified d_M", fmt(gs.d_M)],
             ["reported F0: delay-free time constant [s]", fmt(tc_F0)],
             ["LQR start gain: delay-free time constant [s]",
@@ -222,7 +333,7 @@ def section_synthesis(gs: GainSet) -> Section:
     return sec
 
 
-def section_rho_phi(check: CheckResult, sweep: Any) -> Section:
+def section_rho_phi(check: CheckResult, sweep: Any, h: float = float("nan")) -> Section:
     m = check.margins
     sec = Section("rho_phi", "rho(Phi) against the loop delay d")
     if sweep is not None:
@@ -240,11 +351,13 @@ def section_rho_phi(check: CheckResult, sweep: Any) -> Section:
     sec.figures.append(F.fig_rho_phi("fig-rho-phi", title, d, rho, d_m=m.d_m, d_M=m.d_M,
                                      marks=marks))
     unstable = d[rho >= 1.0]
+    first = unstable[unstable >= m.d_m]
     sec.paragraphs.append(
-        f"Source: {src}. Phi(d) is Schur for every constant d in [{m.d_m}, {m.max_stable_delay}]"
-        f"; rho(Phi({m.d_M})) = {m.rho_dM:.6f}; first unstable d on the axis: "
-        f"{int(unstable[unstable >= m.d_m].min()) if (unstable >= m.d_m).any() else 'none'}.")
-    rows = [[str(int(k)), f"{r:.6f}", "yes" if r < 1 else "NO"] for k, r in zip(d, rho,
+        f"{{fig:fig-rho-phi}} shows the spectral radius of Phi(d) (15) for each constant loop "
+        f"delay d. Source: {src}. Phi(d) is Schur for every constant d in "
+        f"{dly((m.d_m, m.max_stable_delay), h)}; rho(Phi({m.d_M})) = {m.rho_dM:.6f}; first "
+        f"unstable d on the axis: {dly(int(first.min()), h) if first.size else 'none'}.")
+    rows = [[dly(int(k), h), f"{r:.6f}", "yes" if r < 1 else "NO"] for k, r in zip(d, rho,
                                                                                  strict=True)
             if k in (m.d_m, m.d_M, 20, 25, 30, 40, 50, 60) or k == m.max_stable_delay
             or k == m.max_stable_delay + 1]
@@ -284,10 +397,11 @@ def section_dh_map(gs: GainSet, check: CheckResult, sweep: Any,
         if n_st[i] == 0:
             break
         maxd = int(d[i])
-    sec.paragraphs.append(f"Source: {src}. With state prediction every d up to {maxd} has a "
-                          f"stabilising horizon H on the grid (without prediction: "
-                          f"{m.max_stable_delay}).")
-    rows = [[str(dd), str(hh), f"{r:.6f}", "yes" if r < 1 else "NO"] for dd, hh, r in best
+    sec.paragraphs.append(f"{{fig:fig-dh-map}} maps rho(Phi'(d, H)) (41) of the loop with state "
+                          f"prediction over a constant horizon H. Source: {src}. With state "
+                          f"prediction every d up to {dly(maxd, gs.h)} has a stabilising horizon "
+                          f"H on the grid (without prediction: {dly(m.max_stable_delay, gs.h)}).")
+    rows = [[dly(dd, gs.h), str(hh), f"{r:.6f}", "yes" if r < 1 else "NO"] for dd, hh, r in best
             if dd in (20, 30, 40, 50, 60) or dd == maxd or dd == maxd + 1]
     sec.tables.append(Table("Best horizon per delay (smallest rho(Phi'))",
                             ["d", "H", "rho(Phi'(d, H))", "Schur"], rows,
@@ -324,14 +438,29 @@ def section_rtt(runs: list[dict], gs: GainSet) -> Section:
         title = f"RTT traces and predictions: {r['label']}"
         sec.figures.append(F.fig_rtt(f"fig-rtt-{k}", title, t, series, h=gs.h, d_M=gs.d_M))
         a = r.get("attrs", {})
-        sec.paragraphs.append(f"{r['label']}: trace {a.get('trace', '') or '(generated)'}, "
-                              f"predictors {a.get('predictors', '')}, {len(t)} ticks "
-                              f"({fmt(a.get('duration_s'))} s).")
+        stats = ""
+        if first is not None and "rtt" in first:
+            rtt = np.asarray(first["rtt"], dtype=float)
+            parts = []
+            for j in range(rtt.shape[1] if rtt.ndim == 2 else 0):
+                q = rtt[np.isfinite(rtt[:, j]), j]
+                if q.size:
+                    parts.append(f"RTT{j + 1} median {dly(int(np.median(q)), gs.h)}, 99th "
+                                 f"percentile {dly(int(np.percentile(q, 99)), gs.h)}, max "
+                                 f"{dly(int(q.max()), gs.h)}")
+            stats = (" Measured (from RUN.h5): " + "; ".join(parts) + ".") if parts else ""
+        sec.paragraphs.append(f"{{fig:fig-rtt-{k}}}: {r['label']}, trace "
+                              f"{a.get('trace', '') or '(generated)'}, predictors "
+                              f"{a.get('predictors', '')}, {len(t)} ticks "
+                              f"({fmt(a.get('duration_s'))} s).{stats}")
     return sec
 
 
 def section_responses(runs: list[dict], gs: GainSet) -> Section:
-    sec = Section("responses", "Simulation responses of controllers A, B, C")
+    sec = Section("responses", "Control laws and their simulated responses")
+    laws = sorted({k for r in runs for k in r["controllers"]}) or list(LAW_TEXT)
+    sec.tables.append(Table("The control laws (runtime/controller.py)", ["law", "what it does"],
+                            [[k, LAW_TEXT.get(k, k)] for k in laws]))
     if not runs:
         sec.available = False
         sec.note = "not available: simulate not run (give RUN.h5 files)"
@@ -349,21 +478,54 @@ def section_responses(runs: list[dict], gs: GainSet) -> Section:
             panels["theta"][lab] = x[:, t_state] / DEG
             panels["u"][lab] = np.asarray(c["u"], dtype=float) / DEG
         panels["theta"]["reference"] = np.asarray(r["reference"], dtype=float) / DEG
-        title = f"Simulation responses (A, B, C): {r['label']}"
+        names = ", ".join(r["controllers"])
+        title = f"Simulation responses ({names}): {r['label']}"
+        same = same_laws(r["controllers"], gs.L)
         sec.figures.append(F.fig_responses(f"fig-response-{k}", title, t, panels,
-                                           units={"alpha": "deg", "theta": "deg", "u": "deg"}))
+                                           units={"alpha": "deg", "theta": "deg", "u": "deg"},
+                                           overlap=[p[1] for p in same]))
+        sec.paragraphs.append(
+            f"{{fig:fig-response-{k}}}: pendulum angle alpha, tracked angle theta against its "
+            f"reference, and the input u of each controller on {r['label']} (source: RUN.h5 of "
+            f"the simulate stage). " + " ".join(f"Laws {a} and {b} give the same numbers: {why}."
+                                                for a, b, why in same))
         rows = []
         for name, c in r["controllers"].items():
             a = c.get("attrs", {})
-            rows.append([name, str(a.get("law", name)), fmt(a.get("stable")),
+            rows.append([name, LAW_TEXT.get(name, str(a.get("law", name))).split(":")[0],
+                         fmt(a.get("stable")),
                          fmt(a.get("diverged_at_s")), fmt(a.get("rms_tracking_deg"), 4),
                          fmt(a.get("max_abs_alpha_deg"), 4), fmt(a.get("max_abs_u"), 4)])
-        sec.tables.append(Table(f"Figures of {r['label']}", ["controller", "law", "stable",
+        sec.tables.append(Table(f"Figures of {r['label']} (simulated only)",
+                                ["controller", "law", "stable",
                                                              "diverged at [s]",
                                                              "rms tracking [deg]",
                                                              "max |alpha| [deg]", "max |u|"],
                                 rows, ["pass" if rr[2] == "yes" else "unstable" for rr in rows]))
     return sec
+
+
+def same_laws(ctrls: dict, L: int) -> list[tuple[str, str, str]]:
+    """Pairs of controllers of one run whose state trajectories are identical, each with the
+    reason computed from the run (their horizons H per tick)."""
+    names = list(ctrls)
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            xa, xb = (np.asarray(ctrls[n]["x"], dtype=float) for n in (a, b))
+            if xa.shape != xb.shape or not np.array_equal(xa, xb):
+                continue
+            ha, hb = (np.asarray(ctrls[n].get("H", []), dtype=float).ravel() for n in (a, b))
+            if ha.size and ha.shape == hb.shape and np.array_equal(ha, hb):
+                lo, hi = int(ha.min()), int(ha.max())
+                why = f"their horizon H was the same at every tick ({lo} .. {hi} samples)"
+                if hi <= L:
+                    why += (f": the horizon never exceeded L = {L} samples on this trace (the "
+                            f"predicted RTTs stayed at or below the floor L)")
+            else:
+                why = "their inputs were identical at every tick"
+            out.append((a, b, why))
+    return out
 
 
 def section_poles(gs: GainSet, check: CheckResult) -> Section:
@@ -375,6 +537,10 @@ def section_poles(gs: GainSet, check: CheckResult) -> Section:
     title = f"Eigenvalues of Phi(d_M = {m.d_M}) (15) and of Ad"
     sec.figures.append(F.fig_poles("fig-poles", title, {
         f"Phi({m.d_M})": ev, "Ad (open loop)": np.linalg.eigvals(gs.Ad)}))
+    sec.paragraphs.append(
+        f"{{fig:fig-poles}}: eigenvalues of Phi(d) (15) at the constant delay d = "
+        f"{dly(m.d_M, gs.h)} (computed here with lti.spectra.phi from the gain file), largest "
+        f"modulus {np.abs(ev).max():.6f}, with those of the open-loop Ad.")
     return sec
 
 
@@ -397,12 +563,12 @@ def build_report(
     sub = (f"gains {gains_file or '(in memory)'}; d in [{check.margins.d_m}, "
            f"{check.margins.d_M}] samples, h = {gs.h:g} s")
     sections = [
-        section_summary(check, runs, spec),
+        section_summary(check, runs, spec, gs),
         section_plant(gs, spec),
         section_gains(gs, gains_file),
         section_certificate(gs, check),
         section_synthesis(gs),
-        section_rho_phi(check, sweep),
+        section_rho_phi(check, sweep, gs.h),
         section_dh_map(gs, check, sweep, map_delays),
         section_poles(gs, check),
         section_rtt(runs, gs),
@@ -411,5 +577,15 @@ def build_report(
     now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     from .. import __version__
 
+    verdict = "ALL MARGINS HOLD" if check.ok else ("FAILED: " + ", ".join(
+        i.name for i in check.failed))
+    block = [("spec", f"{spec.path}" if spec is not None else "(none found)"),
+             ("spec SHA-256", spec.sha256 if spec is not None else "n/a"),
+             ("gain file", gains_file or "(in memory)"),
+             ("certified delay range (idealised (14))",
+              dly((check.margins.d_m, check.margins.d_M), gs.h)),
+             ("sampling period h", f"{gs.h * 1e3:g} ms (from the gain file)"),
+             ("tool version", f"wncs {__version__}"), ("date", f"{now} UTC")]
     return Report(title, sub, now, sections, meta={"tool_version": __version__,
-                                                    "ok": check.ok})
+                                                    "ok": check.ok},
+                  title_block=block, verdict=verdict, ok=bool(check.ok))

@@ -22,10 +22,10 @@ from typing import Any
 
 import matplotlib
 import numpy as np
-from matplotlib.figure import Figure as MplFigure
 
-# TrueType fonts in the PDF keep its text extractable (tests and users can search titles).
-RC = {"pdf.fonttype": 42, "svg.fonttype": "none"}
+from . import style as S
+
+RC = S.RC  # the report's rcParams (style.RC), applied only inside rendering()
 
 
 @contextmanager
@@ -35,7 +35,7 @@ def rendering() -> Iterator[None]:
         yield
 
 
-FIGSIZE = (8.27, 5.0)  # A4 width, landscape-ish panel [in]
+FIGSIZE = S.FIGSIZE
 
 
 @dataclass
@@ -48,44 +48,38 @@ class Figure:
     caption: str = ""
 
     def png(self, dpi: int = 110) -> bytes:
-        """The figure as PNG bytes."""
-        buf = io.BytesIO()
-        with rendering():
-            self.fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-        return buf.getvalue()
+        """The figure as PNG bytes (rendered once per dpi, then reused by HTML and PDF)."""
+        cache = self.__dict__.setdefault("_png", {})
+        if dpi not in cache:
+            buf = io.BytesIO()
+            with rendering():
+                self.fig.savefig(buf, format="png", dpi=dpi)
+            cache[dpi] = buf.getvalue()
+        return cache[dpi]
 
     def close(self) -> None:
         """Free the figure's artists (not in pyplot's registry: nothing else holds it)."""
         self.fig.clear()
+        self.__dict__.pop("_png", None)
 
 
 def _new(title: str, nrows: int = 1, ncols: int = 1, figsize=FIGSIZE, **kw):
-    fig = MplFigure(figsize=figsize)
-    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
-    fig.suptitle(title, fontsize=12)
-    return fig, axes
-
-
-def _axes(ax, xlabel: str, ylabel: str, legend_loc: str = "best") -> None:
-    """Labels, light grid and legend: the common finish of every single-axes figure."""
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc=legend_loc, fontsize=8)
+    with rendering():
+        return S.new(title, nrows, ncols, figsize, **kw)
 
 
 def fig_poles(name: str, title: str, poles: dict[str, np.ndarray]) -> Figure:
-    """Eigenvalues in the complex plane with the unit circle; ``poles``: label -> eigenvalues."""
-    fig, ax = _new(title, figsize=(6.0, 5.5))
+    """Eigenvalues in the complex plane with the unit circle; ``poles``: label -> eigenvalues.
+    The legend sits right of the plane, never on the eigenvalues."""
+    fig, ax = _new(title, figsize=(6.5, 4.6))
     ax = ax[0, 0]
     t = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(np.cos(t), np.sin(t), "k-", lw=0.8, label="unit circle")
-    markers = ["x", "o", "+", "s", "^"]
-    for i, (lab, p) in enumerate(poles.items()):
+    ax.plot(np.cos(t), np.sin(t), "-", color=S.REFERENCE, lw=0.8, label="unit circle |z| = 1")
+    for (lab, p), (c, _ls, mk) in zip(poles.items(), S.styles(len(poles)), strict=True):
         p = np.asarray(p, dtype=complex).ravel()
-        ax.plot(p.real, p.imag, markers[i % len(markers)], ms=7, mfc="none", label=lab)
+        ax.plot(p.real, p.imag, mk, ms=6, mfc="none", color=c, ls="none", label=lab)
     ax.set_aspect("equal", adjustable="datalim")
-    _axes(ax, "Re", "Im")
+    S.finish(ax, "Re z [-]", "Im z [-]")
     return Figure(name, title, fig)
 
 
@@ -107,16 +101,17 @@ def fig_gain_scale(
     ax = ax[0, 0]
     tc_s, cmax, d_M = (np.asarray(v, dtype=float) for v in (tc_s, cmax, d_M))
     ok = np.isfinite(tc_s) & (cmax >= 0) & (tc_s <= guard_s)   # the guard's gains: not computed
-    ax.plot(tc_s[ok], cmax[ok], "o-", ms=3, lw=1.0, color="tab:gray",
+    ax.plot(tc_s[ok], cmax[ok], "o-", ms=3, lw=1.0, color=S.OKABE_ITO["grey"],
             label="constant-delay bound (upper bound on d_M)")
     an = ok & (d_M >= 0)
     if an.any():
-        ax.plot(tc_s[an], d_M[an], "s", ms=7, color="tab:blue", label="certified d_M (analyzed)")
-    ax.axvline(guard_s, color="tab:red", ls="--", lw=1.2,
+        ax.plot(tc_s[an], d_M[an], "s", ms=7, color=S.OKABE_ITO["blue"],
+                label="certified d_M (analyzed)")
+    ax.axvline(guard_s, color=S.LIMIT, ls="--", lw=1.2,
                label=f"time-constant guard {guard_s:.3g} s (slower gains not analyzed)")
     if chosen is not None:
         ax.plot([chosen[0]], [chosen[1]], "k*", ms=12, label="reported gain")
-    _axes(ax, "delay-free loop time constant of Ad + Bd F0 [s]", "delay d [samples]")
+    S.finish(ax, "delay-free loop time constant of Ad + Bd F0 [s]", "delay d [samples]", "below", 2)
     return Figure(name, title, fig)
 
 
@@ -139,17 +134,20 @@ def fig_rho_phi(
     ax = ax[0, 0]
     d = np.asarray(d, dtype=float)
     rho = np.asarray(rho, dtype=float)
-    ax.axvspan(d_m, d_M, color="tab:green", alpha=0.12, label=f"certified d in [{d_m}, {d_M}]")
-    ax.axhline(limit, color="tab:red", ls="--", lw=1.2, label=f"stability limit rho = {limit:g}")
-    ax.plot(d, rho, "-o", ms=2.5, lw=1.2, color="tab:blue", label="rho(Phi(d)), eq. (15)")
+    ax.axvspan(d_m, d_M, color=S.CERTIFIED, alpha=0.15,
+               label=f"certified d(k) in [{d_m}, {d_M}] (idealised (14))")
+    ax.axhline(limit, color=S.LIMIT, ls="--", lw=1.2, label=f"stability limit rho = {limit:g}")
+    ax.plot(d, rho, "-o", ms=2.5, lw=1.2, color=S.OKABE_ITO["blue"], label="rho(Phi(d)), eq. (15)")
     for lab, (dx, rx) in (extra or {}).items():
         ax.plot(dx, rx, "-", lw=1.0, label=lab)
     unstable = np.flatnonzero(rho >= limit)
     if unstable.size:
         d0 = d[unstable[0]]
-        ax.axvline(d0, color="tab:red", lw=0.8, alpha=0.6)
-        ax.annotate(f"first unstable d = {d0:g}", (d0, limit), xytext=(5, 12),
-                    textcoords="offset points", fontsize=8, color="tab:red")
+        ax.axvline(d0, color=S.LIMIT, lw=0.8, alpha=0.6)
+        right = d0 > d.min() + 0.6 * (d.max() - d.min())  # the label's side: inside the axes
+        ax.annotate(f"first unstable d = {d0:g}", (d0, limit), xytext=(-5 if right else 5, 12),
+                    textcoords="offset points", fontsize=8, color=S.LIMIT,
+                    ha="right" if right else "left")
     for dx, rx, lab in marks or []:
         ax.plot([dx], [rx], "k*", ms=9)
         ax.annotate(lab, (dx, rx), xytext=(5, -12), textcoords="offset points", fontsize=8)
@@ -158,7 +156,8 @@ def fig_rho_phi(
         lo, hi = float(finite.min()), float(finite.max())
         pad = max(0.002, 0.05 * (max(hi, limit) - min(lo, limit)))
         ax.set_ylim(min(lo, limit) - pad, max(hi, limit) + pad)
-    _axes(ax, "loop delay d [samples] (includes the constant input delay L)", "spectral radius rho(Phi)")
+    S.finish(ax, "constant loop delay d [samples] (includes the input delay L)",
+             "spectral radius rho(Phi) [-]", "below", 2)
     return Figure(name, title, fig)
 
 
@@ -188,7 +187,7 @@ def fig_dH_map(
     mesh = ax.pcolormesh(d, H, R.T, shading="nearest", cmap="RdBu_r", norm=norm,
                          linewidth=0, rasterized=True)
     cb = fig.colorbar(mesh, ax=ax)
-    cb.set_label("rho(Phi'(d, H))")
+    cb.set_label("rho(Phi'(d, H)) [-]")
     if np.isfinite(rho).sum() >= 4 and len(d) > 1 and len(H) > 1:
         try:
             cs = ax.contour(d, H, np.where(np.isfinite(rho), rho, np.nan).T, levels=[limit],
@@ -197,14 +196,13 @@ def fig_dH_map(
         except (ValueError, TypeError):  # no crossing in the grid
             pass
     if d_M is not None:
-        ax.axvline(d_M, color="tab:green", ls="--", lw=1.0, label=f"certified d_M = {d_M}")
+        ax.axvline(d_M, color=S.CERTIFIED, ls="--", lw=1.2, label=f"certified d_M = {d_M}")
     for dx, hx, lab in marks or []:
         ax.plot([dx], [hx], "k*", ms=9)
         ax.annotate(lab, (dx, hx), xytext=(5, 5), textcoords="offset points", fontsize=8)
     ax.set_xlabel("loop delay d [samples]")
     ax.set_ylabel("prediction horizon H [samples]")
-    if d_M is not None:
-        ax.legend(loc="upper left", fontsize=8)
+    S.legend_outside(ax, 1, "below")
     return Figure(name, title, fig)
 
 
@@ -217,16 +215,53 @@ def fig_rtt(
     h: float | None = None,
     d_M: int | None = None,
 ) -> Figure:
-    """RTT traces and predictions against time t [s]; ``series``: label -> values [samples]."""
-    fig, ax = _new(title)
-    ax = ax[0, 0]
-    for lab, y in series.items():
-        y = np.asarray(y, dtype=float).ravel()
-        n = min(len(t), len(y))
-        ax.plot(np.asarray(t)[:n], y[:n], lw=0.8, label=lab)
-    if d_M is not None:
-        ax.axhline(d_M, color="tab:green", ls="--", lw=1.0, label=f"certified d_M = {d_M}")
-    _axes(ax, "time [s]", "RTT / horizon [samples]" + (f" (h = {h * 1e3:g} ms)" if h else ""), "upper right")
+    """RTT traces and predictions against time t [s]; ``series``: label -> values [samples].
+    Measured traces thin and light, predictions and horizons drawn on top in distinct line
+    styles; a second axis gives ms (x h). A lower panel zooms on the busiest window."""
+    fig, axes = _new(title, nrows=2, ncols=1, figsize=(7.5, 5.4),
+                     gridspec_kw={"height_ratios": [3, 2]})
+    t = np.asarray(t, dtype=float)
+    sty = S.styles(len(series))
+    meas = [k for k in series if "measured" in k]
+    ys = {}
+    for ax in axes[:, 0]:
+        for i, (lab, y) in enumerate(series.items()):
+            y = np.asarray(y, dtype=float).ravel()
+            n = min(len(t), len(y))
+            ys[lab] = y[:n]
+            c, ls, _ = sty[i]
+            if lab in meas:
+                ax.plot(t[:n], y[:n], "-", lw=0.6, alpha=0.55, color=c, label=lab, zorder=1)
+            else:
+                ax.step(t[:n], y[:n], where="post", ls=ls if ls != "-" else "--", lw=1.4,
+                        color=c, label=lab, zorder=3)
+        if d_M is not None:
+            ax.axhline(d_M, color=S.CERTIFIED, ls=(0, (1, 1)), lw=1.2,
+                       label=f"certified d_M = {d_M} (idealised (14))")
+        ax.grid(True, alpha=0.3)
+    # the zoom: 10 % of the run around the largest measured RTT
+    ref = ys[meas[0]] if meas else next(iter(ys.values()), np.zeros(0))
+    if ref.size > 10 and np.isfinite(ref).any():
+        k = int(np.nanargmax(ref))
+        w = max(5, len(ref) // 20)
+        lo, hi = max(0, k - w), min(len(ref) - 1, k + w)
+        axes[1, 0].set_xlim(t[lo], t[hi])
+        sel = np.concatenate([v[lo:hi + 1] for v in ys.values() if v.size > hi])
+        sel = sel[np.isfinite(sel)]
+        if sel.size:
+            axes[1, 0].set_ylim(min(sel.min(), d_M or sel.min()) - 1, max(sel.max(), d_M or 0) + 1)
+        axes[1, 0].set_title(f"zoom: t = {t[lo]:.2f} .. {t[hi]:.2f} s (around the largest RTT)",
+                             fontsize=8)
+    unit = "RTT / horizon [samples]"
+    axes[0, 0].set_ylabel(unit)
+    axes[1, 0].set_ylabel(unit)
+    axes[1, 0].set_xlabel("time [s]")
+    if h:
+        for ax in axes[:, 0]:
+            sec = ax.secondary_yaxis("right", functions=(lambda x: x * h * 1e3,
+                                                         lambda x: x / (h * 1e3)))
+            sec.set_ylabel("[ms]")
+    S.legend_outside(axes[1, 0], 2, "below")
     return Figure(name, title, fig)
 
 
@@ -236,30 +271,40 @@ def fig_responses(
     t: np.ndarray,
     panels: dict[str, dict[str, np.ndarray]],
     units: dict[str, str] | None = None,
+    overlap: list[str] | None = None,
 ) -> Figure:
-    """Simulation responses: one panel per quantity (``panels``: quantity -> label -> values)."""
+    """Simulation responses: one panel per quantity (``panels``: quantity -> label -> values).
+    Each label keeps its colour, line style and marker across panels; labels in ``overlap``
+    (curves identical to another's) are drawn dashed with sparse markers on top, so both
+    stay visible. One legend for all panels, right of them."""
     k = max(1, len(panels))
-    fig, axes = _new(title, nrows=k, ncols=1, figsize=(8.27, 2.2 * k + 1.0), sharex=True)
+    fig, axes = _new(title, nrows=k, ncols=1, figsize=(7.5, 1.6 * k + 1.2), sharex=True)
+    labels: list[str] = []
+    for curves in panels.values():
+        labels += [lab for lab in curves if lab not in labels]
+    sty = dict(zip(labels, S.styles(len(labels)), strict=True))
+    over = set(overlap or [])
+    t = np.asarray(t, dtype=float)
     for ax, (q, curves) in zip(axes[:, 0], panels.items(), strict=False):
         for lab, y in curves.items():
             y = np.asarray(y, dtype=float).ravel()
             n = min(len(t), len(y))
-            ax.plot(np.asarray(t)[:n], y[:n], lw=0.9, label=lab)
+            c, ls, mk = sty[lab]
+            if lab == "reference":
+                c, ls = S.REFERENCE, ":"
+            hit = any(lab.startswith(o) for o in over)
+            ax.plot(t[:n], y[:n], ls="--" if hit else ls, lw=1.6 if hit else 1.0, color=c,
+                    marker=mk, markevery=max(1, n // 12), ms=4, mfc="none", label=lab,
+                    zorder=3 if hit else 2)
         ax.set_ylabel(q + (f" [{units[q]}]" if units and q in units else ""))
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=7, ncol=4)
     axes[-1, 0].set_xlabel("time [s]")
-    return Figure(name, title, fig)
-
-
-def fig_text(name: str, title: str, lines: list[str]) -> Figure:
-    """A page of monospace text (tables of the PDF)."""
-    fig = MplFigure(figsize=(8.27, 11.69))
-    fig.suptitle(title, fontsize=13, y=0.98)
-    y = 0.94
-    for line in lines:
-        fig.text(0.06, y, line, family="monospace", fontsize=7.5, va="top")
-        y -= 0.0165
-        if y < 0.03:
-            break
+    handles, labs = [], []
+    for ax in axes[:, 0]:
+        for hd, lb in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lb not in labs:
+                handles.append(hd)
+                labs.append(lb)
+    if handles:
+        fig.legend(handles, labs, loc="outside right upper", frameon=False)
     return Figure(name, title, fig)

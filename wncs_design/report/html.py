@@ -30,39 +30,35 @@ figcaption { font-style: italic; color: #444; }
 """
 
 
-def _table(t: Table) -> str:
-    out = ["<table>", f"<caption>{escape(t.caption)}</caption>", "<tr>"]
+def _table(t: Table, rep: Report | None = None) -> str:
+    res = rep.resolve if rep is not None else (lambda x: x)
+    out = ["<table>", f"<caption>{escape(res(t.caption))}</caption>", "<tr>"]
     out += [f"<th>{escape(h)}</th>" for h in t.header]
     out.append("</tr>")
     for i, r in enumerate(t.rows):
         cls = t.status[i] if i < len(t.status) and t.status[i] else ""
         out.append(f'<tr class="{cls}">' if cls else "<tr>")
-        out += [f"<td>{escape(str(c))}</td>" for c in r]
+        out += [f"<td>{escape(res(str(c)))}</td>" for c in r]
         out.append("</tr>")
     out.append("</table>")
     return "\n".join(out)
 
 
-def _section(s: Section, num: int, fig_no: list[int]) -> str:
+def _section(s: Section, num: int, rep: Report) -> str:
     out = [f'<section id="{escape(s.key)}">', f"<h2>{num}. {escape(s.title)}</h2>"]
     if not s.available:
         out.append(f'<p class="na">{escape(s.note)}</p>')
-    for i, p in enumerate(s.paragraphs):
-        if s.key == "summary" and i == 0:
-            cls = "verdict-ok" if p.startswith("ALL") else "verdict-fail"
-            out.append(f'<p class="{cls}">{escape(p)}</p>')
-        else:
-            out.append(f"<p>{escape(p)}</p>")
+    for p in s.paragraphs:
+        out.append(f"<p>{escape(rep.resolve(p))}</p>")
     for t in s.tables:
-        out.append(_table(t))
+        out.append(_table(t, rep))
     for cap, text in s.blocks:
         out.append(f"<p><b>{escape(cap)}</b></p><pre>{escape(text)}</pre>")
     for f in s.figures:
-        fig_no[0] += 1
         data = base64.b64encode(f.png()).decode("ascii")
         out.append(f'<figure id="{escape(f.name)}"><img alt="{escape(f.title)}" '
                    f'src="data:image/png;base64,{data}">'
-                   f"<figcaption>Figure {fig_no[0]}: {escape(f.title)}"
+                   f"<figcaption>Figure {rep.fig_no(f.name)}: {escape(f.title)}."
                    f"{(' ' + escape(f.caption)) if f.caption else ''}</figcaption></figure>")
     out.append("</section>")
     return "\n".join(out)
@@ -70,17 +66,20 @@ def _section(s: Section, num: int, fig_no: list[int]) -> str:
 
 def render_html(rep: Report) -> str:
     """The report as one HTML document (string)."""
-    fig_no = [0]
     nav = "".join(f'<li><a href="#{escape(s.key)}">{escape(s.title)}</a>'
                   + ("" if s.available else " <span class=\"na\">(not available)</span>")
                   + "</li>" for s in rep.sections)
-    body = "\n".join(_section(s, i + 1, fig_no) for i, s in enumerate(rep.sections))
+    body = "\n".join(_section(s, i + 1, rep) for i, s in enumerate(rep.sections))
+    block = "".join(f"<tr><th>{escape(k)}</th><td>{escape(v)}</td></tr>" for k, v in rep.title_block)
+    cls = "verdict-ok" if rep.ok else "verdict-fail"
     return (
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
         f"<meta name=\"generator\" content=\"wncs {escape(str(rep.meta.get('tool_version')))}\">\n"
         f"<title>{escape(rep.title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
         f"<h1>{escape(rep.title)}</h1>\n<p class=\"sub\">{escape(rep.subtitle)}<br>"
-        f"created {escape(rep.created_utc)} UTC</p>\n<nav><ol>{nav}</ol></nav>\n{body}\n"
+        f"created {escape(rep.created_utc)} UTC</p>\n"
+        f"<table class=\"block\">{block}</table>\n<p class=\"{cls}\" id=\"verdict\">"
+        f"{escape(rep.verdict)}</p>\n<nav><ol>{nav}</ol></nav>\n{body}\n"
         "</body>\n</html>\n"
     )
 

@@ -1,8 +1,14 @@
-"""The report's content, independent of its rendering (HTML, PDF): sections of paragraphs,
-tables (with an optional pass/fail status per row), preformatted blocks and figures."""
+"""The report's content, independent of its rendering (HTML, PDF): a title block, the verdict,
+sections of paragraphs, tables (with an optional pass/fail status per row), preformatted blocks
+and figures. Both renderers (html.py, pdf.py) read this one model, so they say the same things.
+
+Figure references: a paragraph may write ``{fig:NAME}``; :meth:`Report.resolve` turns it into
+"Figure N" (figures are numbered in reading order).
+"""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,10 +67,32 @@ class Report:
     created_utc: str
     sections: list[Section]
     meta: dict = field(default_factory=dict)
+    #: (label, value) rows of the title block: spec, gain file, tool version, date, spec SHA-256
+    title_block: list[tuple[str, str]] = field(default_factory=list)
+    #: one line: "ALL MARGINS HOLD" or "FAILED: ..."
+    verdict: str = ""
+    ok: bool = False
 
     @property
     def figures(self) -> list[Figure]:
         return [f for s in self.sections for f in s.figures]
+
+    def fig_no(self, name: str) -> int:
+        """The number (1-based, reading order) of the figure called ``name``."""
+        for i, f in enumerate(self.figures):
+            if f.name == name:
+                return i + 1
+        raise KeyError(f"no figure {name!r} in the report")
+
+    def resolve(self, text: str) -> str:
+        """``text`` with each ``{fig:NAME}`` replaced by "Figure N"."""
+        return re.sub(r"\{fig:([A-Za-z0-9_.-]+)\}", lambda m: f"Figure {self.fig_no(m.group(1))}",
+                      text)
+
+    def referenced(self) -> set[str]:
+        """Names of the figures that some paragraph references (``{fig:NAME}``)."""
+        return {m for s in self.sections for p in s.paragraphs
+                for m in re.findall(r"\{fig:([A-Za-z0-9_.-]+)\}", p)}
 
     def close(self) -> None:
         for f in self.figures:

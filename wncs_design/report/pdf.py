@@ -1,78 +1,160 @@
-"""The report as a multi-page PDF with matplotlib's PdfPages (no external tools).
+"""The report as a typeset A4 PDF with reportlab's platypus.
 
-Text (sections, tables, matrices) goes on A4 text pages, each figure on its own page with its
-title at the top. Fonts are embedded as TrueType (``pdf.fonttype = 42``), so the PDF's text
-is extractable: a figure's page contains its title.
+Page 1: the title, the title block (spec, gain file, tool version, date, spec SHA-256), the
+verdict and the requirement table (the summary section). Then every section of the same
+:class:`~wncs_design.report.model.Report` the HTML renders: proportional fonts (Helvetica),
+tables whose cells wrap, matrices as small preformatted blocks, figures inline (PNG rendered in
+memory from the matplotlib Figures) with numbered captions, a page number on every page.
+
+reportlab is a pure-Python PDF library (wheels, no system libraries); its standard Type 1
+fonts keep the PDF's text extractable (tests search it with pypdf).
 """
 
 from __future__ import annotations
 
+import io
 import os
-import textwrap
+from html import escape
 from pathlib import Path
 
 from .._util.atomic import atomic_path
-from .figures import fig_text, rendering
-from .model import Report, Section
+from .model import Report, Section, Table
 
-LINES_PER_PAGE = 54
-WIDTH = 105  # characters per monospace line at the text pages' font size
+STATUS_BG = {"pass": "#eaf7ea", "fail": "#fde8e8", "info": "#f5f5fa", "unstable": "#fff1dc"}
+FIG_DPI = 150
 
 
-def _section_lines(s: Section) -> list[str]:
-    out: list[str] = []  # the page's title is the section's heading
+def _styles():
+    from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
+
+    ss = getSampleStyleSheet()
+    body = ParagraphStyle("body", parent=ss["BodyText"], fontName="Helvetica", fontSize=9,
+                          leading=11.5, spaceAfter=4)
+    return {
+        "title": ParagraphStyle("t", parent=ss["Title"], fontSize=16, leading=19, spaceAfter=6),
+        "h2": ParagraphStyle("h2", parent=ss["Heading2"], fontSize=12, leading=14, spaceBefore=8,
+                             spaceAfter=4, keepWithNext=True),
+        "body": body,
+        "cell": ParagraphStyle("cell", parent=body, fontSize=7.5, leading=9, spaceAfter=0),
+        "head": ParagraphStyle("head", parent=body, fontName="Helvetica-Bold", fontSize=7.5,
+                               leading=9, spaceAfter=0),
+        "cap": ParagraphStyle("cap", parent=body, fontName="Helvetica-Oblique", fontSize=8,
+                              leading=10, spaceBefore=2, spaceAfter=8),
+        "tcap": ParagraphStyle("tcap", parent=body, fontName="Helvetica-Bold", fontSize=8.5,
+                               leading=10.5, spaceBefore=4, spaceAfter=2, keepWithNext=True),
+        "pre": ParagraphStyle("pre", fontName="Courier", fontSize=6.5, leading=7.6),
+        "ok": ParagraphStyle("ok", parent=body, fontName="Helvetica-Bold", fontSize=14,
+                             leading=17, textColor="#007a00", spaceBefore=4, spaceAfter=6),
+        "bad": ParagraphStyle("bad", parent=body, fontName="Helvetica-Bold", fontSize=14,
+                              leading=17, textColor="#c00000", spaceBefore=4, spaceAfter=6),
+        "na": ParagraphStyle("na", parent=body, textColor="#a00000", fontName="Helvetica-Bold"),
+    }
+
+
+def _col_widths(t: Table, total: float) -> list[float]:
+    """Column widths proportional to each column's longest cell (square-root damped), so that
+    short columns stay narrow and long ones wrap."""
+    k = len(t.header)
+    need = []
+    for j in range(k):
+        n = max([len(str(t.header[j]))] + [len(str(r[j])) for r in t.rows if j < len(r)])
+        need.append(max(8.0, min(float(n), 60.0)) ** 0.75)
+    s = sum(need)
+    return [total * x / s for x in need]
+
+
+def _table(t: Table, st: dict, width: float, rep: Report):
+    from reportlab.lib import colors
+    from reportlab.platypus import Paragraph, TableStyle
+    from reportlab.platypus import Table as RLTable
+
+    def cell(v: object, style) -> Paragraph:
+        return Paragraph(escape(rep.resolve(str(v))), style)
+
+    data = [[cell(h, st["head"]) for h in t.header]]
+    data += [[cell(r[j] if j < len(r) else "", st["cell"]) for j in range(len(t.header))]
+             for r in t.rows]
+    tbl = RLTable(data, colWidths=_col_widths(t, width), repeatRows=1, hAlign="LEFT")
+    cmds = [("GRID", (0, 0), (-1, -1), 0.4, colors.HexColor("#bbbbbb")),
+            ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#eeeeee")),
+            ("VALIGN", (0, 0), (-1, -1), "TOP"),
+            ("LEFTPADDING", (0, 0), (-1, -1), 3), ("RIGHTPADDING", (0, 0), (-1, -1), 3),
+            ("TOPPADDING", (0, 0), (-1, -1), 1.5), ("BOTTOMPADDING", (0, 0), (-1, -1), 1.5)]
+    for i, s in enumerate(t.status):
+        if s in STATUS_BG:
+            cmds.append(("BACKGROUND", (0, i + 1), (-1, i + 1), colors.HexColor(STATUS_BG[s])))
+    tbl.setStyle(TableStyle(cmds))
+    return [Paragraph(escape(rep.resolve(t.caption)), st["tcap"]), tbl]
+
+
+def _figure(f, no: int, st: dict, width: float, max_h: float):
+    from reportlab.platypus import Image, KeepTogether, Paragraph
+
+    png = f.png(dpi=FIG_DPI)
+    from PIL import Image as PILImage  # matplotlib depends on Pillow
+
+    with PILImage.open(io.BytesIO(png)) as im:
+        wpx, hpx = im.size
+    w = width
+    h = w * hpx / wpx
+    if h > max_h:
+        w, h = w * max_h / h, max_h
+    cap = f"Figure {no}: {f.title}." + (f" {f.caption}" if f.caption else "")
+    return KeepTogether([Image(io.BytesIO(png), width=w, height=h),
+                         Paragraph(escape(cap), st["cap"])])
+
+
+def _section(s: Section, num: int, rep: Report, st: dict, width: float, max_h: float):
+    from reportlab.platypus import Paragraph, Preformatted
+
+    out = [Paragraph(f"{num}. {escape(s.title)}", st["h2"])]
     if not s.available:
-        out.append(s.note)
+        out.append(Paragraph(escape(s.note), st["na"]))
     for p in s.paragraphs:
-        out += textwrap.wrap(p, WIDTH) or [""]
-        out.append("")
+        out.append(Paragraph(escape(rep.resolve(p)), st["body"]))
     for t in s.tables:
-        for i, line in enumerate(t.text_lines()):
-            st = t.status[i - 3] if i >= 3 and i - 3 < len(t.status) else None
-            mark = {"fail": "!! ", "unstable": " ~ ", "pass": "   ", "info": "   "}.get(st or "", "")
-            out += textwrap.wrap(mark + line, WIDTH, subsequent_indent=" " * 8) or [""]
-        out.append("")
+        out += _table(t, st, width, rep)
     for cap, text in s.blocks:
-        out.append(cap + ":")
-        for line in text.splitlines():
-            out += textwrap.wrap("  " + line, WIDTH, subsequent_indent="    ") or [""]
-        out.append("")
+        out.append(Paragraph(escape(cap), st["tcap"]))
+        out.append(Preformatted(text, st["pre"], maxLineLength=150, newLineChars=""))
+    for f in s.figures:
+        out.append(_figure(f, rep.fig_no(f.name), st, width, max_h))
     return out
 
 
-def _pages(lines: list[str]) -> list[list[str]]:
-    return [lines[i : i + LINES_PER_PAGE] for i in range(0, max(len(lines), 1), LINES_PER_PAGE)]
-
-
 def write_pdf(path: str | os.PathLike, rep: Report) -> Path:
-    """Write the PDF atomically: a title/contents page, then per section its text pages and
-    figure pages. Returns the path."""
-    from matplotlib.backends.backend_pdf import PdfPages
+    """Write the PDF atomically (page 1: title block, verdict, requirement table; then the
+    sections with their figures). Returns the path."""
+    from reportlab.lib.pagesizes import A4
+    from reportlab.lib.units import mm
+    from reportlab.platypus import Paragraph, SimpleDocTemplate
 
-    head = [rep.subtitle, f"created {rep.created_utc} UTC", "", "Contents:"]
-    head += [f"  {i + 1}. {s.title}" + ("" if s.available else "  (not available)")
-             for i, s in enumerate(rep.sections)]
-    figs = [f for s in rep.sections for f in s.figures]
-    head += ["", "Figures:"] + [f"  Figure {i + 1}: {f.title}" for i, f in enumerate(figs)]
-    meta = {"Title": rep.title, "Subject": rep.subtitle, "Creator": "wncs report",
-            "Keywords": " ".join(f.name for f in figs)}
-    fig_no = 0
-    # the report's rcParams (TrueType fonts) from the first page to the file's close, where the
-    # fonts are embedded; the caller's rcParams after
-    with rendering(), atomic_path(path) as tmp, PdfPages(tmp, metadata=meta) as pdf:
-        first = fig_text("title", rep.title, head)
-        pdf.savefig(first.fig)
-        first.close()
-        for i, s in enumerate(rep.sections):
-            for k, chunk in enumerate(_pages(_section_lines(s))):
-                title = f"{i + 1}. {s.title}" + (" (continued)" if k else "")
-                tp = fig_text(f"text-{s.key}-{k}", title, chunk)
-                pdf.savefig(tp.fig)
-                tp.close()
-            for f in s.figures:
-                fig_no += 1
-                foot = f.fig.text(0.01, 0.005, f"Figure {fig_no} [{f.name}]", fontsize=7,
-                                  color="#555")
-                pdf.savefig(f.fig, bbox_inches="tight")
-                foot.remove()  # the same figure may be rendered to the HTML afterwards
+    st = _styles()
+    margin = 16 * mm
+    width = A4[0] - 2 * margin
+    max_h = A4[1] - 2 * margin - 40 * mm
+    story = [Paragraph(escape(rep.title), st["title"])]
+    if rep.title_block:
+        story += _table(Table("Report", ["item", "value"], [list(r) for r in rep.title_block]),
+                        st, width, rep)[1:]
+    story.append(Paragraph(escape(rep.verdict), st["ok" if rep.ok else "bad"]))
+    for i, s in enumerate(rep.sections):
+        story += _section(s, i + 1, rep, st, width, max_h)
+
+    def footer(canvas, doc) -> None:
+        canvas.saveState()
+        canvas.setFont("Helvetica", 7.5)
+        canvas.setFillGray(0.35)
+        canvas.drawString(margin, 9 * mm, rep.title[:110])
+        canvas.drawRightString(A4[0] - margin, 9 * mm, f"page {doc.page}")
+        canvas.restoreState()
+
+    figs = rep.figures
+    with atomic_path(path) as tmp:
+        doc = SimpleDocTemplate(str(tmp), pagesize=A4, leftMargin=margin, rightMargin=margin,
+                                topMargin=margin, bottomMargin=margin + 4 * mm,
+                                title=rep.title, subject=rep.subtitle, creator="wncs report",
+                                author=f"wncs {rep.meta.get('tool_version', '')}",
+                                keywords=" ".join(f.name for f in figs))
+        doc.build(story, onFirstPage=footer, onLaterPages=footer)
     return Path(path)
