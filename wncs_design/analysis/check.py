@@ -115,8 +115,55 @@ def gain_criterion(gs: GainSet, default: str = DEFAULT_CRITERION,
     return c
 
 
+def reverify_stored(gs: GainSet, d_M: int, criterion: str):
+    """Re-verify, in numpy, the certificate stored in the gain file (its solver matrices, the
+    balancing and block scales of :func:`wncs_design.lmi.certify.certificate_dict`) for the
+    loop (14) of the gains as they are now, A = Ad, A_d = Bd F0, d(k) in [d_m, d_M].
+
+    The same check as after an SDP solve (:func:`wncs_design.lmi.verify.verify_certificate`,
+    with the stated margin, and the constant-delay necessary condition); nothing of the file's
+    own verdict is trusted. Returns a verified Certificate, or None when the file has no
+    matrices, they are for another criterion or range, or they fail the check (the caller then
+    solves the SDP).
+    """
+    from ..lmi import analysis, scaling, verify
+
+    c = gs.certificate or {}
+    vals = c.get("values")
+    if (not isinstance(vals, dict) or not vals or c.get("criterion") != criterion
+            or int(c.get("d_m", -1)) != int(gs.d_m) or int(c.get("d_M", -1)) != int(d_M)):
+        return None
+    s = np.asarray(c.get("balancing_scales", []), dtype=float).ravel()
+    if s.shape != (gs.n,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        return None
+    V = {k: np.asarray(v, dtype=float) for k, v in vals.items()}
+    Az, Adz = scaling.to_balanced(gs.Ad, gs.Bd @ gs.F0, s)
+    t = float(c.get("solver_margin_t", float("nan")))
+    bs = c.get("block_scales")
+    equil = bool((c.get("verification") or {}).get("equilibrated", isinstance(bs, dict)))
+    try:
+        if equil and isinstance(bs, dict):
+            scales = {k: np.asarray(v, dtype=float) for k, v in bs.items()}
+            ver = verify.verify_certificate(criterion, Az, Adz, int(gs.d_m), int(d_M), V,
+                                            check_necessary=True, block_scales=scales)
+        else:
+            scales = None
+            ver = verify.verify_certificate(criterion, Az, Adz, int(gs.d_m), int(d_M), V,
+                                            check_necessary=True,
+                                            shift=verify.default_shift(t, int(d_M)))
+    except (ValueError, KeyError, IndexError, np.linalg.LinAlgError):
+        return None  # matrices of the wrong shape: not a certificate of these gains
+    if not ver.ok or not getattr(ver, "necessary_ok", True):
+        return None
+    att = [{"solver": "stored matrices", "status": "re-verified in numpy", "t": t,
+            "verified": True, "margin": float(ver.margin)}]
+    return analysis.Certificate(criterion, int(gs.d_m), int(d_M), True, t,
+                                str(c.get("solver", "")) + " (stored)",
+                                str(c.get("solver_status", "")), V, ver, att, s, scales)
+
+
 def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
-            solvers: tuple[str, ...] | None = None):
+            solvers: tuple[str, ...] | None = None, reuse: bool = False):
     """Certify a gain set's loop for every delay d(k) in [d_m, d_M] (LMI of (14)).
 
     The loop x[k+1] = Ad x[k] + Bd F0 x[k - d(k)] (A = Ad, A_d = Bd F0) is analyzed by
@@ -134,6 +181,9 @@ def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
         gain file's certificate criterion, else wirtinger).
     solvers : tuple of str, optional
         SDP solvers tried in order until one verifies (default: CLARABEL, then SCS).
+    reuse : bool
+        First re-verify the matrices stored in the gain file (:func:`reverify_stored`, numpy
+        only); solve the SDP only when that fails.
 
     Returns
     -------
@@ -145,6 +195,8 @@ def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
 
     d_M = int(gs.d_M if d_M is None else d_M)
     criterion = criterion or gain_criterion(gs)
+    if reuse and (stored := reverify_stored(gs, d_M, criterion)) is not None:
+        return stored
     kw = {} if not solvers else {"solvers": tuple(solvers)}
     return analysis.analyze(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), d_M, criterion, **kw)
 
@@ -179,11 +231,14 @@ def compute_margins(
     search: bool = False,
     d_cap: int | None = None,
     file: str | os.PathLike | None = None,
+    reuse: bool = False,
 ) -> Margins:
     """Recompute the margins of ``gs`` (see the module docstring); d_M defaults to gs.d_M.
 
     search: when the certificate fails at d_M, look for the largest verified d_M below it
-    (lmi.analysis.max_certified_dM, a bisection of SDPs: slower).
+    (lmi.analysis.max_certified_dM, a bisection of SDPs: slower). reuse: re-verify the gain
+    file's stored certificate matrices in numpy first (:func:`reverify_stored`), solve the SDP
+    only when they do not verify.
     """
     from ..lmi import analysis
 
@@ -193,7 +248,7 @@ def compute_margins(
     crit = criterion or gain_criterion(gs, file=file)
     cap = max(int(d_cap or DEFAULT_D_CAP), d_M + 1)
     d, rho = rho_curve(gs, cap)
-    cert = certify(gs, d_M, crit, solvers)
+    cert = certify(gs, d_M, crit, solvers, reuse=reuse)
     rng = (d >= gs.d_m) & (d <= d_M)
     m = Margins(
         file=None if file is None else str(file), sha256=_sha256(file), criterion=crit,
@@ -389,6 +444,7 @@ def run_check(
     solvers: tuple[str, ...] | None = None,
     search: bool = False,
     d_cap: int | None = None,
+    reuse: bool = False,
 ) -> CheckResult:
     """Recompute the margins of a gain set (and of a baseline) and judge them (``wncs check``).
 
@@ -420,6 +476,9 @@ def run_check(
         When the certificate fails at d_M, find the largest verified d_M below it (slower).
     d_cap : int, optional
         Largest delay of the rho(Phi(d)) curve [samples].
+    reuse : bool
+        Re-verify the gain file's stored certificate matrices in numpy before solving the SDP
+        (:func:`reverify_stored`; the baseline is always solved).
 
     Returns
     -------
@@ -447,7 +506,7 @@ def run_check(
     same = (bm is not None and gfile is not None and bm.sha256 == _sha256(gfile)
             and bm.d_M == D and bm.criterion == crit)
     cur = bm if same else compute_margins(gs, d_M=D, criterion=crit, solvers=solvers,
-                                          search=search, d_cap=cap, file=gfile)
+                                          search=search, d_cap=cap, file=gfile, reuse=reuse)
     items = evaluate(cur, th, bm)
     return CheckResult(all(i.ok for i in items), items, cur, bm, th,
                        wall_s=time.perf_counter() - t0)

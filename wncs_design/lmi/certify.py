@@ -128,6 +128,9 @@ def certificate_dict(r: analysis.MaxDelayResult, A: np.ndarray, A_d: np.ndarray)
         # the difference basis, what verify.verify_certificate needs to re-check the margin
         "block_scales": {k: np.asarray(v, float).tolist()
                          for k, v in (c.block_scales or {}).items()},
+        # the solver's matrices (balanced coordinates): a reader re-verifies the certificate in
+        # numpy (analysis.check.reverify_stored) without solving the SDP again
+        "values": {k: np.asarray(v, float) for k, v in (c.values or {}).items()},
         "constant_delay_max_stable": int(r.constant_delay_max_stable),
         "constant_delay_radius_at_d_M": float(
             verify.constant_delay_radius(A, A_d, int(r.d_M))) if r.d_M is not None else float("nan"),

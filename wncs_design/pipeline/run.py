@@ -433,7 +433,7 @@ class Pipeline:
         run = self.path("run.h5") if any(r.name == "simulate" and r.status in ("done", "skipped")
                                          for r in self.records) else None
         chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
-                        solvers=self.opts.solvers)
+                        solvers=self.opts.solvers, reuse=True)
         write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
         write_junit(self.path("check.xml"), chk)
         res = make_report(gp, self.path("sweep.h5"), [run] if run else [],

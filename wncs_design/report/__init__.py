@@ -132,7 +132,7 @@ def make_report(
     if check is None:
         check = run_check(gs, baseline=baseline,
                           requirements=None if sp is None else sp.requirements,
-                          solvers=solvers)
+                          solvers=solvers, reuse=True)
     rep = build_report(gs, check, gains_file=gains_file, spec=sp, sweep=sw, runs=rr,
                        title=title, map_delays=tuple(map_delays))
     base = Path(out)

@@ -47,7 +47,7 @@ class Figure:
     fig: Any
     caption: str = ""
 
-    def png(self, dpi: int = 110) -> bytes:
+    def png(self, dpi: int = 120) -> bytes:
         """The figure as PNG bytes (rendered once per dpi, then reused by HTML and PDF)."""
         cache = self.__dict__.setdefault("_png", {})
         if dpi not in cache:

@@ -21,7 +21,7 @@ from .._util.atomic import atomic_path
 from .model import Report, Section, Table
 
 STATUS_BG = {"pass": "#eaf7ea", "fail": "#fde8e8", "info": "#f5f5fa", "unstable": "#fff1dc"}
-FIG_DPI = 150
+FIG_DPI = 120  # the HTML's resolution too: each figure is rendered once
 
 
 def _styles():
