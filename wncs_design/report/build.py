@@ -449,10 +449,12 @@ def section_rtt(runs: list[dict], gs: GainSet) -> Section:
                                  f"percentile {dly(int(np.percentile(q, 99)), gs.h)}, max "
                                  f"{dly(int(q.max()), gs.h)}")
             stats = (" Measured (from RUN.h5): " + "; ".join(parts) + ".") if parts else ""
-        sec.paragraphs.append(f"{{fig:fig-rtt-{k}}}: {r['label']}, trace "
+        sec.paragraphs.append(f"{{fig:fig-rtt-{k}}} shows the round trips of {r['label']} (trace "
                               f"{a.get('trace', '') or '(generated)'}, predictors "
                               f"{a.get('predictors', '')}, {len(t)} ticks "
-                              f"({fmt(a.get('duration_s'))} s).{stats}")
+                              f"({fmt(a.get('duration_s'))} s)) with the predictions and the "
+                              f"horizons the laws used; the lower panel zooms on the largest "
+                              f"RTT.{stats}")
     return sec
 
 
@@ -478,15 +480,19 @@ def section_responses(runs: list[dict], gs: GainSet) -> Section:
             panels["theta"][lab] = x[:, t_state] / DEG
             panels["u"][lab] = np.asarray(c["u"], dtype=float) / DEG
         panels["theta"]["reference"] = np.asarray(r["reference"], dtype=float) / DEG
+        panels = {"alpha": panels["alpha"], "u": panels["u"], "theta": panels["theta"],
+                  "theta (zoom)": panels["theta"]}
         names = ", ".join(r["controllers"])
         title = f"Simulation responses ({names}): {r['label']}"
         same = same_laws(r["controllers"], gs.L)
         sec.figures.append(F.fig_responses(f"fig-response-{k}", title, t, panels,
-                                           units={"alpha": "deg", "theta": "deg", "u": "deg"},
+                                           units={"alpha": "deg", "theta": "deg", "u": "deg",
+                                                  "theta (zoom)": "deg"},
                                            overlap=[p[1] for p in same]))
         sec.paragraphs.append(
-            f"{{fig:fig-response-{k}}}: pendulum angle alpha, tracked angle theta against its "
-            f"reference, and the input u of each controller on {r['label']} (source: RUN.h5 of "
+            f"{{fig:fig-response-{k}}} shows the pendulum angle alpha, the tracked angle theta "
+            f"against its reference (last panel: zoom on the first reference step) and the "
+            f"input u of each controller on {r['label']} (source: RUN.h5 of "
             f"the simulate stage). " + " ".join(f"Laws {a} and {b} give the same numbers: {why}."
                                                 for a, b, why in same))
         rows = []
@@ -538,7 +544,7 @@ def section_poles(gs: GainSet, check: CheckResult) -> Section:
     sec.figures.append(F.fig_poles("fig-poles", title, {
         f"Phi({m.d_M})": ev, "Ad (open loop)": np.linalg.eigvals(gs.Ad)}))
     sec.paragraphs.append(
-        f"{{fig:fig-poles}}: eigenvalues of Phi(d) (15) at the constant delay d = "
+        f"{{fig:fig-poles}} shows the eigenvalues of Phi(d) (15) at the constant delay d = "
         f"{dly(m.d_M, gs.h)} (computed here with lti.spectra.phi from the gain file), largest "
         f"modulus {np.abs(ev).max():.6f}, with those of the open-loop Ad.")
     return sec

@@ -63,6 +63,23 @@ class Figure:
         self.__dict__.pop("_png", None)
 
 
+def thin(t: np.ndarray, y: np.ndarray, n: int = 1600) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced to about ``n`` points that keep every bin's minimum and maximum (the
+    drawn envelope of a long series is unchanged at the report's resolution, ~900 px wide)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(y) <= n:
+        return t, y
+    k = len(y) // (n // 2)
+    m = (len(y) // k) * k
+    blocks = np.nan_to_num(y[:m], nan=np.inf).reshape(-1, k)
+    base = np.arange(0, m, k)
+    lo = base + np.argmin(blocks, axis=1)
+    hi = base + np.argmax(np.where(np.isfinite(blocks), blocks, -np.inf), axis=1)
+    idx = np.unique(np.concatenate([lo, hi, np.arange(m, len(y)), [0, len(y) - 1]]))
+    return t[idx], y[idx]
+
+
 def _new(title: str, nrows: int = 1, ncols: int = 1, figsize=FIGSIZE, **kw):
     with rendering():
         return S.new(title, nrows, ncols, figsize, **kw)
@@ -224,27 +241,32 @@ def fig_rtt(
     sty = S.styles(len(series))
     meas = [k for k in series if "measured" in k]
     ys = {}
-    for ax in axes[:, 0]:
-        for i, (lab, y) in enumerate(series.items()):
-            y = np.asarray(y, dtype=float).ravel()
-            n = min(len(t), len(y))
-            ys[lab] = y[:n]
+    for lab, y in series.items():
+        y = np.asarray(y, dtype=float).ravel()
+        ys[lab] = y[:min(len(t), len(y))]
+    # the zoom: 10 % of the run around the largest measured RTT
+    ref = ys[meas[0]] if meas else next(iter(ys.values()), np.zeros(0))
+    lo, hi = 0, len(t) - 1
+    zoom = ref.size > 10 and np.isfinite(ref).any()
+    if zoom:
+        k = int(np.nanargmax(ref))
+        w = max(5, len(ref) // 20)
+        lo, hi = max(0, k - w), min(len(ref) - 1, k + w)
+    for row, ax in enumerate(axes[:, 0]):
+        for i, (lab, y) in enumerate(ys.items()):
+            n = len(y)
+            tt, yy = thin(t[:n], y) if row == 0 else (t[lo:hi + 1], y[lo:hi + 1])
             c, ls, _ = sty[i]
             if lab in meas:
-                ax.plot(t[:n], y[:n], "-", lw=0.6, alpha=0.55, color=c, label=lab, zorder=1)
+                ax.plot(tt, yy, "-", lw=0.6, alpha=0.55, color=c, label=lab, zorder=1)
             else:
-                ax.step(t[:n], y[:n], where="post", ls=ls if ls != "-" else "--", lw=1.4,
+                ax.step(tt, yy, where="post", ls=ls if ls != "-" else "--", lw=1.4,
                         color=c, label=lab, zorder=3)
         if d_M is not None:
             ax.axhline(d_M, color=S.CERTIFIED, ls=(0, (1, 1)), lw=1.2,
                        label=f"certified d_M = {d_M} (idealised (14))")
         ax.grid(True, alpha=0.3)
-    # the zoom: 10 % of the run around the largest measured RTT
-    ref = ys[meas[0]] if meas else next(iter(ys.values()), np.zeros(0))
-    if ref.size > 10 and np.isfinite(ref).any():
-        k = int(np.nanargmax(ref))
-        w = max(5, len(ref) // 20)
-        lo, hi = max(0, k - w), min(len(ref) - 1, k + w)
+    if zoom:
         axes[1, 0].set_xlim(t[lo], t[hi])
         sel = np.concatenate([v[lo:hi + 1] for v in ys.values() if v.size > hi])
         sel = sel[np.isfinite(sel)]
@@ -278,7 +300,7 @@ def fig_responses(
     (curves identical to another's) are drawn dashed with sparse markers on top, so both
     stay visible. One legend for all panels, right of them."""
     k = max(1, len(panels))
-    fig, axes = _new(title, nrows=k, ncols=1, figsize=(7.5, 1.6 * k + 1.2), sharex=True)
+    fig, axes = _new(title, nrows=k, ncols=1, figsize=(7.5, 1.6 * k + 1.2))
     labels: list[str] = []
     for curves in panels.values():
         labels += [lab for lab in curves if lab not in labels]
@@ -286,6 +308,13 @@ def fig_responses(
     over = set(overlap or [])
     t = np.asarray(t, dtype=float)
     for ax, (q, curves) in zip(axes[:, 0], panels.items(), strict=False):
+        zoom = q.endswith("(zoom)")
+        win = np.ones(len(t), dtype=bool)
+        if zoom and "reference" in curves:  # the first reference step, 0.5 s before to 3 s after
+            ref = np.asarray(curves["reference"], dtype=float).ravel()
+            jump = np.flatnonzero(np.abs(np.diff(ref)) > 0)
+            t0 = t[jump[0]] if jump.size else t[0]
+            win = (t >= t0 - 0.5) & (t <= t0 + 3.0)
         for lab, y in curves.items():
             y = np.asarray(y, dtype=float).ravel()
             n = min(len(t), len(y))
@@ -293,12 +322,17 @@ def fig_responses(
             if lab == "reference":
                 c, ls = S.REFERENCE, ":"
             hit = any(lab.startswith(o) for o in over)
-            ax.plot(t[:n], y[:n], ls="--" if hit else ls, lw=1.6 if hit else 1.0, color=c,
-                    marker=mk, markevery=max(1, n // 12), ms=4, mfc="none", label=lab,
+            sel = win[:n]
+            tt, yy = (t[:n][sel], y[:n][sel]) if zoom else thin(t[:n], y[:n])
+            ax.plot(tt, yy, ls="--" if hit else ls, lw=1.2 if hit else 0.8, color=c,
+                    marker=mk, markevery=max(1, len(tt) // 12), ms=4, mfc="none", label=lab,
                     zorder=3 if hit else 2)
+        if zoom and win.any():
+            ax.set_xlim(float(t[win][0]), float(t[win][-1]))
         ax.set_ylabel(q + (f" [{units[q]}]" if units and q in units else ""))
         ax.grid(True, alpha=0.3)
-    axes[-1, 0].set_xlabel("time [s]")
+    for ax in axes[:, 0]:
+        ax.set_xlabel("time [s]")
     handles, labs = [], []
     for ax in axes[:, 0]:
         for hd, lb in zip(*ax.get_legend_handles_labels(), strict=True):
