@@ -432,8 +432,11 @@ class Pipeline:
         gp = self.path("gains.h5")
         run = self.path("run.h5") if any(r.name == "simulate" and r.status in ("done", "skipped")
                                          for r in self.records) else None
-        chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
-                        solvers=self.opts.solvers, reuse=True)
+        from .._util.threads import single_blas_thread
+
+        with single_blas_thread():  # the margins' many small eigenproblems (_util.threads)
+            chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
+                            solvers=self.opts.solvers, reuse=True)
         write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
         write_junit(self.path("check.xml"), chk)
         res = make_report(gp, self.path("sweep.h5"), [run] if run else [],

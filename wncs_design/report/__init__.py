@@ -111,6 +111,16 @@ def make_report(
         The two paths, ``ok`` (every margin passed), the figures' names, the sections and the
         check.
     """
+    from .._util.threads import single_blas_thread
+
+    with single_blas_thread():  # many small eigenproblems: see _util.threads
+        return _make_report(gains, sweep, runs, out=out, spec=spec, check=check,
+                            baseline=baseline, solvers=solvers, title=title,
+                            map_delays=map_delays)
+
+
+def _make_report(gains, sweep, runs, *, out, spec, check, baseline, solvers, title, map_delays
+                 ) -> ReportFiles:
     from ..analysis.check import run_check
     from ..analysis.sweep import read_sweep
     from ..formats.run import read_run

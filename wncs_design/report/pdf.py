@@ -150,11 +150,18 @@ def write_pdf(path: str | os.PathLike, rep: Report) -> Path:
         canvas.restoreState()
 
     figs = rep.figures
+    from reportlab import rl_config
+
+    a85 = rl_config.useA85
+    rl_config.useA85 = 0  # binary image streams: ASCII85 (pure Python here) only bloats them
     with atomic_path(path) as tmp:
         doc = SimpleDocTemplate(str(tmp), pagesize=A4, leftMargin=margin, rightMargin=margin,
                                 topMargin=margin, bottomMargin=margin + 4 * mm,
                                 title=rep.title, subject=rep.subtitle, creator="wncs report",
                                 author=f"wncs {rep.meta.get('tool_version', '')}",
                                 keywords=" ".join(f.name for f in figs))
-        doc.build(story, onFirstPage=footer, onLaterPages=footer)
+        try:
+            doc.build(story, onFirstPage=footer, onLaterPages=footer)
+        finally:
+            rl_config.useA85 = a85
     return Path(path)
