@@ -309,6 +309,8 @@ class Pipeline:
                 continue
             if st.needs and not getattr(spec, st.needs[0]):
                 self._mark(st.name, "not needed", st.needs[1])
+                self.echo(f"[{STAGES.index(st.name) + 1}/{len(STAGES)}] {st.name}: not needed "
+                          f"({st.needs[1]})")
                 continue
             self._run_stage(st)
             if st.name == "identify":
@@ -439,8 +441,11 @@ class Pipeline:
         gp = self.path("gains.h5")
         run = self.path("run.h5") if any(r.name == "simulate" and r.status in ("done", "skipped")
                                          for r in self.records) else None
-        chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
-                        solvers=self.opts.solvers)
+        from .._util.threads import single_blas_thread
+
+        with single_blas_thread():  # the margins' many small eigenproblems (_util.threads)
+            chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
+                            solvers=self.opts.solvers, reuse=True)
         write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
         write_junit(self.path("check.xml"), chk)
         res = make_report(gp, self.path("sweep.h5"), [run] if run else [],

@@ -111,6 +111,16 @@ def make_report(
         The two paths, ``ok`` (every margin passed), the figures' names, the sections and the
         check.
     """
+    from .._util.threads import single_blas_thread
+
+    with single_blas_thread():  # many small eigenproblems: see _util.threads
+        return _make_report(gains, sweep, runs, out=out, spec=spec, check=check,
+                            baseline=baseline, solvers=solvers, title=title,
+                            map_delays=map_delays)
+
+
+def _make_report(gains, sweep, runs, *, out, spec, check, baseline, solvers, title, map_delays
+                 ) -> ReportFiles:
     from ..analysis.check import run_check
     from ..analysis.sweep import read_sweep
     from ..formats.run import read_run
@@ -132,7 +142,7 @@ def make_report(
     if check is None:
         check = run_check(gs, baseline=baseline,
                           requirements=None if sp is None else sp.requirements,
-                          solvers=solvers)
+                          solvers=solvers, reuse=True)
     rep = build_report(gs, check, gains_file=gains_file, spec=sp, sweep=sw, runs=rr,
                        title=title, map_delays=tuple(map_delays))
     base = Path(out)
