@@ -39,107 +39,14 @@ import numpy as np
 
 from ..errors import InputError
 from ..runtime.controller import LAWS, Arrival, Controller
-from ..runtime.predictor import OraclePredictor, PersistencePredictor, RttPredictor
+from ..runtime.predictor import RttPredictor
+from .delays import LinkDelays  # noqa: F401 (part of this module's interface)
+from .predictors import (  # noqa: F401 (part of this module's interface)
+    SharedPredictor,
+    default_predictor_kind,
+    make_predictors,
+)
 from .setup import DEG, Reference, SimSetup, default_setup, reference_matrix, reference_signal
-
-# ----------------------------------------------------------------------------- delays
-
-
-@dataclass
-class LinkDelays:
-    """Per-packet delays in samples by send tick (-1 = lost), one column per network node:
-    down (N, nodes): controller -> node (node 0: the command to the plant, others: the poll);
-    up (N, nodes): node -> controller (the measurement packet). rtt_ms (N, nodes): the trace
-    values they came from (NaN where unknown). The paper's names: ca = down[:, 0],
-    sc1 = up[:, 0], cs2 = down[:, 1], sc2 = up[:, 1] (-1 everywhere when there is no node 1)."""
-
-    down: np.ndarray
-    up: np.ndarray
-    rtt_ms: np.ndarray
-    split2: str = "uplink"
-
-    def __post_init__(self) -> None:
-        self.down = np.asarray(self.down, dtype=np.int64).reshape(len(self.down), -1)
-        self.up = np.asarray(self.up, dtype=np.int64).reshape(self.down.shape)
-
-    @property
-    def n(self) -> int:
-        return len(self.down)
-
-    @property
-    def nnodes(self) -> int:
-        return self.down.shape[1]
-
-    def _col(self, a: np.ndarray, i: int) -> np.ndarray:
-        return a[:, i] if i < a.shape[1] else np.full(len(a), -1, dtype=np.int64)
-
-    ca = property(lambda self: self._col(self.down, 0))
-    sc1 = property(lambda self: self._col(self.up, 0))
-    cs2 = property(lambda self: self._col(self.down, 1))
-    sc2 = property(lambda self: self._col(self.up, 1))
-
-    @classmethod
-    def constant(cls, n: int, ca: int, sc1: int, cs2: int = 0, sc2: int | None = None,
-                 nnodes: int = 2) -> LinkDelays:
-        """Constant delays: node 0 (ca, sc1), every other node (cs2, sc2 (default sc1))."""
-        sc2 = sc1 if sc2 is None else sc2
-        down = np.array([ca] + [cs2] * (nnodes - 1), dtype=np.int64)
-        up = np.array([sc1] + [sc2] * (nnodes - 1), dtype=np.int64)
-        return cls(np.tile(down, (n, 1)), np.tile(up, (n, 1)), np.full((n, nnodes), np.nan))
-
-    @classmethod
-    def from_round_trips(cls, Q: np.ndarray, split2: str = "uplink",
-                         rtt_ms: np.ndarray | None = None) -> LinkDelays:
-        """Round trips in samples (N, nodes) per send tick (NaN = lost) -> one-way delays:
-        node 0 split d_ca = floor(q/2) down, q - d_ca up (RTT1 = 2D, Section V-D); the other
-        nodes by ``split2``: "uplink" (the whole RTT on the measurement) or "half" (as node 0)."""
-        if split2 not in ("uplink", "half"):
-            raise InputError(f"split2 must be 'uplink' or 'half', got {split2!r}")
-        Q = np.asarray(Q, dtype=float)
-        Q = Q.reshape(len(Q), -1)
-        lost = ~np.isfinite(Q)
-        a = np.where(lost, 0, Q).astype(np.int64)
-        down = a // 2
-        if split2 == "uplink":
-            down[:, 1:] = 0
-        up = a - down
-        down[lost] = -1
-        up[lost] = -1
-        if rtt_ms is None:
-            rtt_ms = np.full(Q.shape, np.nan)
-        return cls(down, up, np.asarray(rtt_ms, dtype=float), split2)
-
-    @classmethod
-    def from_samples(cls, q1: np.ndarray, q2: np.ndarray, split2: str = "uplink",
-                     rtt_ms: np.ndarray | None = None) -> LinkDelays:
-        """Two nodes' round trips in samples per send tick (NaN = lost) -> one-way delays."""
-        return cls.from_round_trips(np.column_stack([np.asarray(q1, float),
-                                                     np.asarray(q2, float)]), split2, rtt_ms)
-
-    @classmethod
-    def from_trace(cls, trace: Any, h: float, split2: str = "uplink",
-                   n: int | None = None, nnodes: int = 2) -> LinkDelays:
-        """From a Trace (``wncs_design.network.traces``) on the h clock, one column per node
-        (rtt1 = node 0's link, rtt2 = node 1's, ...); a trace with fewer columns than nodes
-        repeats its last column. Tiled (repeated) when shorter than n ticks."""
-        from ..network.traces import quantize
-
-        if trace.h is not None and abs(trace.h - h) > 1e-9:
-            from ..network.traces import resample_trace
-
-            trace = resample_trace(trace, h)
-        r = np.asarray(trace.rtt_ms, dtype=float)
-        if r.ndim == 1:
-            r = r[:, None]
-        if r.shape[1] < nnodes:
-            r = np.column_stack([r] + [r[:, -1]] * (nnodes - r.shape[1]))
-        r = r[:, :nnodes]
-        if n is not None and len(r) < n:
-            r = np.tile(r, (int(math.ceil(n / len(r))), 1))
-        if n is not None:
-            r = r[:n]
-        return cls.from_round_trips(quantize(r, h), split2, r)
-
 
 # ----------------------------------------------------------------------------- reference
 
@@ -424,103 +331,6 @@ def _figures(lp: _Loop, ref: np.ndarray, h: float, C: np.ndarray, C_track: np.nd
             out[sig.key("max_abs")] = (float(np.nanmax(np.abs(lp.U[:, j])) / sig.per_unit)
                                        if ok.any() else float("nan"))
     return out
-
-
-# ----------------------------------------------------------------------------- predictors
-
-
-def make_predictors(kind: str, h: float, delays: LinkDelays | None = None,
-                    nnodes: int = 2) -> list[RttPredictor]:
-    """Predictors for the ``nnodes`` nodes (paper: Sensor1, Sensor2) of ``kind``: "persistence",
-    "oracle" (the true round trips of the packets being sent, eq. (30) without error),
-    "const:N", "gru" (the shipped GRU predictor, two nodes), or a predictor file (one
-    multi-node file, or "PATH1,PATH2,...", one per node)."""
-    if kind == "persistence":
-        return [PersistencePredictor(h) for _ in range(nnodes)]
-    if kind == "oracle":
-        if delays is None:
-            raise InputError("the oracle predictor needs the delays")
-        return [OraclePredictor(np.where(delays.up[:, i] >= 0,
-                                         delays.down[:, i] + delays.up[:, i], 0))
-                for i in range(nnodes)]
-    from ..runtime.predictor import load_predictor
-
-    paths = kind.split(",")
-    if len(paths) == 1:
-        if kind.startswith("const:"):
-            return [load_predictor(kind, h) for _ in range(nnodes)]
-        return [load_predictor(kind, h)]  # one multi-node predictor file (rtt1, rtt2)
-    return [load_predictor(p, h) for p in paths[:nnodes]]
-
-
-class SharedPredictor:
-    """One predictor serving several controllers of one simulation.
-
-    Every controller on a trace sees the same packet timestamps (the delays do not depend on
-    the law), hence the same RTTs, so the predictor's answer at tick k is the same for all:
-    it is computed once and replayed to the others. A proxy whose input ever differs from the
-    recorded one gets its own private predictor (built by ``factory``) from then on.
-    """
-
-    def __init__(self, factory: Callable[[], RttPredictor]) -> None:
-        self.factory = factory
-        self.pred = factory()
-        self.calls: list[tuple[bytes, Any]] = []
-
-    def proxy(self) -> _SharedProxy:
-        return _SharedProxy(self)
-
-
-class _SharedProxy:
-    def __init__(self, owner: SharedPredictor) -> None:
-        self.owner = owner
-        self.i = 0
-        self.private: RttPredictor | None = None
-        self.n_nodes = int(getattr(owner.pred, "n_nodes", 1))
-
-    def update(self, rtt_ms):
-        key = np.asarray(rtt_ms, dtype=float).tobytes()
-        o = self.owner
-        i = self.i
-        self.i += 1
-        if self.private is not None:
-            return self.private.update(rtt_ms)
-        if i == len(o.calls):
-            out = o.pred.update(rtt_ms)
-            o.calls.append((key, np.copy(out)))
-            return out
-        if o.calls[i][0] == key:
-            return np.copy(o.calls[i][1])
-        self.private = o.factory()  # diverging inputs: replay history into a fresh predictor
-        for _k, _ in o.calls[:i]:
-            self.private.update(np.frombuffer(_k))
-        return self.private.update(rtt_ms)
-
-    def reset(self) -> None:
-        pass
-
-
-#: sample time [s] the shipped GRU predictor was trained at (two nodes, the paper's links)
-SHIPPED_PREDICTOR_H = 0.005
-
-
-def default_predictor_kind(h: float | None = None, nnodes: int = 2) -> str:
-    """The shipped GRU predictor if present ("gru"), else "persistence". For a plant with
-    another sample time ``h`` [s] or another number of nodes than the GRU's (trained at
-    h = 5 ms on two nodes) "persistence", with a warning saying so."""
-    from ..formats.predictor import default_predictor_path
-
-    if not default_predictor_path().exists():
-        return "persistence"
-    if (h is not None and abs(h - SHIPPED_PREDICTOR_H) > 1e-9) or nnodes != 2:
-        import warnings
-
-        warnings.warn(f"the shipped GRU RTT predictor was trained at h = "
-                      f"{SHIPPED_PREDICTOR_H * 1e3:g} ms on 2 nodes; this plant has h = "
-                      f"{(h or SHIPPED_PREDICTOR_H) * 1e3:g} ms, {nnodes} node(s): using the "
-                      f"persistence predictor", stacklevel=2)
-        return "persistence"
-    return "gru"
 
 
 # ----------------------------------------------------------------------------- top level
