@@ -6,7 +6,18 @@ import sys
 
 import click
 
-from .options import duration_option, echo_json, h_option, output_option
+from .options import duration_option, echo_json, h_option, key_options, load_key_opt, output_option
+
+
+def _auth(key_file: str | None, key_env: str | None, role: str):
+    """The endpoint's PacketAuth (leader: sender 255, follower: 0), None without a key."""
+    key = load_key_opt(key_file, key_env)
+    if key is None:
+        return None
+    from wncs_design.runtime.auth import CONTROLLER, PacketAuth
+
+    me, peer = (CONTROLLER, 0) if role == "leader" else (0, CONTROLLER)
+    return PacketAuth(key, sender=me, known=(peer,))
 
 
 @click.group("measure")
@@ -28,9 +39,10 @@ def measure() -> None:
 @click.option("--name", default="rtt1", show_default=True, help="Trace column name.")
 @output_option("Write the trace (.h5 or .csv).", required=False)
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
+@key_options("the packets")
 def leader_cmd(peer: str, h: float, duration: float | None, count: int | None,
                bind: str | None, open_: bool, drain: float, name: str, output: str | None,
-               realtime: bool) -> None:
+               realtime: bool, key_file: str | None, key_env: str | None) -> None:
     """Send, time the replies, write a send-indexed trace (aux: tau1_ms, tau2_ms and their
     Section II-A held views held_rtt_ms, held_tau1_ms, held_tau2_ms) and print counters and
     RTT quantiles as JSON. Delays in samples with eq. (3): `wncs net stats TRACE`."""
@@ -49,7 +61,7 @@ def leader_cmd(peer: str, h: float, duration: float | None, count: int | None,
         raise InputError(f"--peer {peer} is beyond this host: pass --open (binds 0.0.0.0:0) or "
                          "--bind LOCAL_ADDRESS:0 --open")
     ld = Leader(peer_a, h=h, count=n, bind=bind_addr(bind, "--bind", open_),
-                drain_s=drain, name=name)
+                drain_s=drain, name=name, auth=_auth(key_file, key_env, "leader"))
     click.echo(f"leader {ld.addr[0]}:{ld.addr[1]} -> {peer}: {n} packets every {h} s",
                err=True)
     tr = ld.run(progress=sys.stderr.isatty(), realtime_prio=realtime)
@@ -78,12 +90,14 @@ def leader_cmd(peer: str, h: float, duration: float | None, count: int | None,
 @click.option("--idle", type=float, default=5.0, show_default=True,
               help="Stop this many seconds after the last valid packet (0: never).")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
+@key_options("the packets")
 def follower_cmd(listen: str, open_: bool, duration: float | None, idle: float,
-                 realtime: bool) -> None:
+                 realtime: bool, key_file: str | None, key_env: str | None) -> None:
     """Answer leader packets; print the counters (malformed, duplicate, reordered) as JSON."""
     from wncs_design.network.measure import Follower, bind_addr
 
-    f = Follower(bind_addr(listen, "--listen", open_), idle_s=idle or None, duration_s=duration)
+    f = Follower(bind_addr(listen, "--listen", open_), idle_s=idle or None, duration_s=duration,
+                 auth=_auth(key_file, key_env, "follower"))
     click.echo(f"follower listening on {f.addr[0]}:{f.addr[1]}", err=True)
     sys.stderr.flush()
     try:

@@ -6,7 +6,16 @@ import sys
 
 import click
 
-from .options import duration_option, echo_json, h_option, json_option, output_option, seed_option
+from .options import (
+    duration_option,
+    echo_json,
+    h_option,
+    json_option,
+    key_options,
+    load_key_opt,
+    output_option,
+    seed_option,
+)
 
 
 @click.group("net")
@@ -198,10 +207,11 @@ def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None
 @duration_option("Stop after this many seconds.")
 @click.option("--idle", type=float, default=None, help="Stop after this many idle seconds.")
 @click.option("--realtime", is_flag=True, help="Try SCHED_FIFO for lower wake-up latency.")
+@key_options("the relayed datagrams (bad ones are dropped and counted)")
 def relay_cmd(listen: str, open_: bool, upstream: str, trace: str | None, column: str | None,
               netspec: str | None, node: str | None, seed: int | None, model_duration: float,
               h: float, split: float, index: str, duration: float | None, idle: float | None,
-              realtime: bool) -> None:
+              realtime: bool, key_file: str | None, key_env: str | None) -> None:
     """UDP relay that delays/drops datagrams per a trace or a network model (loopback
     stand-in for netem). Prints its counters as JSON when it stops."""
     from wncs_design.errors import InputError
@@ -226,8 +236,14 @@ def relay_cmd(listen: str, open_: bool, upstream: str, trace: str | None, column
         if node is not None and node not in names:
             raise InputError(f"--node {node!r} is not in {netspec} (nodes: {names})")
         sched = tr.rtt_ms[:, names.index(node) if node else 0]
+    key = load_key_opt(key_file, key_env)
+    auth = None
+    if key is not None:
+        from wncs_design.runtime.auth import PacketAuth
+
+        auth = PacketAuth(key, known=tuple(range(256)))   # the relay checks, never seals
     r = Relay(listen_a, parse_addr(upstream, "--upstream"), sched, h=h,
-              split=split, index=index, duration_s=duration, idle_s=idle)
+              split=split, index=index, duration_s=duration, idle_s=idle, auth=auth)
     click.echo(f"relaying {r.addr[0]}:{r.addr[1]} -> {upstream}", err=True)
     sys.stderr.flush()
     try:

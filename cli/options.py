@@ -96,3 +96,24 @@ def progress_option(help: str = "Progress bar on stderr (default: when stderr is
 def quiet_option(help: str = "No progress on stderr.") -> Decorator:
     """``--quiet``."""
     return click.option("--quiet", is_flag=True, help=help)
+
+
+def key_options(who: str) -> Decorator:
+    """``--key-file`` / ``--key-env`` (parameters ``key_file``, ``key_env``): the shared key of
+    authenticated packets (``runtime.auth``); never the key itself on the command line."""
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option("--key-env", "key_env", default=None, metavar="NAME",
+                         help=f"Authenticate {who} with the key in environment variable NAME.")(f)
+        return click.option("--key-file", "key_file", type=click.Path(dir_okay=False),
+                            default=None, help=f"Authenticate {who} with the key in this file "
+                            "(at least 16 bytes; HMAC-SHA256 tag and sequence numbers).")(f)
+    return deco
+
+
+def load_key_opt(key_file: str | None, key_env: str | None) -> bytes | None:
+    """The key named by ``--key-file``/``--key-env``, None when neither is given."""
+    if key_file is None and key_env is None:
+        return None
+    from wncs_design.runtime.auth import load_key
+
+    return load_key(key_file, key_env)

@@ -10,6 +10,8 @@ from .options import (
     duration_option,
     echo_json,
     json_option,
+    key_options,
+    load_key_opt,
     output_option,
     scheduler_option,
     seed_option,
@@ -123,19 +125,35 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
 @click.option("--predictors", default="persistence", show_default=True)
 @click.option("--compare/--no-compare", default=True, show_default=True,
               help="Also run `simulate` on the same trace and report both.")
+@key_options("every packet of the loop")
+@click.option("--spec", "spec", type=click.Path(dir_okay=False), default=None,
+              help="System spec whose network.auth names the key (key_env or key_file).")
+@click.option("--fault", "fault", multiple=True, metavar="KIND:T0-T1",
+              help="Inject a fault (repeatable; seconds): loss, duplicate, reorder, replay, "
+                   "forge at both relays (KIND:T0-T1), kill_node:T_KILL-T_RESTART (Sensor2), "
+                   "restart_controller:T (resumes from its log; needs --log-dir).")
+@click.option("--log-dir", "log_dir", type=click.Path(file_okay=False), default=None,
+              help="Folder of the per-process logs (one flushed line per tick).")
 @json_option()
-def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> None:
+def hil_cmd(gains, trace, law, duration, seed, predictors, compare, key_file, key_env, spec,
+            fault, log_dir, as_json) -> None:
     """Real-time loop over UDP on 127.0.0.1 (Fig. 8): controller, plant+Sensor1, Sensor2,
     and two trace-driven relays, at h; logs the achieved timing: missed ticks (command sent
     more than h/2 late) split by cause (woke more than h/4 late, i.e. host stalls, or compute),
     the host's CPU steal during the run (Linux), wake-up lateness and the step's p50/p99."""
     from wncs_design.formats.gainfile import read_gains
     from wncs_design.network.traces import read_trace
-    from wncs_design.sim.hil import run_hil
+    from wncs_design.sim.hil import parse_faults, run_hil
 
+    key = load_key_opt(key_file, key_env)
+    if key is None and spec is not None:
+        from wncs_design.spec.loader import load_spec, spec_key
+
+        key = spec_key(load_spec(spec))
     gs = read_gains(gains)
     tr = read_trace(trace)
-    res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed)
+    res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed, key=key,
+                  faults=parse_faults(fault, float(gs.h)), log_dir=log_dir)
     out = {k: v for k, v in res.items()
            if k not in ("x", "u", "late_us", "wake_us", "pid", "inside_region")}
     if compare:
@@ -157,6 +175,8 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, as_json) -> 
         click.echo(f"monitor: {'certified region' if mo['region_certified'] else 'NO certified region'}"
                    f", outside {mo['time_outside_s']:.2f} s, longest excursion "
                    f"{mo['longest_excursion_s']:.2f} s")
+        if res["auth"] is not None or fault:
+            click.echo(f"faults: {res['faults']}")
         if compare:
             click.echo(f"simulate {law}: {out['simulate']}")
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wncs_design.errors import DataError
-from wncs_design.runtime.auth import TAG_LEN, PacketAuth, load_key
+from wncs_design.runtime.auth import SEQ_MOD, TAG_LEN, WINDOW, PacketAuth, load_key
 from wncs_design.runtime.packets import decode_measurement, encode_measurement
 
 KEY = b"0123456789abcdef-shared"
@@ -32,11 +32,30 @@ def test_bad_tag_unknown_node_replay_and_address_dropped():
     assert ctrl.open(b"short") is None
     assert ctrl.open(stranger) is None
     assert ctrl.open(d2, "A") == b"b" * 14
-    assert ctrl.open(d1, "A") is None          # older sequence number: replay/reorder
     assert ctrl.open(d2, "A") is None          # the same again: replay
+    assert ctrl.open(d1, "A") == b"a" * 14     # reordered by the network: passes once
+    assert ctrl.open(d1, "A") is None          # and only once
     assert ctrl.open(node.seal(b"e" * 14), "B") is None   # node 1 is bound to address A
-    assert ctrl.counts == {"ok": 1, "bad_tag": 3, "unknown_node": 1, "replay": 2,
+    assert ctrl.counts == {"ok": 2, "bad_tag": 3, "unknown_node": 1, "replay": 2,
                            "wrong_address": 1}
+
+
+def test_tag_is_hmac_sha256_and_window_bounds_replays():
+    """The precomputed-state tag equals Python's hmac (short and long keys); a datagram older
+    than the window is a replay even if never seen; sequence numbers wrap (serial arithmetic)."""
+    import hmac
+
+    for key in (KEY, bytes(range(100))):
+        a = PacketAuth(key, sender=3)
+        d = a.seal(b"payload")
+        assert d[-TAG_LEN:] == hmac.new(key, d[:-TAG_LEN], "sha256").digest()[:TAG_LEN]
+    node, ctrl = PacketAuth(KEY, sender=0), PacketAuth(KEY, n_nodes=1)
+    old = node.seal(b"x")
+    for _ in range(WINDOW):
+        assert ctrl.open(node.seal(b"y")) is not None
+    assert ctrl.open(old) is None and ctrl.counts["replay"] == 1
+    wrap, rx = PacketAuth(KEY, sender=0, seq_start=SEQ_MOD - 2), PacketAuth(KEY, n_nodes=1)
+    assert all(rx.open(wrap.seal(b"z")) is not None for _ in range(5))   # across 2^32
 
 
 def test_spoofed_packet_does_not_reach_the_controller():

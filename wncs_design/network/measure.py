@@ -20,6 +20,12 @@ Per leader packet k the leader records
 The delays in samples with the rule of eq. (3) follow from :func:`.traces.to_samples` on the
 send-indexed result. Every datagram is validated; malformed (length, magic, checksum),
 duplicate, reordered and unknown-counter packets are counted, never fatal.
+
+With a shared key (``auth``: a :class:`wncs_design.runtime.auth.PacketAuth`; CLI ``--key-file`` /
+``--key-env``) every datagram carries the sender id (leader 255, follower 0), a sequence number
+and a truncated HMAC-SHA256 tag (24 -> 37 bytes, request and reply alike: still no
+amplification); a datagram with a bad tag, an unknown sender, a replayed sequence number or from
+another address than its sender's first is dropped before decoding and counted in ``auth``.
 """
 
 from __future__ import annotations
@@ -99,6 +105,11 @@ class Counters:
     unknown: int = 0
     foreign: int = 0
     sent: int = 0
+    auth: Any = None          # the PacketAuth of this endpoint, if any
+
+    def open(self, data: bytes, addr: Any) -> bytes | None:
+        """``data`` itself without a key, else its authenticated inner packet or None."""
+        return data if self.auth is None else self.auth.open(data, tuple(addr[:2]))
 
     def bad(self, reason: str) -> None:
         self.malformed += 1
@@ -108,7 +119,8 @@ class Counters:
         return {"received": self.received, "valid": self.valid, "malformed": self.malformed,
                 "malformed_by_reason": dict(self.malformed_by_reason),
                 "duplicate": self.duplicate, "reordered": self.reordered,
-                "unknown": self.unknown, "foreign": self.foreign, "sent": self.sent}
+                "unknown": self.unknown, "foreign": self.foreign, "sent": self.sent,
+                "auth": None if self.auth is None else dict(self.auth.counts)}
 
 
 class Follower(ServeLoop):
@@ -118,12 +130,12 @@ class Follower(ServeLoop):
 
     def __init__(self, listen: tuple[str, int] = ("127.0.0.1", 0), *,
                  idle_s: float | None = 5.0, duration_s: float | None = None,
-                 window: int = 4096) -> None:
+                 window: int = 4096, auth: Any = None) -> None:
         self.sock = _udp(listen)
         enable_timestamps(self.sock)
         self.addr = self.sock.getsockname()
         self.idle_s, self.duration_s = idle_s, duration_s
-        self.counters = Counters()
+        self.counters = Counters(auth=auth)
         self.window = int(window)
         self._seen: set[int] = set()
         self._order: deque[int] = deque()
@@ -135,6 +147,9 @@ class Follower(ServeLoop):
         t_ns = time.time_ns() if t_ns is None else t_ns
         c = self.counters
         c.received += 1
+        data = c.open(data, addr)
+        if data is None:
+            return
         try:
             req = decode_request(data)
         except PacketError as e:
@@ -152,7 +167,9 @@ class Follower(ServeLoop):
                 c.reordered += 1
             self._max_counter = max(self._max_counter, req.counter)
         reply = encode_reply(req.raw, c.sent, wire_us(t_ns))
-        if len(reply) > len(data):   # never more bytes than received (cannot happen: REQ_LEN)
+        if c.auth is not None:
+            reply = c.auth.seal(reply)
+        elif len(reply) > len(data):   # never more bytes than received (cannot happen: REQ_LEN)
             return
         try:
             self.sock.sendto(reply, addr)
@@ -180,7 +197,7 @@ class Leader:
 
     def __init__(self, peer: tuple[str, int], *, h: float = 0.005, count: int = 1000,
                  bind: tuple[str, int] = ("127.0.0.1", 0), drain_s: float = 1.0,
-                 name: str = "rtt1") -> None:
+                 name: str = "rtt1", auth: Any = None) -> None:
         if not (h > 0 and count > 0):
             raise InputError(f"h ({h}) and count ({count}) must be positive")
         self.peer, self.h, self.count, self.drain_s, self.name = peer, h, count, drain_s, name
@@ -192,7 +209,7 @@ class Leader:
             raise InputError(f"cannot resolve peer {peer[0]!r}: {e}") from None
         self.kernel_stamps = enable_timestamps(self.sock)
         self.addr = self.sock.getsockname()
-        self.counters = Counters()
+        self.counters = Counters(auth=auth)
         n = count
         self.send_ns = np.full(n, np.nan)
         self.rtt_ms = np.full(n, np.nan)
@@ -231,7 +248,9 @@ class Leader:
         if tuple(addr[:2]) != self._peer_addr:   # only the configured peer may answer
             self.counters.foreign += 1
             return
-        self._on_reply(data, t_ns)
+        data = self.counters.open(data, addr)
+        if data is not None:
+            self._on_reply(data, t_ns)
 
     def _drain(self) -> None:
         drain(self.sock, self._on_datagram, 2048)
@@ -265,7 +284,10 @@ class Leader:
                     self.late_sends += 1
                 self.send_ns[k] = t_ns
                 try:
-                    self.sock.sendto(encode_request(k, wire_us(t_ns)), self.peer)
+                    req = encode_request(k, wire_us(t_ns))
+                    if self.counters.auth is not None:
+                        req = self.counters.auth.seal(req)
+                    self.sock.sendto(req, self.peer)
                     self.counters.sent += 1
                 except OSError:
                     pass

@@ -15,6 +15,17 @@ Bounded: at most ``max_pending`` datagrams wait in the delay heap (more are drop
 ``overflow``) and ``max_log`` log rows are kept (more are counted ``log_dropped``). The client
 is the configured ``client`` address or else the first sender; datagrams from any other sender
 are dropped (``foreign``), and only the upstream's exact address (host and port) may answer.
+
+Authenticated path (``auth``, a :class:`wncs_design.runtime.auth.PacketAuth` with the shared
+key; ``wncs net relay --key-file/--key-env``): the relay checks the tag, sender and sequence
+number of every datagram in both directions and drops (counts in ``auth``) the bad ones; it
+forwards the authenticated datagram unchanged (the endpoints verify it again).
+
+Fault injection (``faults``: {kind: [(k0, k1), ...]}, packet index ranges, both directions;
+counted in ``faults``): ``loss`` drops, ``duplicate`` sends twice (the copy h/2 later),
+``reorder`` holds the datagram 2 h longer (it arrives after later ones), ``replay`` also sends
+the datagram seen 8 indexes earlier in that direction, ``forge`` also sends a copy with one byte
+of its payload altered (a forgery: only a key detects it).
 """
 
 from __future__ import annotations
@@ -23,6 +34,7 @@ import heapq
 import math
 import socket
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +55,8 @@ class RelayStats:
     overflow: int = 0
     foreign: int = 0
     log_dropped: int = 0
+    faults: dict[str, int] = field(default_factory=dict)
+    auth: Any = None
     log: list[tuple[str, int, float, float]] = field(default_factory=list)
     max_log: int = 1_000_000
 
@@ -56,7 +70,13 @@ class RelayStats:
         return {"forwarded": self.forwarded, "returned": self.returned,
                 "dropped": self.dropped, "late_max_ms": self.late_max_ms,
                 "late_over_1ms": self.late_over_1ms, "overflow": self.overflow,
-                "foreign": self.foreign, "log_dropped": self.log_dropped}
+                "foreign": self.foreign, "log_dropped": self.log_dropped,
+                "faults": dict(self.faults),
+                "auth": None if self.auth is None else dict(self.auth.counts)}
+
+
+#: the fault kinds a relay can inject (see the module docstring)
+FAULTS = ("loss", "duplicate", "reorder", "replay", "forge")
 
 
 class Relay(ServeLoop):
@@ -67,7 +87,8 @@ class Relay(ServeLoop):
                  index: str = "count", keep_log: bool = False,
                  duration_s: float | None = None, idle_s: float | None = None,
                  spin_s: float = 0.0, client: tuple[str, int] | None = None,
-                 max_pending: int = 65536, max_log: int = 1_000_000) -> None:
+                 max_pending: int = 65536, max_log: int = 1_000_000, auth: Any = None,
+                 faults: dict[str, list[tuple[int, int]]] | None = None) -> None:
         if index not in ("count", "time"):
             raise InputError(f"index must be 'count' or 'time', got {index!r}")
         if not 0.0 <= split <= 1.0:
@@ -97,7 +118,15 @@ class Relay(ServeLoop):
             s.setblocking(False)
             enable_timestamps(s)
         self.addr = self.sock.getsockname()
-        self.stats = RelayStats(max_log=int(max_log))
+        self.stats = RelayStats(max_log=int(max_log), auth=auth)
+        self.auth = auth
+        self.faults = {}
+        for kind, ranges in (faults or {}).items():
+            if kind not in FAULTS:
+                raise InputError(f"fault kind must be one of {', '.join(FAULTS)}, got {kind!r}")
+            self.faults[kind] = [(int(a), int(b)) for a, b in ranges]
+            self.stats.faults[kind] = 0
+        self._past = {"fwd": deque(maxlen=8), "rev": deque(maxlen=8)}
         self.keep_log = keep_log
         self.spin_ns = int(spin_s * 1e9)
         self.duration_s, self.idle_s = duration_s, idle_s
@@ -131,8 +160,34 @@ class Relay(ServeLoop):
             self._t_first = t_ns
         return int(math.floor((t_ns - self._t_first) / (self.h * 1e9) + 0.5))
 
+    def _fault(self, kind: str, k: int) -> bool:
+        for a, b in self.faults.get(kind, ()):
+            if a <= k < b:
+                self.stats.faults[kind] += 1
+                return True
+        return False
+
     def _push(self, direction: str, data: bytes, t_ns: int) -> None:
         k = self._index(direction, t_ns)
+        if self.faults:
+            past = self._past[direction]
+            old = past[0] if len(past) == past.maxlen else None
+            past.append(data)
+            if self._fault("loss", k):
+                return
+            if self._fault("duplicate", k):
+                self._queue(direction, k, data, t_ns + int(self.h * 5e8))
+            if self._fault("reorder", k):
+                t_ns += int(2 * self.h * 1e9)
+            if old is not None and self._fault("replay", k):
+                self._queue(direction, k, old, t_ns)
+            if self._fault("forge", k):
+                forged = bytearray(data)
+                forged[min(len(forged) - 1, 5)] ^= 0x40
+                self._queue(direction, k, bytes(forged), t_ns)
+        self._queue(direction, k, data, t_ns)
+
+    def _queue(self, direction: str, k: int, data: bytes, t_ns: int) -> None:
         r = self.schedule[k % self.schedule.size]
         if direction == "fwd":
             if not np.isfinite(r):
@@ -176,6 +231,8 @@ class Relay(ServeLoop):
             now = time.time_ns()
 
     def _forward(self, data: bytes, addr: Any, t_ns: int) -> None:
+        if self.auth is not None and self.auth.open(data, tuple(addr[:2])) is None:
+            return
         if self._client is None:
             self._client = addr[:2]        # the first sender is the client from now on
         elif tuple(addr[:2]) != self._client:
@@ -186,7 +243,8 @@ class Relay(ServeLoop):
 
     def _reverse(self, data: bytes, addr: Any, t_ns: int) -> None:
         if tuple(addr[:2]) == self._up_addr:   # only the upstream peer may answer
-            self._push("rev", data, t_ns)
+            if self.auth is None or self.auth.open(data, tuple(addr[:2])) is not None:
+                self._push("rev", data, t_ns)
         else:
             self.stats.foreign += 1
 

@@ -19,10 +19,29 @@ virtual machine the hypervisor's stalls, whose share of the run ``host_steal_pct
 off the latency path. The log also holds, per tick, the runtime monitor's flag (``inside_region``:
 the data's ages inside the gain file's certified running-loop region) and its counters
 (``monitor``: time outside, longest excursion). Loopback only: every socket binds 127.0.0.1.
+
+Authentication (``key``; CLI ``--key-file``/``--key-env``, or the spec's ``network.auth``): every
+datagram is sealed by ``runtime.auth.PacketAuth`` (sender id: plant/Sensor1 node 0, Sensor2 node
+1, controller 255; sequence number; 8-byte HMAC-SHA256 tag) end to end through the relays;
+each process drops and counts (``auth`` in the result) datagrams with a bad tag, an unknown
+sender, a replayed sequence number or from another address than the sender's first.
+
+Fault injection (``faults``, ticks; CLI ``--fault``; see :func:`parse_faults`): loss,
+duplication, reordering, replayed and forged datagrams at both relays (``Relay(faults=...)``);
+``kill_node`` (k_kill, k_restart): the Sensor2 process is killed (SIGKILL) at k_kill and a new
+one serves from k_restart (its sequence numbers resume at 8 k, above the old ones);
+``restart_controller`` k: the controller is rebuilt at tick k from the last line of its log (a
+checkpoint of its estimator, integrator, command buffer and packet bookkeeping; its predictors
+restart cold, its sequence numbers resume at 8 k). The restart is in-process: a new Controller
+object and PacketAuth restored from the flushed log file, the way a restarted process would.
+With ``log_dir`` the controller (``controller.jsonl``: per tick u and the checkpoint), the plant
+(``plant.csv``) and Sensor2 (``sensor2.csv``) write one line per tick, flushed at once, so that a
+killed process's log is complete up to the tick it died in.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing as mp
 import os
@@ -32,6 +51,8 @@ from typing import Any
 
 import numpy as np
 
+from ..runtime.auth import CONTROLLER
+
 HOST = "127.0.0.1"
 # SCHED_FIFO priorities (where the OS allows them): the controller, whose timing is what this
 # command measures, above the plant and Sensor2 nodes (which sample on the tick), above the
@@ -39,6 +60,125 @@ HOST = "127.0.0.1"
 # relay's or node's spin hold the controller's CPU until it blocks: five processes share two
 # cores here.
 PRIO_CONTROLLER, PRIO_NODE = 30, 20
+#: sender ids of the sealed datagrams (runtime.auth)
+PLANT_ID, SENSOR2_ID = 0, 1
+#: a restarted sender's sequence numbers resume at SEQ_PER_TICK * k (each sends fewer per tick)
+SEQ_PER_TICK = 8
+RELAY_FAULTS = ("loss", "duplicate", "reorder", "replay", "forge")
+
+
+def _auth(key: bytes | None, me: int, known: tuple[int, ...], k: int = 0):
+    from ..runtime.auth import PacketAuth
+
+    return None if key is None else PacketAuth(key, sender=me, known=known,
+                                               seq_start=SEQ_PER_TICK * k)
+
+
+def _open(auth, data: bytes, addr: Any) -> bytes | None:
+    return data if auth is None else auth.open(data, addr)
+
+
+def _seal(auth, packet: bytes) -> bytes:
+    return packet if auth is None else auth.seal(packet)
+
+
+def _send(sock: socket.socket, data: bytes, addr: Any) -> None:
+    """sendto that survives the peer's absence (ICMP port unreachable after a node died)."""
+    try:
+        sock.sendto(data, addr)
+    except OSError:
+        pass
+
+
+class _Log:
+    """One line per tick, flushed at once (a SIGKILL loses nothing written before it)."""
+
+    def __init__(self, log_dir: str | None, name: str, header: str | None = None) -> None:
+        self.f = None
+        if log_dir is not None:
+            path = os.path.join(log_dir, name)
+            new = not os.path.exists(path)
+            self.f = open(path, "a", buffering=1)   # noqa: SIM115 - open for the process's life
+            if header and new:
+                self.f.write(header + "\n")
+
+    def write(self, line: str) -> None:
+        if self.f is not None:
+            self.f.write(line + "\n")
+            self.f.flush()
+
+    def close(self) -> None:
+        if self.f is not None:
+            self.f.close()
+
+
+def parse_faults(items: list[str] | tuple[str, ...], h: float) -> dict[str, Any]:
+    """``--fault`` values -> the ``faults`` of :func:`run_hil` (ticks). Each item:
+    ``KIND:T0-T1`` [s] for a relay fault (loss, duplicate, reorder, replay, forge),
+    ``kill_node:T_KILL-T_RESTART`` or ``restart_controller:T``."""
+    from ..errors import InputError
+
+    out: dict[str, Any] = {}
+    for it in items:
+        kind, _, span = it.partition(":")
+        try:
+            t = [float(x) for x in span.split("-")]
+        except ValueError:
+            t = []
+        ticks = [int(round(x / h)) for x in t]
+        if kind in RELAY_FAULTS and len(ticks) == 2 and 0 <= ticks[0] < ticks[1]:
+            out.setdefault(kind, []).append((ticks[0], ticks[1]))
+        elif kind == "kill_node" and len(ticks) == 2 and 0 < ticks[0] < ticks[1]:
+            out[kind] = (ticks[0], ticks[1])
+        elif kind == "restart_controller" and len(ticks) == 1 and ticks[0] > 0:
+            out[kind] = ticks[0]
+        else:
+            raise InputError(f"--fault {it!r}: expected KIND:T0-T1 with KIND one of "
+                             f"{', '.join(RELAY_FAULTS)}, kill_node:T_KILL-T_RESTART or "
+                             "restart_controller:T (seconds, increasing)")
+    return out
+
+
+#: the Controller's state a restart restores (attributes of the controller, its estimator and
+#: law D's fusion estimator); the rest (gains, predictors, monitor, guards) is rebuilt
+_CKPT = {"ctrl": ("y", "have", "_have_all", "ts_new", "sample_new", "rtt", "Hhat", "H",
+                  "w", "zeta", "xhat", "xlaw", "u", "k", "_track_all", "rejected", "stale"),
+         "est": ("x", "_z"),
+         "fusion": ("y", "have", "tag", "held", "held_tag", "newest", "x")}
+
+
+def checkpoint(ctrl: Any) -> dict[str, Any]:
+    """The controller's restorable state as JSON-ready lists and numbers (after prepare_next)."""
+    W = min(ctrl.nb, 2 * ctrl.hmax)    # the commands a step can still read (H <= horizon_max)
+    js = range(max(0, ctrl.k - W + 1), ctrl.k + 1)
+    out: dict[str, Any] = {"ubuf": {"j0": js.start, "u": ctrl.ubuf[[j % ctrl.nb for j in js]].tolist()}}
+    for part, names in _CKPT.items():
+        obj = ctrl if part == "ctrl" else getattr(ctrl, part, None)
+        if obj is None:
+            continue
+        d = out.setdefault(part, {})
+        for nm in names:
+            if hasattr(obj, nm):
+                v = getattr(obj, nm)
+                d[nm] = np.asarray(v).tolist()     # numpy scalars too: plain JSON values
+    return out
+
+
+def restore(ctrl: Any, ck: dict[str, Any]) -> None:
+    """Load :func:`checkpoint` output into a fresh ``ctrl`` (arrays in place: views stay)."""
+    ck = dict(ck)
+    ub = ck.pop("ubuf")
+    for i, row in enumerate(ub["u"]):
+        j = (ub["j0"] + i) % ctrl.nb
+        ctrl.ubuf[j] = ctrl.ubuf[j + ctrl.nb] = row
+    for part, d in ck.items():
+        obj = ctrl if part == "ctrl" else getattr(ctrl, part)
+        for nm, v in d.items():
+            cur = getattr(obj, nm)
+            if isinstance(cur, np.ndarray):
+                cur[...] = np.asarray(v, dtype=cur.dtype).reshape(cur.shape)
+            else:
+                setattr(obj, nm, v)
 
 
 def _free_ports(n: int) -> list[int]:
@@ -95,16 +235,17 @@ def _start(sync) -> int:
 
 
 def _relay_proc(listen: int, upstream: int, sched: np.ndarray, h: float, split: float,
-                dur: float, q, sync) -> None:
+                dur: float, q, sync, faults=None) -> None:
     from ..network.relay import Relay
 
     r = Relay((HOST, listen), (HOST, upstream), sched, h=h, split=split, index="time",
-              duration_s=dur)
+              duration_s=dur, faults=faults)
     _start(sync)
     q.put(("relay", listen, r.run(realtime_prio=True)))
 
 
-def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
+def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync, key=None,
+                log_dir=None) -> None:
     from ..network._udp import realtime
     from ..runtime import packets
 
@@ -116,6 +257,8 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
     held_ts, held_u, relay_addr = -1, 0.0, None
     line = [0.0] * L
     hn = int(h * 1e9)
+    auth = _auth(key, PLANT_ID, (CONTROLLER,))
+    log = _Log(log_dir, "plant.csv", "k,held_ts,u_act," + ",".join(f"x{i}" for i in range(x.size)))
     t0 = _start(sync)
     with realtime(True, PRIO_NODE):
         for k in range(n):
@@ -123,6 +266,9 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
             # commands that arrived during the last tick are taken at its end (eq. (3))
             _sleep_until(due)
             for data, addr in _drain(sock):
+                data = _open(auth, data, addr)
+                if data is None:
+                    continue
                 try:
                     ts, u = packets.decode_command(data)
                 except Exception:  # noqa: BLE001 - a bad datagram is dropped
@@ -134,11 +280,14 @@ def _plant_proc(port: int, s2_port: int, gains: dict, n: int, q, sync) -> None:
             u_act = line.pop(0)
             X[k] = x
             if relay_addr is not None and held_ts >= 0:
-                sock.sendto(packets.encode_measurement(0, held_ts, float(C[0] @ x), k),
-                            relay_addr)
-            sock.sendto(packets.encode_measurement(9, 0, float(C[1] @ x), k), (HOST, s2_port))
+                _send(sock, _seal(auth, packets.encode_measurement(0, held_ts, float(C[0] @ x),
+                                                                   k)), relay_addr)
+            _send(sock, _seal(auth, packets.encode_measurement(9, 0, float(C[1] @ x), k)),
+                  (HOST, s2_port))
+            log.write(f"{k},{held_ts},{u_act!r}," + ",".join(repr(float(v)) for v in x))
             x = Ad @ x + Bd * u_act
-    q.put(("plant", X))
+    log.close()
+    q.put(("plant", X, None if auth is None else dict(auth.counts)))
 
 
 class Sensor2State:
@@ -146,14 +295,18 @@ class Sensor2State:
     newest alpha sample from the plant. ``on_datagram`` never raises: a malformed or unknown
     datagram is counted in ``malformed`` and dropped (one bad packet must not kill the node)."""
 
-    def __init__(self) -> None:
+    def __init__(self, auth: Any = None) -> None:
         self.poll_ts, self.relay_addr, self.alpha, self.a_tick = -1, None, 0.0, -1
         self.malformed = 0
+        self.auth = auth      # runtime.auth.PacketAuth: drops unauthentic datagrams first
 
     def on_datagram(self, data: bytes, addr: Any) -> None:
         from ..errors import DataError
         from ..runtime import packets
 
+        data = _open(self.auth, data, addr)
+        if data is None:
+            return
         try:
             if data[:1] == b"P":
                 ts = packets.decode_poll(data)
@@ -169,31 +322,87 @@ class Sensor2State:
 
 
 def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
-                  sync) -> None:
+                  sync, key=None, log_dir=None, k_from: int = 0, t0: int | None = None) -> None:
+    """The Sensor2 node; a restarted one (``k_from`` > 0) gets ``t0`` instead of ``sync``."""
     from ..network._udp import realtime
     from ..runtime import packets
 
     sock = _udp(port)
     rng = np.random.default_rng(seed)
     noise = rng.uniform(-noise_deg, noise_deg, n) * math.pi / 180
-    st = Sensor2State()
     hn = int(h * 1e9)
-    t0 = _start(sync)
+    if t0 is None:
+        t0 = _start(sync)
+    k_from = max(k_from, (time.time_ns() - t0) // hn + 1)   # a late restart joins the clock
+    st = Sensor2State(_auth(key, SENSOR2_ID, (CONTROLLER, PLANT_ID), k_from))
+    log = _Log(log_dir, "sensor2.csv", "k,poll_ts,a_tick,sent")
     with realtime(True, PRIO_NODE):
-        for k in range(n):
+        for k in range(k_from, n):
             _sleep_until(t0 + k * hn + hn // 5)  # after the plant has sampled
             for data, addr in _drain(sock):
                 st.on_datagram(data, addr)
-            if st.relay_addr is not None and st.poll_ts >= 0 and st.a_tick >= 0:
-                sock.sendto(packets.encode_measurement(
-                    1, st.poll_ts, st.alpha + noise[st.a_tick % n], st.a_tick), st.relay_addr)
-    q.put(("sensor2", {"malformed": st.malformed}))
+            sent = st.relay_addr is not None and st.poll_ts >= 0 and st.a_tick >= 0
+            if sent:
+                _send(sock, _seal(st.auth, packets.encode_measurement(
+                    1, st.poll_ts, st.alpha + noise[st.a_tick % n], st.a_tick)), st.relay_addr)
+            log.write(f"{k},{st.poll_ts},{st.a_tick},{int(sent)}")
+    log.close()
+    q.put(("sensor2", {"malformed": st.malformed, "first_tick": int(k_from),
+                       "auth": None if st.auth is None else dict(st.auth.counts)}))
+
+
+def _add_counts(a: dict[str, int], b: dict[str, int]) -> dict[str, int]:
+    return {k: a.get(k, 0) + b.get(k, 0) for k in set(a) | set(b)}
+
+
+def auth_dropped(ctrl_counts: dict[str, int], res: dict[str, Any]) -> dict[str, int]:
+    """Unauthentic datagrams dropped, per drop reason, summed over controller, plant, Sensor2."""
+    from ..runtime.auth import DROPS
+
+    parts = [ctrl_counts, res.get("auth_plant") or {}, (res.get("sensor2") or {}).get("auth") or {}]
+    return {r: sum(p.get(r, 0) for p in parts) for r in DROPS}
+
+
+def _fault_summary(relays: dict, restarts: dict[str, int], drops: Any) -> dict[str, Any]:
+    """Every fault the run saw: injected at the relays (per kind, both relays), restarts, and
+    the unauthentic datagrams the endpoints dropped (False without a key)."""
+    inj: dict[str, int] = {}
+    for st in relays.values():
+        for k, v in (st.get("faults") or {}).items():
+            inj[k] = inj.get(k, 0) + v
+    return {"injected": inj, "node_restarts": restarts["node"],
+            "controller_restarts": restarts["controller"], "auth_dropped": drops}
+
+
+def _restart_controller(gains: Any, predictors: str, h: float, law: str, key: bytes | None,
+                        k: int, log_path: str, auth: Any, auth_past: dict[str, int]):
+    """A new Controller (cold predictors) restored from the last line of the controller log,
+    and a new PacketAuth whose sequence numbers resume at SEQ_PER_TICK * k."""
+    from ..runtime import Controller
+    from .simulate import make_predictors
+
+    ctrl = Controller(gains, make_predictors(predictors, h), law)
+    last = None
+    with open(log_path, "rb") as f:
+        for line in f:
+            if line.strip():
+                last = line
+    if last is not None:
+        restore(ctrl, json.loads(last)["ckpt"])
+    if auth is not None:
+        auth_past.update(_add_counts(auth_past, auth.counts))
+    return ctrl, _auth(key, CONTROLLER, (PLANT_ID, SENSOR2_ID), k)
 
 
 def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
             predictors: str = "persistence", seed: int = 0, noise_deg: float = 1.0,
-            diverge_deg: float = 30.0) -> dict[str, Any]:
-    """Run the loop in real time; returns timing figures and the same summary as simulate."""
+            diverge_deg: float = 30.0, key: bytes | None = None,
+            faults: dict[str, Any] | None = None, log_dir: str | None = None) -> dict[str, Any]:
+    """Run the loop in real time; returns timing figures and the same summary as simulate.
+
+    key : shared key of authenticated packets (None: plain packets). faults : see
+    :func:`parse_faults` (ticks). log_dir : folder of the per-process logs (needed by
+    ``restart_controller``)."""
     from ..network.traces import resample_trace
     from ..runtime import Controller, packets
     from ..runtime.controller import Arrival  # noqa: F401  (decoded packets are Arrivals)
@@ -207,6 +416,16 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     if len(r) < n:
         r = np.tile(r, (int(math.ceil(n / len(r))), 1))
     r = r[:n]
+    faults = dict(faults or {})
+    rf = {k: v for k, v in faults.items() if k in RELAY_FAULTS} or None
+    kill = faults.get("kill_node")
+    k_restart_ctrl = faults.get("restart_controller")
+    if k_restart_ctrl is not None and log_dir is None:
+        from ..errors import InputError
+
+        raise InputError("restart_controller needs log_dir (it resumes from the log)")
+    if log_dir is not None:
+        os.makedirs(log_dir, exist_ok=True)
     p_c, p_r1, p_r2, p_p, p_s2 = _free_ports(5)
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
@@ -214,11 +433,12 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     sync = (ctx.Queue(), ctx.Event(), ctx.Value("q", 0))
     procs = [
         ctx.Process(target=_relay_proc, args=(p_r1, p_p, r[:, 0], h, 0.5, duration_s + 2, q,
-                                              sync)),
+                                              sync, rf)),
         ctx.Process(target=_relay_proc, args=(p_r2, p_s2, r[:, 1], h, 0.0, duration_s + 2, q,
-                                              sync)),
-        ctx.Process(target=_plant_proc, args=(p_p, p_s2, gd, n, q, sync)),
-        ctx.Process(target=_sensor2_proc, args=(p_s2, n, h, noise_deg, seed, q, sync)),
+                                              sync, rf)),
+        ctx.Process(target=_plant_proc, args=(p_p, p_s2, gd, n, q, sync, key, log_dir)),
+        ctx.Process(target=_sensor2_proc, args=(p_s2, n, h, noise_deg, seed, q, sync, key,
+                                                log_dir)),
     ]
     for p in procs:
         p.start()
@@ -237,6 +457,11 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     sync[2].value = t0
     sync[1].set()
     ctrl = Controller(gains, make_predictors(predictors, h), law)
+    auth = _auth(key, CONTROLLER, (PLANT_ID, SENSOR2_ID))
+    auth_past: dict[str, int] = {}     # the drop counts of a restarted controller's old PacketAuth
+    ctrl_log = _Log(log_dir, "controller.jsonl")
+    log_path = None if log_dir is None else os.path.join(log_dir, "controller.jsonl")
+    restarts = {"node": 0, "controller": 0}
     sock = _udp(p_c)
     ref = reference_profile(n, h)
     hn = int(h * 1e9)
@@ -251,27 +476,43 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     try:
         with realtime(True, PRIO_CONTROLLER) as rt:
             for k in range(n):
+                if k == k_restart_ctrl:
+                    ctrl, auth = _restart_controller(gains, predictors, h, law, key, k, log_path,
+                                                     auth, auth_past)
+                    restarts["controller"] += 1
                 due = t0 + k * hn + (2 * hn) // 5  # after both nodes have sent this tick
                 _sleep_until(due)
                 t_w = time.time_ns()
                 arr = []
-                for data, _addr in _drain(sock):
+                for data, addr in _drain(sock):
+                    data = _open(auth, data, addr)
+                    if data is None:
+                        continue
                     try:
                         arr.append(packets.decode_measurement(data))
                     except Exception:  # noqa: BLE001 - malformed datagram: dropped
                         continue
                 # the poll to Sensor2 carries only the tick: it leaves before the computation
-                sock.sendto(packets.encode_poll(k), (HOST, p_r2))
+                sock.sendto(_seal(auth, packets.encode_poll(k)), (HOST, p_r2))
                 t_c = time.time_ns()
                 u = float(ctrl.step(k, arr, ref[k])[0])
                 stp[k] = (time.time_ns() - t_c) / 1e3
                 U[k] = u
                 inside[k] = ctrl.monitor.inside
-                sock.sendto(packets.encode_command(k, u), (HOST, p_r1))
+                sock.sendto(_seal(auth, packets.encode_command(k, u)), (HOST, p_r1))
                 t_s = time.time_ns()
                 late[k] = (t_s - due) / 1e3
                 comp[k] = (t_s - t_w) / 1e3
                 ctrl.prepare_next()      # off the latency path: the next tick's GRU products
+                if ctrl_log.f is not None:
+                    ctrl_log.write(json.dumps({"k": k, "u": u, "ckpt": checkpoint(ctrl)}))
+                if kill is not None and k == kill[0]:     # SIGKILL Sensor2, start its successor
+                    procs[3].kill()
+                    procs[3].join(timeout=5)
+                    procs[3] = ctx.Process(target=_sensor2_proc, args=(
+                        p_s2, n, h, noise_deg, seed, q, None, key, log_dir, kill[1], t0))
+                    procs[3].start()
+                    restarts["node"] += 1
             rt_active = rt.active
         steal1 = _steal_ticks()
         res: dict[str, Any] = {}
@@ -293,12 +534,14 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
             got += 1
             if kind == "plant":
                 res["X"] = rest[0]
+                res["auth_plant"] = rest[1]
             elif kind == "relay":
                 res.setdefault("relays", {})[rest[0]] = rest[1]
             elif kind == "sensor2":
                 res["sensor2"] = rest[0]
     finally:
         sock.close()
+        ctrl_log.close()
         for p in procs:
             p.join(timeout=10)
             if p.is_alive():
@@ -334,5 +577,10 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                     "max_abs_u": float(np.max(np.abs(U)))},
         "relays": res.get("relays", {}), "sensor2": res.get("sensor2", {}), "pid": os.getpid(),
         "monitor": monitor_summary(ctrl, h),
+        "auth": None if key is None else {
+            "controller": _add_counts(auth_past, auth.counts), "plant": res.get("auth_plant"),
+            "sensor2": res.get("sensor2", {}).get("auth")},
+        "faults": _fault_summary(res.get("relays", {}), restarts, key is not None and auth_dropped(
+            _add_counts(auth_past, auth.counts), res)),
         "x": X, "u": U, "late_us": late, "wake_us": wake, "inside_region": inside,
     }

@@ -435,8 +435,10 @@ class NetworkSpec:
 
 def parse_network(ctx: _Ctx, d: Any, path: str = "network") -> NetworkSpec:
     """Validate the shape of a network section (also used for standalone network YAML files)."""
-    _check_keys(ctx, path, d, {"nodes", "correlated", "rtt1_doubled", "seed", "h", "note"},
+    _check_keys(ctx, path, d, {"nodes", "correlated", "rtt1_doubled", "seed", "h", "note", "auth"},
                 {"nodes"})
+    if "auth" in d:
+        _parse_auth(ctx, f"{path}.auth", d["auth"])
     nodes = d["nodes"]
     if not isinstance(nodes, list) or not nodes:
         raise ctx.error(f"{path}.nodes", "expected a non-empty list of nodes")
@@ -464,6 +466,36 @@ def parse_network(ctx: _Ctx, d: Any, path: str = "network") -> NetworkSpec:
     seed = _integer(ctx, f"{path}.seed", d.get("seed", 0), minimum=0)
     return NetworkSpec(nodes=nodes, correlated=flags["correlated"],
                        rtt1_doubled=flags["rtt1_doubled"], seed=seed, raw=d)
+
+
+def _parse_auth(ctx: _Ctx, path: str, a: Any) -> dict:
+    """``network.auth``: where the shared key of authenticated packets is (``runtime.auth``):
+    exactly one of ``key_env`` (an environment variable's name) or ``key_file`` (a path,
+    relative to the spec's folder); never the key itself."""
+    _check_keys(ctx, path, a, {"key_env", "key_file", "note"}, set())
+    if ("key_env" in a) == ("key_file" in a):
+        raise ctx.error(path, "expected exactly one of 'key_env' (a variable name) or 'key_file' "
+                              "(a path); the key itself never goes in the spec")
+    for k in ("key_env", "key_file"):
+        if k in a and not (isinstance(a[k], str) and a[k]):
+            raise ctx.error(f"{path}.{k}", f"expected a non-empty string, got {a[k]!r}")
+    if "key_env" in a and not all(c.isalnum() or c == "_" for c in a["key_env"]):
+        raise ctx.error(f"{path}.key_env", f"expected an environment variable name "
+                                           f"(letters, digits, _), got {a['key_env']!r}")
+    return a
+
+
+def spec_key(spec: Any) -> bytes | None:
+    """The shared key named by ``spec.network.auth`` (None without one); DataError naming the
+    variable or file when it is missing or shorter than 16 bytes."""
+    from ..runtime.auth import load_key
+
+    a = (spec.network.raw.get("auth") if spec.network is not None else None) or None
+    if a is None:
+        return None
+    if "key_file" in a:
+        return load_key(key_file=str(Path(spec.path).parent / a["key_file"]))
+    return load_key(key_env=a["key_env"])
 
 
 # ----------------------------------------------------------------------------- requirements
