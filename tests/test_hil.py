@@ -38,3 +38,63 @@ def test_hil_runs_over_loopback():
     mo = r["monitor"]
     assert mo["region_certified"] and mo["ticks_outside"] == 400 - int(ins.sum())
     assert mo["time_outside_s"] == pytest.approx(mo["ticks_outside"] * gs.h)
+
+
+KEY = b"a shared key for the hil tests"
+
+
+@pytest.mark.network
+@pytest.mark.slow
+def test_hil_with_key_is_stable_and_drops_nothing():
+    gs = paper_gains()
+    tr = make_trace("calm", 2, 8.0, gs.h, 0.0)
+    r = run_hil(gs, tr, "C", 2.0, seed=2, key=KEY)
+    assert r["summary"]["stable"] and r["summary"]["max_abs_alpha_deg"] < 5
+    for who in ("controller", "plant", "sensor2"):
+        c = r["auth"][who]
+        assert c["ok"] > 300 and sum(v for k, v in c.items() if k != "ok") == 0, (who, c)
+    assert r["faults"]["auth_dropped"] == dict.fromkeys(
+        ("bad_tag", "unknown_node", "replay", "wrong_address"), 0)
+
+
+@pytest.mark.network
+@pytest.mark.slow
+def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
+    """Loss, duplication, reordering, replayed and forged datagrams at both relays, Sensor2
+    killed (SIGKILL) and restarted, the controller rebuilt from its log, on the GRU predictor a
+    deployment uses: the loop stays stable, every injected duplicate/replay/forgery is dropped
+    and counted, every log is complete up to its process's end. Judged on counts, not timing."""
+    from wncs_design.formats.predictor import default_predictor_path
+    from wncs_design.sim.hil import parse_faults
+
+    gs = paper_gains()
+    h = gs.h
+    tr = make_trace("calm", 2, 8.0, h, 0.0)
+    faults = parse_faults(["loss:0.3-0.4", "duplicate:0.5-0.6", "reorder:0.7-0.8",
+                           "replay:0.9-1.0", "forge:1.1-1.2", "kill_node:1.4-1.6",
+                           "restart_controller:2.0"], h)
+    assert faults["kill_node"] == (280, 320) and faults["restart_controller"] == 400
+    r = run_hil(gs, tr, "C", 2.5, seed=2, key=KEY, faults=faults, log_dir=str(tmp_path),
+                predictors=str(default_predictor_path()))
+    n = r["ticks"]
+    assert r["summary"]["stable"], r["summary"]
+    fs = r["faults"]
+    inj = fs["injected"]
+    assert set(inj) == {"loss", "duplicate", "reorder", "replay", "forge"}
+    assert all(v > 0 for v in inj.values()), inj
+    assert fs["node_restarts"] == 1 and fs["controller_restarts"] == 1
+    d = fs["auth_dropped"]
+    assert d["unknown_node"] == 0 and d["wrong_address"] == 0 and d["bad_tag"] > 0
+    # every copy the relays added (duplicate, replay, forgery) reached an endpoint and was dropped
+    # there (the killed Sensor2's drops come from its log's last line)
+    assert (sum(d.values()) + fs["killed_node_auth_dropped"]
+            == inj["duplicate"] + inj["replay"] + inj["forge"]), (d, inj, fs)
+    # logs: complete to the end of each process (flushed per tick)
+    rows = (tmp_path / "sensor2.csv").read_text().splitlines()[1:]
+    ks = [int(x.split(",")[0]) for x in rows]
+    first = r["sensor2"]["first_tick"]
+    pre = ks[:ks.index(first)]              # the killed instance: every tick until the kill
+    assert pre == list(range(len(pre))) and 200 < len(pre) <= 282 and 320 <= first < n
+    assert ks[len(pre):] == list(range(first, n))
+    assert len((tmp_path / "plant.csv").read_text().splitlines()) == n + 1
+    assert len((tmp_path / "controller.jsonl").read_text().splitlines()) == n

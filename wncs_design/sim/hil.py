@@ -322,20 +322,33 @@ class Sensor2State:
 
 
 def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
-                  sync, key=None, log_dir=None, k_from: int = 0, t0: int | None = None) -> None:
-    """The Sensor2 node; a restarted one (``k_from`` > 0) gets ``t0`` instead of ``sync``."""
+                  sync, key=None, log_dir=None, k_from: int = 0) -> None:
+    """The Sensor2 node. With ``k_from`` > 0 a standby successor: it waits (not reporting
+    ready) for t0, then for tick ``k_from`` - 1, binds the port (its predecessor was killed
+    before) and serves from the next tick (a cold Python start takes seconds on a loaded host,
+    so the successor is started with the run)."""
     from ..network._udp import realtime
     from ..runtime import packets
 
-    sock = _udp(port)
     rng = np.random.default_rng(seed)
     noise = rng.uniform(-noise_deg, noise_deg, n) * math.pi / 180
     hn = int(h * 1e9)
-    if t0 is None:
+    if k_from == 0:
+        sock = _udp(port)
         t0 = _start(sync)
-    k_from = max(k_from, (time.time_ns() - t0) // hn + 1)   # a late restart joins the clock
+    else:
+        sync[1].wait()
+        t0 = int(sync[2].value)
+        _sleep_until(t0 + (k_from - 1) * hn)
+        for _ in range(200):         # the predecessor's socket closes when it is reaped
+            try:
+                sock = _udp(port)
+                break
+            except OSError:
+                time.sleep(0.005)
+        k_from = max(k_from, (time.time_ns() - t0) // hn + 1)   # a late successor joins the clock
     st = Sensor2State(_auth(key, SENSOR2_ID, (CONTROLLER, PLANT_ID), k_from))
-    log = _Log(log_dir, "sensor2.csv", "k,poll_ts,a_tick,sent")
+    log = _Log(log_dir, "sensor2.csv", "k,poll_ts,a_tick,sent,auth_dropped")
     with realtime(True, PRIO_NODE):
         for k in range(k_from, n):
             _sleep_until(t0 + k * hn + hn // 5)  # after the plant has sampled
@@ -345,10 +358,20 @@ def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
             if sent:
                 _send(sock, _seal(st.auth, packets.encode_measurement(
                     1, st.poll_ts, st.alpha + noise[st.a_tick % n], st.a_tick)), st.relay_addr)
-            log.write(f"{k},{st.poll_ts},{st.a_tick},{int(sent)}")
+            log.write(f"{k},{st.poll_ts},{st.a_tick},{int(sent)},"
+                      f"{0 if st.auth is None else st.auth.dropped}")
     log.close()
     q.put(("sensor2", {"malformed": st.malformed, "first_tick": int(k_from),
                        "auth": None if st.auth is None else dict(st.auth.counts)}))
+
+
+def _last_dropped(log_dir: str | None) -> int | None:
+    """The killed Sensor2's drop count: the last column of its log's last line."""
+    if log_dir is None:
+        return None
+    with open(os.path.join(log_dir, "sensor2.csv")) as f:
+        last = f.readlines()[-1]
+    return int(last.rsplit(",", 1)[1])
 
 
 def _add_counts(a: dict[str, int], b: dict[str, int]) -> dict[str, int]:
@@ -371,7 +394,8 @@ def _fault_summary(relays: dict, restarts: dict[str, int], drops: Any) -> dict[s
         for k, v in (st.get("faults") or {}).items():
             inj[k] = inj.get(k, 0) + v
     return {"injected": inj, "node_restarts": restarts["node"],
-            "controller_restarts": restarts["controller"], "auth_dropped": drops}
+            "controller_restarts": restarts["controller"], "auth_dropped": drops,
+            "killed_node_auth_dropped": restarts.get("killed_node_auth_dropped")}
 
 
 def _restart_controller(gains: Any, predictors: str, h: float, law: str, key: bytes | None,
@@ -440,7 +464,11 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
         ctx.Process(target=_sensor2_proc, args=(p_s2, n, h, noise_deg, seed, q, sync, key,
                                                 log_dir)),
     ]
-    for p in procs:
+    standby = None
+    if kill is not None:
+        standby = ctx.Process(target=_sensor2_proc, args=(p_s2, n, h, noise_deg, seed, q, sync,
+                                                          key, log_dir, kill[1]))
+    for p in procs + ([standby] if standby is not None else []):
         p.start()
     import queue as _queue
 
@@ -448,7 +476,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
         try:
             sync[0].get(timeout=120)
         except _queue.Empty:
-            for p in procs:
+            for p in procs + ([standby] if standby is not None else []):
                 p.terminate()
             from ..errors import SolverError
 
@@ -506,13 +534,12 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                 ctrl.prepare_next()      # off the latency path: the next tick's GRU products
                 if ctrl_log.f is not None:
                     ctrl_log.write(json.dumps({"k": k, "u": u, "ckpt": checkpoint(ctrl)}))
-                if kill is not None and k == kill[0]:     # SIGKILL Sensor2, start its successor
+                if kill is not None and k == kill[0]:     # SIGKILL Sensor2; the standby follows
                     procs[3].kill()
                     procs[3].join(timeout=5)
-                    procs[3] = ctx.Process(target=_sensor2_proc, args=(
-                        p_s2, n, h, noise_deg, seed, q, None, key, log_dir, kill[1], t0))
-                    procs[3].start()
+                    procs[3] = standby
                     restarts["node"] += 1
+                    restarts["killed_node_auth_dropped"] = _last_dropped(log_dir)
             rt_active = rt.active
         steal1 = _steal_ticks()
         res: dict[str, Any] = {}
@@ -542,6 +569,8 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     finally:
         sock.close()
         ctrl_log.close()
+        if standby is not None and standby not in procs:   # the kill tick was never reached
+            standby.terminate()
         for p in procs:
             p.join(timeout=10)
             if p.is_alive():
