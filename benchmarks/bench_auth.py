@@ -3,8 +3,12 @@
 Per tick: two measurement datagrams decoded (and, with auth, opened: HMAC-SHA256 check, sequence
 and address checks), ``Controller.step`` (law C, persistence predictors: the controller's own
 cost), the command encoded (and sealed). Prints p50/p99 of the thread's CPU time per tick
-[us] with authentication off and on, interleaved in blocks so that host load hits both alike.
-Run: ``.venv/bin/python benchmarks/bench_auth.py [--ticks N]``.
+[us] with authentication off and on, interleaved in blocks so that host load hits both alike,
+and the added cost (p50 and p99 difference). Then the cost of one 8-byte tag of a 19-byte body
+by three correct constructions of HMAC-SHA256: ``hmac.digest`` (one shot), a keyed
+``hmac.new`` object ``copy()``-ed per packet, and precomputed inner/outer ``hashlib`` states
+``copy()``-ed per packet (what ``PacketAuth`` uses), each checked against ``hmac.new``.
+Run: ``.venv/bin/python benchmarks/bench_auth.py [--ticks N] [--rounds R]``.
 """
 
 from __future__ import annotations
@@ -19,10 +23,53 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
+def constructions(n: int = 50000) -> None:
+    """us per tag of the three constructions (best of 5 repeats of n)."""
+    import hashlib
+    import hmac
+    import timeit
+
+    key, body = b"benchmark-key-0123456789", bytes(range(19))
+    ref = hmac.new(key, body, "sha256").digest()[:8]
+    keyed = hmac.new(key, digestmod="sha256")
+    kb = key.ljust(64, b"\0")
+    inner = hashlib.sha256(bytes(b ^ 0x36 for b in kb))
+    outer = hashlib.sha256(bytes(b ^ 0x5C for b in kb))
+
+    def one_shot() -> bytes:
+        return hmac.digest(key, body, "sha256")[:8]
+
+    def hmac_copy() -> bytes:
+        h = keyed.copy()
+        h.update(body)
+        return h.digest()[:8]
+
+    def states_copy() -> bytes:
+        i = inner.copy()
+        i.update(body)
+        o = outer.copy()
+        o.update(i.digest())
+        return o.digest()[:8]
+
+    for f in (one_shot, hmac_copy, states_copy):
+        assert f() == ref
+        t = min(timeit.repeat(f, number=n, repeat=5)) / n * 1e6
+        print(f"  tag by {f.__name__:12s} {t:5.2f} us")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=20000)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    for r in range(args.rounds):
+        print(f"round {r + 1}:")
+        tick_cost(args.ticks)
+    print("one tag (19-byte body):")
+    constructions()
+
+
+def tick_cost(ticks: int) -> None:
     from test_runtime import paper_gains
 
     from wncs_design.runtime import Controller, PersistencePredictor
@@ -37,7 +84,7 @@ def main() -> None:
     rx, tx = PacketAuth(key), PacketAuth(key, sender=255)
     k = {False: 0, True: 0}
     block = 200
-    for b in range(args.ticks // block):
+    for b in range(ticks // block):
         for auth in (False, True) if b % 2 == 0 else (True, False):
             c = ctrls[auth]
             for _ in range(block):
@@ -58,10 +105,14 @@ def main() -> None:
                 res[auth].append(time.thread_time_ns() - t0)
                 c.prepare_next()
                 k[auth] += 1
+    q = {}
     for auth in (False, True):
         us = np.array(res[auth][1000:]) / 1e3
-        print(f"law C tick, auth {'on ' if auth else 'off'}: cpu p50 {np.percentile(us, 50):6.1f} us"
-              f"   p99 {np.percentile(us, 99):6.1f} us   ({us.size} ticks)")
+        q[auth] = np.percentile(us, [50, 99])
+        print(f"  law C tick, auth {'on ' if auth else 'off'}: cpu p50 {q[auth][0]:6.1f} us"
+              f"   p99 {q[auth][1]:6.1f} us   ({us.size} ticks)")
+    d = q[True] - q[False]
+    print(f"  added by auth: p50 {d[0]:+5.1f} us, p99 {d[1]:+5.1f} us (target < 10 us)")
     assert rx.counts["ok"] == 2 * k[True]
 
 
