@@ -2,7 +2,8 @@
 
 Per tick: two measurement datagrams decoded (and, with auth, opened: HMAC-SHA256 check, sequence
 and address checks), ``Controller.step`` (law C, persistence predictors: the controller's own
-cost), the command encoded (and sealed). Prints p50/p99 of the thread's CPU time per tick
+cost), the command encoded (and sealed). Also the latency path of ``wncs hil``, which opens
+datagrams as they arrive during the tick: step and seal only. Prints p50/p99 of the thread's CPU time per tick
 [us] with authentication off and on, interleaved in blocks so that host load hits both alike,
 and the added cost (p50 and p99 difference). Then the cost of one 8-byte tag of a 19-byte body
 by three correct constructions of HMAC-SHA256: ``hmac.digest`` (one shot), a keyed
@@ -79,6 +80,7 @@ def tick_cost(ticks: int) -> None:
     key = b"benchmark-key-0123456789"
     gs = paper_gains()
     res = {False: [], True: []}
+    path = {False: [], True: []}    # without the opens: `wncs hil` checks datagrams on arrival
     ctrls = {a: Controller(gs, [PersistencePredictor(gs.h)] * 2, "C") for a in (False, True)}
     nodes = [PacketAuth(key, sender=i) for i in range(2)]
     rx, tx = PacketAuth(key), PacketAuth(key, sender=255)
@@ -98,11 +100,14 @@ def tick_cost(ticks: int) -> None:
                            if p is not None]
                 else:
                     arr = [decode_measurement(d) for d in raw]
+                t1 = time.thread_time_ns()
                 u = c.step(kk, arr, 0.0)
                 cmd = encode_command(kk, float(u[0]))
                 if auth:
                     cmd = tx.seal(cmd)
-                res[auth].append(time.thread_time_ns() - t0)
+                t2 = time.thread_time_ns()
+                res[auth].append(t2 - t0)
+                path[auth].append(t2 - t1)
                 c.prepare_next()
                 k[auth] += 1
     q = {}
@@ -113,6 +118,11 @@ def tick_cost(ticks: int) -> None:
               f"   p99 {q[auth][1]:6.1f} us   ({us.size} ticks)")
     d = q[True] - q[False]
     print(f"  added by auth: p50 {d[0]:+5.1f} us, p99 {d[1]:+5.1f} us (target < 10 us)")
+    qp = {a: np.percentile(np.array(path[a][1000:]) / 1e3, [50, 99]) for a in (False, True)}
+    dp = qp[True] - qp[False]
+    print(f"  latency path as in wncs hil (datagrams opened on arrival; step + seal): off "
+          f"p50/p99 {qp[False][0]:.1f}/{qp[False][1]:.1f} us, on {qp[True][0]:.1f}/{qp[True][1]:.1f}"
+          f" us, added p50 {dp[0]:+5.1f} us, p99 {dp[1]:+5.1f} us")
     assert rx.counts["ok"] == 2 * k[True]
 
 

@@ -137,3 +137,27 @@ def test_output_bounds_key_validated_with_a_located_error(tmp_path):
     assert e.line == 5 and "plant.output_bounds" in str(e) and "2 positive" in str(e)
     e = _err(tmp_path, GOOD.replace("  L: 5\n", "  L: 5\n  output_bounds: [3, -1]\n"))
     assert "plant.output_bounds[1]" in str(e) and "positive" in str(e)
+
+
+def test_network_auth_names_the_key_never_holds_it(tmp_path, monkeypatch):
+    """network.auth: exactly one of key_env / key_file, located errors; spec_key reads it."""
+    from wncs_design.errors import DataError
+    from wncs_design.spec.loader import spec_key
+
+    net = "network:\n  nodes:\n    - name: s1\n      model: {preset: calm}\n  auth:\n"
+    e = _err(tmp_path, GOOD + net + "    key: secret-in-the-spec\n")
+    assert e.field == "network.auth.key" and e.line is not None
+    e = _err(tmp_path, GOOD + net + "    key_env: WNCS_KEY\n    key_file: k\n")
+    assert "exactly one" in str(e) and e.field == "network.auth"
+    e = _err(tmp_path, GOOD + net + "    key_env: 'not a name!'\n")
+    assert e.field == "network.auth.key_env"
+    s = load_spec(_write(tmp_path, GOOD + net + "    key_env: WNCS_TEST_SPEC_KEY\n"))
+    monkeypatch.setenv("WNCS_TEST_SPEC_KEY", "sixteen bytes or more")
+    assert spec_key(s) == b"sixteen bytes or more"
+    monkeypatch.delenv("WNCS_TEST_SPEC_KEY")
+    with pytest.raises(DataError, match="WNCS_TEST_SPEC_KEY"):
+        spec_key(s)
+    (tmp_path / "key").write_bytes(b"a key in a file, 16+\n")
+    s = load_spec(_write(tmp_path, GOOD + net + "    key_file: key\n"))
+    assert spec_key(s) == b"a key in a file, 16+"
+    assert spec_key(load_spec(_write(tmp_path, GOOD))) is None

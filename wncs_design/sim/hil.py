@@ -24,7 +24,9 @@ Authentication (``key``; CLI ``--key-file``/``--key-env``, or the spec's ``netwo
 datagram is sealed by ``runtime.auth.PacketAuth`` (sender id: plant/Sensor1 node 0, Sensor2 node
 1, controller 255; sequence number; 8-byte HMAC-SHA256 tag) end to end through the relays;
 each process drops and counts (``auth`` in the result) datagrams with a bad tag, an unknown
-sender, a replayed sequence number or from another address than the sender's first.
+sender, a replayed sequence number or from another address than the sender's first. The
+controller checks each datagram as it arrives during the tick and seals the poll before the
+tick, so its latency path holds only the command's seal and the datagrams arriving last.
 
 Fault injection (``faults``, ticks; CLI ``--fault``; see :func:`parse_faults`): loss,
 duplication, reordering, replayed and forged datagrams at both relays (``Relay(faults=...)``);
@@ -365,6 +367,20 @@ def _sensor2_proc(port: int, n: int, h: float, noise_deg: float, seed: int, q,
                        "auth": None if st.auth is None else dict(st.auth.counts)}))
 
 
+def _take(sock: socket.socket, auth: Any, arr: list) -> None:
+    """Open and decode the queued measurement datagrams into ``arr`` (the rest is dropped)."""
+    from ..runtime import packets
+
+    for data, addr in _drain(sock):
+        data = _open(auth, data, addr)
+        if data is None:
+            continue
+        try:
+            arr.append(packets.decode_measurement(data))
+        except Exception:  # noqa: BLE001 - malformed datagram: dropped
+            continue
+
+
 def _last_dropped(log_dir: str | None) -> int | None:
     """The killed Sensor2's drop count: the last column of its log's last line."""
     if log_dir is None:
@@ -498,7 +514,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     stp = np.zeros(n)
     U = np.zeros(n)
     inside = np.zeros(n, dtype=np.int8)  # runtime monitor: data ages inside the certified region
-    from ..network._udp import realtime
+    from ..network._udp import realtime, wait_until
 
     steal0 = _steal_ticks()
     try:
@@ -509,19 +525,16 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                                                      auth, auth_past)
                     restarts["controller"] += 1
                 due = t0 + k * hn + (2 * hn) // 5  # after both nodes have sent this tick
-                _sleep_until(due)
+                # the poll carries only the tick: sealed before it; datagrams are opened (tag
+                # checked) as they arrive, so the latency path verifies only the late ones
+                poll = _seal(auth, packets.encode_poll(k))
+                arr: list = []
+                while wait_until(due, [sock], spin_ns=100_000):
+                    _take(sock, auth, arr)
                 t_w = time.time_ns()
-                arr = []
-                for data, addr in _drain(sock):
-                    data = _open(auth, data, addr)
-                    if data is None:
-                        continue
-                    try:
-                        arr.append(packets.decode_measurement(data))
-                    except Exception:  # noqa: BLE001 - malformed datagram: dropped
-                        continue
-                # the poll to Sensor2 carries only the tick: it leaves before the computation
-                sock.sendto(_seal(auth, packets.encode_poll(k)), (HOST, p_r2))
+                _take(sock, auth, arr)
+                # the poll to Sensor2 leaves before the computation
+                sock.sendto(poll, (HOST, p_r2))
                 t_c = time.time_ns()
                 u = float(ctrl.step(k, arr, ref[k])[0])
                 stp[k] = (time.time_ns() - t_c) / 1e3
