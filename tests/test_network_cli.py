@@ -100,17 +100,22 @@ def _start(args):
 
 @pytest.mark.network
 @pytest.mark.skipif(not WNCS.exists(), reason=f"{WNCS} (console script) is not installed")
-def test_three_processes_on_loopback(tmp_path):
+@pytest.mark.parametrize("keyed", [False, True])
+def test_three_processes_on_loopback(tmp_path, monkeypatch, keyed):
     sched = episode_trace("mild", duration_s=2.0, start_s=0.3, episode_s=0.6, seed=3)
     write_trace(tmp_path / "sched.csv", sched)
+    key = []
+    if keyed:                    # the key travels in the environment, never on the command line
+        monkeypatch.setenv("WNCS_TEST_NET_KEY", "a key of sixteen bytes or more")
+        key = ["--key-env", "WNCS_TEST_NET_KEY"]
     fol, faddr = _start(["measure", "follower", "--listen", "127.0.0.1:0", "--idle", 2,
-                         "--duration", 60])
+                         "--duration", 60, *key])
     rel, raddr = _start(["net", "relay", "--listen", "127.0.0.1:0", "--upstream", faddr,
                          "--trace", tmp_path / "sched.csv", "--column", "rtt2", "--index",
-                         "count", "--idle", 2, "--duration", 60])
+                         "count", "--idle", 2, "--duration", 60, *key])
     try:
         args = ["measure", "leader", "--peer", raddr, "--count", 300, "--bind", "127.0.0.1:0",
-                "--drain", 0.5, "-o", tmp_path / "m.h5"]
+                "--drain", 0.5, "-o", tmp_path / "m.h5", *key]
         out = subprocess.run([str(WNCS), *map(str, args)], capture_output=True, text=True,
                              timeout=60)
         fo, _ = fol.communicate(timeout=30)
@@ -123,6 +128,11 @@ def test_three_processes_on_loopback(tmp_path):
     res = json.loads(out.stdout)
     assert res["packets"] == 300 and res["lost"] == 0 and res["counters"]["malformed"] == 0
     assert json.loads(fo)["valid"] == 300 and json.loads(ro)["forwarded"] == 300
+    if keyed:                    # sealed both ways, checked by all three, nothing dropped
+        for c in (res["counters"]["auth"], json.loads(fo)["auth"], json.loads(ro)["auth"]):
+            assert c["ok"] >= 300 and c["bad_tag"] == c["replay"] == c["wrong_address"] == 0
+    else:
+        assert res["counters"]["auth"] is None
     m = read_trace(tmp_path / "m.h5")
     err = m.column("rtt1") - sched.column("rtt2")[:300]
     assert err.min() > -0.05  # never earlier than the relay's delay
