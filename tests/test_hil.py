@@ -98,3 +98,28 @@ def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     assert ks[len(pre):] == list(range(first, n))
     assert len((tmp_path / "plant.csv").read_text().splitlines()) == n + 1
     assert len((tmp_path / "controller.jsonl").read_text().splitlines()) == n
+
+
+def test_parse_faults_and_cli_errors(tmp_path, monkeypatch, capsys):
+    from wncs_cli.main import main
+
+    from wncs_design.errors import InputError
+    from wncs_design.sim.hil import parse_faults
+
+    f = parse_faults(["loss:0.1-0.2", "loss:0.5-0.6", "restart_controller:1"], 0.005)
+    assert f == {"loss": [(20, 40), (100, 120)], "restart_controller": 200}
+    for bad in ("loss:0.2-0.1", "jam:0-1", "kill_node:1", "restart_controller:x", "forge"):
+        with pytest.raises(InputError, match="--fault"):
+            parse_faults([bad], 0.005)
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.network.traces import write_trace
+
+    gs = paper_gains()
+    write_gains(tmp_path / "g.h5", gs)
+    write_trace(tmp_path / "t.csv", make_trace("calm", 2, 1.0, gs.h, 0.0))
+    monkeypatch.delenv("WNCS_ABSENT_KEY", raising=False)
+    for args, msg in ((["--fault", "jam:0-1"], "--fault"),
+                      (["--key-env", "WNCS_ABSENT_KEY"], "WNCS_ABSENT_KEY")):
+        with pytest.raises(SystemExit) as e:
+            main(["hil", str(tmp_path / "g.h5"), "--trace", str(tmp_path / "t.csv"), *args])
+        assert e.value.code == 2 and msg in capsys.readouterr().err
