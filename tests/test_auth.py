@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from wncs_design.errors import DataError
 from wncs_design.runtime.auth import SEQ_MOD, TAG_LEN, WINDOW, PacketAuth, load_key
@@ -93,3 +95,17 @@ def test_load_key(tmp_path, monkeypatch):
         load_key(key_env="WNCS_TEST_KEY")
     with pytest.raises(DataError):
         load_key(key_file=str(tmp_path / "missing"))
+
+
+@given(st.binary(max_size=64))
+def test_open_arbitrary_bytes_is_dropped_never_raises(data):
+    ctrl = PacketAuth(KEY)
+    assert ctrl.open(data, "A") is None and ctrl.dropped == 1
+
+
+@given(st.integers(0, 26), st.integers(1, 255))
+def test_every_altered_byte_of_a_sealed_datagram_is_a_bad_tag(i, x):
+    d = bytearray(PacketAuth(KEY, sender=1).seal(encode_measurement(1, 5, 0.25, 6)))
+    d[i] ^= x
+    ctrl = PacketAuth(KEY)
+    assert ctrl.open(bytes(d), "A") is None and ctrl.counts["bad_tag"] == 1
