@@ -61,7 +61,8 @@ def test_hil_with_key_is_stable_and_drops_nothing():
 @pytest.mark.slow
 def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     """Loss, duplication, reordering, replayed and forged datagrams at both relays, Sensor2
-    killed (SIGKILL) and restarted, the controller rebuilt from its log, on the GRU predictor a
+    killed (SIGKILL) and restarted, the controller rebuilt from its log (replays across the
+    restart: its anti-replay window comes from the log too), on the GRU predictor a
     deployment uses: the loop stays stable, every injected duplicate/replay/forgery is dropped
     and counted, every log is complete up to its process's end. Judged on counts, not timing."""
     from wncs_design.formats.predictor import default_predictor_path
@@ -72,7 +73,7 @@ def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     tr = make_trace("calm", 2, 8.0, h, 0.0)
     faults = parse_faults(["loss:0.3-0.4", "duplicate:0.5-0.6", "reorder:0.7-0.8",
                            "replay:0.9-1.0", "forge:1.1-1.2", "kill_node:1.4-1.6",
-                           "restart_controller:2.0"], h)
+                           "restart_controller:2.0", "replay:2.0-2.05"], h)
     assert faults["kill_node"] == (280, 320) and faults["restart_controller"] == 400
     r = run_hil(gs, tr, "C", 2.5, seed=2, key=KEY, faults=faults, log_dir=str(tmp_path),
                 predictors=str(default_predictor_path()))

@@ -34,7 +34,8 @@ duplication, reordering, replayed and forged datagrams at both relays (``Relay(f
 one serves from k_restart (its sequence numbers resume at 8 k, above the old ones);
 ``restart_controller`` k: the controller is rebuilt at tick k from the last line of its log (a
 checkpoint of its estimator, integrator, command buffer and packet bookkeeping; its predictors
-restart cold, its sequence numbers resume at 8 k). The restart is in-process: a new Controller
+restart cold, its sequence numbers resume at 8 k, its anti-replay window and address bindings
+come from the log). The restart is in-process: a new Controller
 object and PacketAuth restored from the flushed log file, the way a restarted process would.
 With ``log_dir`` the controller (``controller.jsonl``: per tick u and the checkpoint), the plant
 (``plant.csv``) and Sensor2 (``sensor2.csv``) write one line per tick, flushed at once, so that a
@@ -381,6 +382,14 @@ def _take(sock: socket.socket, auth: Any, arr: list) -> None:
             continue
 
 
+def _auth_state(auth: Any) -> dict[str, Any] | None:
+    """The receive state of a PacketAuth (newest sequence number, window, bound address)."""
+    if auth is None:
+        return None
+    return {"newest": auth.newest, "seen": auth.seen,
+            "addr": {i: list(a) for i, a in auth.addr.items()}}
+
+
 def _last_dropped(log_dir: str | None) -> int | None:
     """The killed Sensor2's drop count: the last column of its log's last line."""
     if log_dir is None:
@@ -427,11 +436,18 @@ def _restart_controller(gains: Any, predictors: str, h: float, law: str, key: by
         for line in f:
             if line.strip():
                 last = line
+    new = _auth(key, CONTROLLER, (PLANT_ID, SENSOR2_ID), k)
     if last is not None:
-        restore(ctrl, json.loads(last)["ckpt"])
+        rec = json.loads(last)
+        restore(ctrl, rec["ckpt"])
+        st = rec.get("auth")
+        if new is not None and st:      # the anti-replay window and address bindings survive
+            new.newest = {int(i): v for i, v in st["newest"].items()}
+            new.seen = {int(i): v for i, v in st["seen"].items()}
+            new.addr = {int(i): tuple(v) for i, v in st["addr"].items()}
     if auth is not None:
         auth_past.update(_add_counts(auth_past, auth.counts))
-    return ctrl, _auth(key, CONTROLLER, (PLANT_ID, SENSOR2_ID), k)
+    return ctrl, new
 
 
 def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
@@ -546,7 +562,8 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                 comp[k] = (t_s - t_w) / 1e3
                 ctrl.prepare_next()      # off the latency path: the next tick's GRU products
                 if ctrl_log.f is not None:
-                    ctrl_log.write(json.dumps({"k": k, "u": u, "ckpt": checkpoint(ctrl)}))
+                    ctrl_log.write(json.dumps({"k": k, "u": u, "ckpt": checkpoint(ctrl),
+                                               "auth": _auth_state(auth)}))
                 if kill is not None and k == kill[0]:     # SIGKILL Sensor2; the standby follows
                     procs[3].kill()
                     procs[3].join(timeout=5)
