@@ -137,6 +137,9 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("rtt1_doubled", "boolean", "RTT1 counted twice on the Sensor1 path (V-D)", "true"),
         Field("seed", "integer >= 0", "seed of the generated traces", "0"),
         Field("h", "number > 0", "clock of the network models", "plant.h", unit="s"),
+        Field("auth", "mapping", "shared key of authenticated packets (runtime.auth): exactly "
+              "one of key_env (an environment variable's name) or key_file (a path relative to "
+              "the spec); never the key itself"),
         NOTE)),
     "network.nodes[]": ("network.nodes[]", (
         Field("name", "string", "node name", required=True),
