@@ -87,3 +87,14 @@ def test_bad_gain_files(tmp_path, gs, corrupt, match):
     with pytest.raises(DataError, match=match) as e:
         read_gains(p)
     assert str(p) in str(e.value)
+
+
+def test_complex_dataset_is_refused_not_truncated(tmp_path, gs):
+    # astype(float) would drop the imaginary part of a complex F0 silently (found by fuzzing)
+    p = write_gains(tmp_path / "g.h5", gs)
+    with h5py.File(p, "a") as f:
+        F0 = f["F0"][()]
+        del f["F0"]
+        f["F0"] = F0 + 1j
+    with pytest.raises(DataError, match=r"F0.*expected real numbers, got a dataset of type complex"):
+        read_gains(p)

@@ -147,3 +147,16 @@ def test_wifi_sequence_on_5ms_clock(path):
     d = to_samples(tr)[:, 0]
     assert np.bincount(d).argmax() == 1  # ~4.6 ms RTT is one 5 ms sample
     assert d.max() >= 100  # "a few [spikes] of seconds"
+
+
+def test_complex_trace_dataset_is_refused(tmp_path):
+    import h5py
+
+    p = tmp_path / "t.h5"
+    write_trace(p, Trace(np.arange(4) * H, np.full((4, 1), 5.0), ["rtt1"], H, {}))
+    with h5py.File(p, "a") as f:
+        r = f["rtt_ms"][()]
+        del f["rtt_ms"]
+        f["rtt_ms"] = r + 1j
+    with pytest.raises(DataError, match=r"rtt_ms.*expected real numbers"):
+        read_trace(p)

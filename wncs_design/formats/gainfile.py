@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import __version__
 from .._util.atomic import atomic_path
-from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS
+from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS, real_values
 from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
@@ -333,20 +333,13 @@ def read_gains(path: str | os.PathLike) -> GainSet:
             if ds.ndim > 2 or ds.size > MAX_FACT_ELEMENTS:
                 raise DataError(f"expected a matrix, got a dataset of shape {ds.shape}",
                                 file=file, field=k)
-            try:
-                vals[k] = np.asarray(f[k][()], dtype=float)
-            except (TypeError, ValueError, OSError):
-                raise DataError("unreadable or non-numeric dataset", file=file, field=k) from None
+            vals[k] = real_values(ds, file=file, field=k)
         if "output_bounds" in f:
             ds = f["output_bounds"]
             if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or ds.shape[0] > 4096:
                 raise DataError("expected a 1-D dataset (one bound per row of C)", file=file,
                                 field="output_bounds")
-            try:
-                vals["output_bounds"] = np.asarray(ds[()], dtype=float)
-            except (TypeError, ValueError, OSError):
-                raise DataError("unreadable or non-numeric dataset", file=file,
-                                field="output_bounds") from None
+            vals["output_bounds"] = real_values(ds, file=file, field="output_bounds")
         for k in ("h", "L", "d_m", "d_M"):
             if k not in f.attrs:
                 raise DataError("missing root attribute", file=file, field=k)

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .._util.atomic import atomic_path
-from .._util.limits import check_samples
+from .._util.limits import check_samples, real_values
 from ..errors import DataError
 
 SCHEMA = "wncs-trace/1"
@@ -311,11 +311,8 @@ def _read_h5(p: Path) -> Trace:
             check_samples(hf[key].shape[0] if hf[key].ndim else 1, "dataset", file=f, field=key)
             if hf[key].size > 64 * max(hf[key].shape[0] if hf[key].ndim else 1, 1):
                 raise DataError(f"too many columns: shape {hf[key].shape}", file=f, field=key)
-        try:
-            t = np.asarray(hf["t"][()], dtype=float)
-            r = np.asarray(hf["rtt_ms"][()], dtype=float)
-        except (TypeError, ValueError, OSError):
-            raise DataError("expected numeric datasets t and rtt_ms", file=f) from None
+        t = real_values(hf["t"], file=f, field="t")
+        r = real_values(hf["rtt_ms"], file=f, field="rtt_ms")
         try:
             names = json.loads(hf.attrs.get("names", "[]"))
             meta = json.loads(hf.attrs.get("meta", "{}"))
