@@ -55,6 +55,16 @@ from typing import Any
 import numpy as np
 
 from ..runtime.auth import CONTROLLER
+from .hil_faults import (  # noqa: F401 (part of this module's interface)
+    RELAY_FAULTS,
+    add_counts,
+    auth_dropped,
+    checkpoint,
+    fault_summary,
+    last_dropped,
+    parse_faults,
+    restore,
+)
 
 HOST = "127.0.0.1"
 # SCHED_FIFO priorities (where the OS allows them): the controller, whose timing is what this
@@ -67,7 +77,6 @@ PRIO_CONTROLLER, PRIO_NODE = 30, 20
 PLANT_ID, SENSOR2_ID = 0, 1
 #: a restarted sender's sequence numbers resume at SEQ_PER_TICK * k (each sends fewer per tick)
 SEQ_PER_TICK = 8
-RELAY_FAULTS = ("loss", "duplicate", "reorder", "replay", "forge")
 
 
 def _auth(key: bytes | None, me: int, known: tuple[int, ...], k: int = 0):
@@ -113,75 +122,6 @@ class _Log:
     def close(self) -> None:
         if self.f is not None:
             self.f.close()
-
-
-def parse_faults(items: list[str] | tuple[str, ...], h: float) -> dict[str, Any]:
-    """``--fault`` values -> the ``faults`` of :func:`run_hil` (ticks). Each item:
-    ``KIND:T0-T1`` [s] for a relay fault (loss, duplicate, reorder, replay, forge),
-    ``kill_node:T_KILL-T_RESTART`` or ``restart_controller:T``."""
-    from ..errors import InputError
-
-    out: dict[str, Any] = {}
-    for it in items:
-        kind, _, span = it.partition(":")
-        try:
-            t = [float(x) for x in span.split("-")]
-        except ValueError:
-            t = []
-        ticks = [int(round(x / h)) for x in t]
-        if kind in RELAY_FAULTS and len(ticks) == 2 and 0 <= ticks[0] < ticks[1]:
-            out.setdefault(kind, []).append((ticks[0], ticks[1]))
-        elif kind == "kill_node" and len(ticks) == 2 and 0 < ticks[0] < ticks[1]:
-            out[kind] = (ticks[0], ticks[1])
-        elif kind == "restart_controller" and len(ticks) == 1 and ticks[0] > 0:
-            out[kind] = ticks[0]
-        else:
-            raise InputError(f"--fault {it!r}: expected KIND:T0-T1 with KIND one of "
-                             f"{', '.join(RELAY_FAULTS)}, kill_node:T_KILL-T_RESTART or "
-                             "restart_controller:T (seconds, increasing)")
-    return out
-
-
-#: the Controller's state a restart restores (attributes of the controller, its estimator and
-#: law D's fusion estimator); the rest (gains, predictors, monitor, guards) is rebuilt
-_CKPT = {"ctrl": ("y", "have", "_have_all", "ts_new", "sample_new", "rtt", "Hhat", "H",
-                  "w", "zeta", "xhat", "xlaw", "u", "k", "_track_all", "rejected", "stale"),
-         "est": ("x", "_z"),
-         "fusion": ("y", "have", "tag", "held", "held_tag", "newest", "x")}
-
-
-def checkpoint(ctrl: Any) -> dict[str, Any]:
-    """The controller's restorable state as JSON-ready lists and numbers (after prepare_next)."""
-    W = min(ctrl.nb, 2 * ctrl.hmax)    # the commands a step can still read (H <= horizon_max)
-    js = range(max(0, ctrl.k - W + 1), ctrl.k + 1)
-    out: dict[str, Any] = {"ubuf": {"j0": js.start, "u": ctrl.ubuf[[j % ctrl.nb for j in js]].tolist()}}
-    for part, names in _CKPT.items():
-        obj = ctrl if part == "ctrl" else getattr(ctrl, part, None)
-        if obj is None:
-            continue
-        d = out.setdefault(part, {})
-        for nm in names:
-            if hasattr(obj, nm):
-                v = getattr(obj, nm)
-                d[nm] = np.asarray(v).tolist()     # numpy scalars too: plain JSON values
-    return out
-
-
-def restore(ctrl: Any, ck: dict[str, Any]) -> None:
-    """Load :func:`checkpoint` output into a fresh ``ctrl`` (arrays in place: views stay)."""
-    ck = dict(ck)
-    ub = ck.pop("ubuf")
-    for i, row in enumerate(ub["u"]):
-        j = (ub["j0"] + i) % ctrl.nb
-        ctrl.ubuf[j] = ctrl.ubuf[j + ctrl.nb] = row
-    for part, d in ck.items():
-        obj = ctrl if part == "ctrl" else getattr(ctrl, part)
-        for nm, v in d.items():
-            cur = getattr(obj, nm)
-            if isinstance(cur, np.ndarray):
-                cur[...] = np.asarray(v, dtype=cur.dtype).reshape(cur.shape)
-            else:
-                setattr(obj, nm, v)
 
 
 def _free_ports(n: int) -> list[int]:
@@ -390,39 +330,6 @@ def _auth_state(auth: Any) -> dict[str, Any] | None:
             "addr": {i: list(a) for i, a in auth.addr.items()}}
 
 
-def _last_dropped(log_dir: str | None) -> int | None:
-    """The killed Sensor2's drop count: the last column of its log's last line."""
-    if log_dir is None:
-        return None
-    with open(os.path.join(log_dir, "sensor2.csv")) as f:
-        last = f.readlines()[-1]
-    return int(last.rsplit(",", 1)[1])
-
-
-def _add_counts(a: dict[str, int], b: dict[str, int]) -> dict[str, int]:
-    return {k: a.get(k, 0) + b.get(k, 0) for k in set(a) | set(b)}
-
-
-def auth_dropped(ctrl_counts: dict[str, int], res: dict[str, Any]) -> dict[str, int]:
-    """Unauthentic datagrams dropped, per drop reason, summed over controller, plant, Sensor2."""
-    from ..runtime.auth import DROPS
-
-    parts = [ctrl_counts, res.get("auth_plant") or {}, (res.get("sensor2") or {}).get("auth") or {}]
-    return {r: sum(p.get(r, 0) for p in parts) for r in DROPS}
-
-
-def _fault_summary(relays: dict, restarts: dict[str, int], drops: Any) -> dict[str, Any]:
-    """Every fault the run saw: injected at the relays (per kind, both relays), restarts, and
-    the unauthentic datagrams the endpoints dropped (False without a key)."""
-    inj: dict[str, int] = {}
-    for st in relays.values():
-        for k, v in (st.get("faults") or {}).items():
-            inj[k] = inj.get(k, 0) + v
-    return {"injected": inj, "node_restarts": restarts["node"],
-            "controller_restarts": restarts["controller"], "auth_dropped": drops,
-            "killed_node_auth_dropped": restarts.get("killed_node_auth_dropped")}
-
-
 def _restart_controller(gains: Any, predictors: str, h: float, law: str, key: bytes | None,
                         k: int, log_path: str, auth: Any, auth_past: dict[str, int]):
     """A new Controller (cold predictors) restored from the last line of the controller log,
@@ -446,7 +353,7 @@ def _restart_controller(gains: Any, predictors: str, h: float, law: str, key: by
             new.seen = {int(i): v for i, v in st["seen"].items()}
             new.addr = {int(i): tuple(v) for i, v in st["addr"].items()}
     if auth is not None:
-        auth_past.update(_add_counts(auth_past, auth.counts))
+        auth_past.update(add_counts(auth_past, auth.counts))
     return ctrl, new
 
 
@@ -578,7 +485,7 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                     procs[3].join(timeout=5)
                     procs[3] = standby
                     restarts["node"] += 1
-                    restarts["killed_node_auth_dropped"] = _last_dropped(log_dir)
+                    restarts["killed_node_auth_dropped"] = last_dropped(log_dir)
             rt_active = rt.active
         steal1 = _steal_ticks()
         res: dict[str, Any] = {}
@@ -646,9 +553,9 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
         "relays": res.get("relays", {}), "sensor2": res.get("sensor2", {}), "pid": os.getpid(),
         "monitor": monitor_summary(ctrl, h),
         "auth": None if key is None else {
-            "controller": _add_counts(auth_past, auth.counts), "plant": res.get("auth_plant"),
+            "controller": add_counts(auth_past, auth.counts), "plant": res.get("auth_plant"),
             "sensor2": res.get("sensor2", {}).get("auth")},
-        "faults": _fault_summary(res.get("relays", {}), restarts, key is not None and auth_dropped(
-            _add_counts(auth_past, auth.counts), res)),
+        "faults": fault_summary(res.get("relays", {}), restarts, key is not None and auth_dropped(
+            add_counts(auth_past, auth.counts), res)),
         "x": X, "u": U, "late_us": late, "wake_us": wake, "inside_region": inside,
     }
