@@ -25,6 +25,7 @@ one at the reported d_M, whatever monotonicity assumption guided the search.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,11 +93,19 @@ def linear_maps(
     variables: one entry per i <= j) and maps[name] = (N_b, C_b).
     """
     specs = criteria.variables(criterion, A.shape[0], d_m)
+    np_bk = criteria.NumpyBackend()
+    return linear_maps_of(specs, lambda V: criteria.blocks(criterion, A, A_d, d_m, d_M, V, np_bk))
+
+
+def linear_maps_of(specs, blocks_of: Callable[[dict], dict]
+                   ) -> tuple[list[tuple[str, int, int]], dict[str, tuple[int, np.ndarray]]]:
+    """The coefficient matrices of blocks linear in the variables ``specs``: ``blocks_of(V)``
+    (numpy, {name: block}) evaluated on each basis matrix. Returns (index, {block: (N_b, C_b)})
+    as :func:`linear_maps` (shared by the multi-delay criterion)."""
     zero = {v.name: np.zeros(v.shape) for v in specs}
     index: list[tuple[str, int, int]] = []
     cols: dict[str, list[np.ndarray]] = {}
     sizes: dict[str, int] = {}
-    np_bk = criteria.NumpyBackend()
     for v in specs:
         r, c = v.shape
         for i in range(r):
@@ -107,7 +116,7 @@ def linear_maps(
                     E[j, i] = 1.0
                 Vb = dict(zero)
                 Vb[v.name] = E
-                for name, M in criteria.blocks(criterion, A, A_d, d_m, d_M, Vb, np_bk).items():
+                for name, M in blocks_of(Vb).items():
                     cols.setdefault(name, []).append(np.asarray(M).ravel())
                     sizes[name] = M.shape[0]
                 index.append((v.name, i, j))

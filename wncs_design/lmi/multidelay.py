@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import criteria, verify
+from .analysis import linear_maps_of
 
 #: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
 #: Jensen + reciprocally convex on the ranges: Phi then does not depend on tau (one -Phi block
@@ -276,25 +277,8 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
 def linear_maps(criterion: str, sys: MultiDelaySystem):
     """Each block as a linear map of the stacked decision vector (cf. ``analysis.linear_maps``):
     (index [(name, i, j)], {block: (N_b, C_b (N_b^2, nv))})."""
-    specs = variables(criterion, sys)
-    zero = {v.name: np.zeros(v.shape) for v in specs}
-    index, cols, sizes = [], {}, {}
     bk = criteria.NumpyBackend()
-    for v in specs:
-        r, c = v.shape
-        for i in range(r):
-            for j in range(i if v.symmetric else 0, c):
-                E = np.zeros(v.shape)
-                E[i, j] = 1.0
-                if v.symmetric:
-                    E[j, i] = 1.0
-                Vb = dict(zero)
-                Vb[v.name] = E
-                for name, M in blocks(criterion, sys, Vb, bk).items():
-                    cols.setdefault(name, []).append(np.asarray(M).ravel())
-                    sizes[name] = M.shape[0]
-                index.append((v.name, i, j))
-    return index, {k: (sizes[k], np.column_stack(c)) for k, c in cols.items()}
+    return linear_maps_of(variables(criterion, sys), lambda V: blocks(criterion, sys, V, bk))
 
 
 def _unpack(index, v, specs) -> dict[str, np.ndarray]:
