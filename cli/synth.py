@@ -100,7 +100,8 @@ def _echo_synth(gs) -> None:
     scan_best = cert.get("lqr_scan_best") or {}
     with np.printoptions(precision=5, suppress=True, linewidth=100):
         click.echo(f"F0 = {gs.F0}")
-    click.echo(f"certified d in [{gs.d_m}, {gs.d_M}] by {cert['criterion']} (margin "
+    click.echo(f"certified d in [{gs.d_m}, {gs.d_M}] for the idealised model (14) (full state, "
+               f"one delay; `wncs certify` covers the loop that runs) by {cert['criterion']} (margin "
                f"{cert['margin']:.3g}, {cert['solver']} {cert['solver_status']}); constant "
                f"delays stable up to {cert['constant_delay_max_stable']}")
     click.echo(f"delay-free loop time constant {cert['nominal_time_constant_s']:.3g} s "

@@ -315,7 +315,7 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
     """Judge ``cur`` (computed at the required d_M) against thresholds and the baseline."""
     items: list[CheckItem] = []
     b = baseline
-    rng = f"d in [{cur.d_m}, {cur.d_M}]"
+    rng = f"d in [{cur.d_m}, {cur.d_M}] of the idealised model (14)"
     # 1. the certificate at the required d_M
     if cur.certified:
         msg = f"certified ({cur.criterion}) for {rng}, verified margin {cur.cert_margin:.3g}"
