@@ -13,6 +13,14 @@ from wncs_design.lmi.multidelay import CRITERIA as LOOP_CRITERIA
 from .options import criterion_option, echo_json, json_option, output_option, quiet_option, solver_option
 
 
+def _constant_delay_note(r: dict) -> str:
+    """'constant delays stable up to N' of a certify row; the search scans only the delays it
+    needs, so where no unstable delay was reached the bound is a lower one ('scanned to M')."""
+    more = (f", scanned to {r['constant_delay_scanned_to']}"
+            if r["constant_delay_max_stable"] >= r["constant_delay_scanned_to"] else "")
+    return f"constant delays stable up to {r['constant_delay_max_stable']}{more}"
+
+
 def _progress(quiet: bool):
     if quiet:
         return None
@@ -214,12 +222,8 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop
         click.echo(f"{source}: d_m = {problem.d_m}")
         for r in rows:
             dm = r["d_M"] if r["d_M"] is not None else "none"
-            # the search scans only the delays it needs: past the scan, the bound is a lower one
-            more = (f", scanned to {r['constant_delay_scanned_to']}"
-                    if r["constant_delay_max_stable"] >= r["constant_delay_scanned_to"] else "")
             click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = "
-                       f"{r.get('margin', float('nan')):.3g}"
-                       f"  (constant delays stable up to {r['constant_delay_max_stable']}{more})")
+                       f"{r.get('margin', float('nan')):.3g}  ({_constant_delay_note(r)})")
         return
     _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D"), loop_criterion,
                    rtt_min, tradeoff_points, output, as_json)
@@ -272,12 +276,8 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
             click.echo(f"  law {r['law']}: not certified ({r['reason']})")
     for r in rows:
         dm = r["d_M"] if r["d_M"] is not None else "none"
-        # the search scans only the delays it needs: past the scan, the bound is a lower one
-        more = (f", scanned to {r['constant_delay_scanned_to']}"
-                if r["constant_delay_max_stable"] >= r["constant_delay_scanned_to"] else "")
         click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
-                   f"[{problem.d_m}, {dm}] (constant delays stable up to "
-                   f"{r['constant_delay_max_stable']}{more})")
+                   f"[{problem.d_m}, {dm}] ({_constant_delay_note(r)})")
     if output:
         click.echo(f"wrote {output}")
 
