@@ -132,7 +132,8 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
 @click.command("hil")
 @click.argument("gains", type=click.Path(dir_okay=False))
 @click.option("--trace", "trace", type=click.Path(dir_okay=False), required=True,
-              help="RTT trace replayed by the two relays (rtt1, rtt2).")
+              help="RTT trace replayed by the relays: node i's link takes column i (the last "
+                   "column for nodes beyond).")
 @click.option("--law", default="C", show_default=True, help="Controller law (A, B, C, D).")
 @duration_option("Seconds.", default=60.0)
 @seed_option()
@@ -141,50 +142,68 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
               help="Also run `simulate` on the same trace and report both.")
 @key_options("every packet of the loop")
 @click.option("--spec", "spec", type=click.Path(dir_okay=False), default=None,
-              help="System spec whose network.auth names the key (key_env or key_file).")
+              help="System spec: nodes, signal names and units, reference, noise, divergence, "
+                   "actuator limits (as `wncs simulate --spec`), and network.auth naming the "
+                   "key (key_env or key_file). Default: the paper's layout for a gain file of "
+                   "the pendulum's shape, else one node per output.")
 @click.option("--fault", "fault", multiple=True, metavar="KIND:T0-T1",
               help="Inject a fault (repeatable; seconds): loss, duplicate, reorder, replay, "
-                   "forge at both relays (KIND:T0-T1), kill_node:T_KILL-T_RESTART (Sensor2), "
-                   "restart_controller:T (resumes from its log; needs --log-dir).")
+                   "forge at every relay (KIND:T0-T1), kill_node:T_KILL-T_RESTART (node 1's "
+                   "process), restart_controller:T_KILL[-T_RESUME] (the controller process "
+                   "SIGKILLed, a new process resumes from its log; needs --log-dir).")
 @click.option("--log-dir", "log_dir", type=click.Path(file_okay=False), default=None,
               help="Folder of the per-process logs (one flushed line per tick).")
 @json_option()
 def hil_cmd(gains, trace, law, duration, seed, predictors, compare, key_file, key_env, spec,
             fault, log_dir, as_json) -> None:
-    """Real-time loop over UDP on 127.0.0.1 (Fig. 8): controller, plant+Sensor1, Sensor2,
-    and two trace-driven relays, at h; logs the achieved timing: missed ticks (command sent
-    more than h/2 late) split by cause (woke more than h/4 late, i.e. host stalls, or compute),
-    the host's CPU steal during the run (Linux), wake-up lateness and the step's p50/p99."""
+    """Real-time loop over UDP on 127.0.0.1 (Fig. 8) for any plant: the controller, the plant
+    with node 0 (actuator), one process per other sensor node and one trace-driven relay per
+    node, at h, each an OS process; logs the achieved timing: missed ticks (command sent more
+    than h/2 late) split by cause (woke more than h/4 late, i.e. host stalls, or compute), the
+    host's CPU steal during the run (Linux), wake-up lateness and the step's p50/p99."""
     from wncs_design.formats.gainfile import read_gains
     from wncs_design.network.traces import read_trace
     from wncs_design.sim.hil import parse_faults, run_hil
+    from wncs_design.sim.simulate import describe_figures
 
     key = load_key_opt(key_file, key_env)
-    if key is None and spec is not None:
+    setup = None
+    if spec is not None:
+        from wncs_design.sim.setup import setup_from_spec
         from wncs_design.spec.loader import load_spec, spec_key
 
-        key = spec_key(load_spec(spec))
+        sp = load_spec(spec)
+        setup = setup_from_spec(sp)
+        if key is None:
+            key = spec_key(sp)
     gs = read_gains(gains)
+    if setup is None:
+        from wncs_design.sim.setup import default_setup
+
+        setup = default_setup(gs)
     tr = read_trace(trace)
-    res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed, key=key,
+    res = run_hil(gs, tr, law, duration, predictors=predictors, seed=seed, setup=setup, key=key,
                   faults=parse_faults(fault, float(gs.h)), log_dir=log_dir)
     out = {k: v for k, v in res.items()
            if k not in ("x", "u", "late_us", "wake_us", "pid", "inside_region")}
     if compare:
         from wncs_design.sim import simulate as sim
 
-        s = sim.simulate(gains, trace, [law], duration_s=duration, seed=seed,
-                         predictors=predictors)
+        s = sim.simulate(gs, tr, [law], duration_s=duration, seed=seed,
+                         predictors=predictors, setup=setup)
         out["simulate"] = s.summary()[law]
     if as_json:
         echo_json(out)
     else:
         steal = res["host_steal_pct"]
-        click.echo(f"hil {law}: {res['ticks']} ticks, missed {res['missed_ticks']} "
-                   f"({res['missed_pct']:.2f} %; {res['missed_woke_late']} of them woke > h/4 late"
-                   f"{'' if steal is None else f', host steal {steal:.1f} %'}), lateness p99 "
-                   f"{res['lateness_us']['p99']:.0f} us, step p50/p99 {res['step_us']['p50']:.0f}/"
-                   f"{res['step_us']['p99']:.0f} us; {out['summary']}")
+        sm = res["summary"]
+        st = "stable" if sm["stable"] else f"DIVERGED at {sm['diverged_at_s']:.2f} s"
+        click.echo(f"hil {law}: {res['ticks']} ticks, {len(res['nodes'])} node(s), missed "
+                   f"{res['missed_ticks']} ({res['missed_pct']:.2f} %; {res['missed_woke_late']} "
+                   f"of them woke > h/4 late{'' if steal is None else f', host steal {steal:.1f} %'}"
+                   f"), lateness p99 {res['lateness_us']['p99']:.0f} us, step p50/p99 "
+                   f"{res['step_us']['p50']:.0f}/{res['step_us']['p99']:.0f} us")
+        click.echo(f"hil {law}: {st}, {', '.join(describe_figures(sm, setup))}")
         mo = res["monitor"]
         click.echo(f"monitor: {'certified region' if mo['region_certified'] else 'NO certified region'}"
                    f", outside {mo['time_outside_s']:.2f} s, longest excursion "
@@ -192,7 +211,9 @@ def hil_cmd(gains, trace, law, duration, seed, predictors, compare, key_file, ke
         if res["auth"] is not None or fault:
             click.echo(f"faults: {res['faults']}")
         if compare:
-            click.echo(f"simulate {law}: {out['simulate']}")
+            s = out["simulate"]
+            st = "stable" if s["stable"] else f"DIVERGED at {s['diverged_at_s']:.2f} s"
+            click.echo(f"simulate {law}: {st}, {', '.join(describe_figures(s, setup))}")
 
 
 COMMANDS = [simulate_cmd, hil_cmd]

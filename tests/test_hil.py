@@ -1,4 +1,5 @@
-"""`wncs hil`: the Fig. 8 loop as separate processes over UDP on 127.0.0.1 with two relays.
+"""`wncs hil`: the Fig. 8 loop (the paper's layout) as separate processes over UDP on 127.0.0.1
+with two relays (other plants: tests/test_hil_generic.py).
 
 Only function is asserted here (packets flow through both relays, the plant moves, the loop is
 stable on calm links); the real-time figures (missed ticks, lateness) depend on the host's load
@@ -23,7 +24,8 @@ def test_hil_runs_over_loopback():
     tr = make_trace("calm", 2, 8.0, gs.h, 0.0)
     r = run_hil(gs, tr, "C", 2.0, seed=2)
     assert HOST == "127.0.0.1"
-    assert r["ticks"] == 400 and len(r["relays"]) == 2
+    assert r["ticks"] == 400 and len(r["relays"]) == 2 and r["nodes"] == [[0], [1]]
+    assert set(r["sensors"]) == {1} and r["sensors"][1]["malformed"] == 0
     for st in r["relays"].values():
         assert st["forwarded"] > 300 and st["returned"] > 300  # most ticks made the round trip
     assert r["summary"]["stable"] and 0 < r["summary"]["max_abs_alpha_deg"] < 5
@@ -50,7 +52,7 @@ def test_hil_with_key_is_stable_and_drops_nothing():
     tr = make_trace("calm", 2, 8.0, gs.h, 0.0)
     r = run_hil(gs, tr, "C", 2.0, seed=2, key=KEY)
     assert r["summary"]["stable"] and r["summary"]["max_abs_alpha_deg"] < 5
-    for who in ("controller", "plant", "sensor2"):
+    for who in ("controller", "plant", "node1"):
         c = r["auth"][who]
         assert c["ok"] > 300 and sum(v for k, v in c.items() if k != "ok") == 0, (who, c)
     assert r["faults"]["auth_dropped"] == dict.fromkeys(
@@ -61,10 +63,14 @@ def test_hil_with_key_is_stable_and_drops_nothing():
 @pytest.mark.slow
 def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     """Loss, duplication, reordering, replayed and forged datagrams at both relays, Sensor2
-    killed (SIGKILL) and restarted, the controller rebuilt from its log (replays across the
-    restart: its anti-replay window comes from the log too), on the GRU predictor a
-    deployment uses: the loop stays stable, every injected duplicate/replay/forgery is dropped
-    and counted, every log is complete up to its process's end. Judged on counts, not timing."""
+    killed (SIGKILL) and restarted, the controller process killed (SIGKILL) and a new OS
+    process resuming from its log, on the GRU predictor a deployment uses: the loop stays
+    stable, every injected duplicate/replay/forgery is dropped and counted (the replays after
+    the restart too: the anti-replay window comes from the log), every log is complete up to
+    its process's end. Judged on counts, not timing."""
+    import json
+    import os
+
     from wncs_design.formats.predictor import default_predictor_path
     from wncs_design.sim.hil import parse_faults
 
@@ -73,9 +79,9 @@ def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     tr = make_trace("calm", 2, 8.0, h, 0.0)
     faults = parse_faults(["loss:0.3-0.4", "duplicate:0.5-0.6", "reorder:0.7-0.8",
                            "replay:0.9-1.0", "forge:1.1-1.2", "kill_node:1.4-1.6",
-                           "restart_controller:2.0", "replay:2.0-2.05"], h)
-    assert faults["kill_node"] == (280, 320) and faults["restart_controller"] == 400
-    r = run_hil(gs, tr, "C", 2.5, seed=2, key=KEY, faults=faults, log_dir=str(tmp_path),
+                           "restart_controller:2.0", "replay:2.4-2.45"], h)
+    assert faults["kill_node"] == (280, 320) and faults["restart_controller"] == (400, 401)
+    r = run_hil(gs, tr, "C", 2.6, seed=2, key=KEY, faults=faults, log_dir=str(tmp_path),
                 predictors=str(default_predictor_path()))
     n = r["ticks"]
     assert r["summary"]["stable"], r["summary"]
@@ -90,15 +96,29 @@ def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     # there (the killed Sensor2's drops come from its log's last line)
     assert (sum(d.values()) + fs["killed_node_auth_dropped"]
             == inj["duplicate"] + inj["replay"] + inj["forge"]), (d, inj, fs)
+    # the controller: a new OS process (the killed one's pid is not this run's reporter)
+    # resumed from the killed one's last logged tick, after a gap it replayed with u held
+    c = r["controller"]
+    killed = r["killed_pids"]["controller"]
+    assert killed != r["pid"] and r["pid"] != os.getpid()
+    assert 395 <= c["restored_tick"] <= 400 and c["log_cut_bytes"] >= 0
+    assert c["first_tick"] == c["restored_tick"] + 1 + c["replayed_ticks"] < n - 50
+    assert fs["controller_down_ticks"] == c["replayed_ticks"] >= 1
     # logs: complete to the end of each process (flushed per tick)
     rows = (tmp_path / "sensor2.csv").read_text().splitlines()[1:]
     ks = [int(x.split(",")[0]) for x in rows]
-    first = r["sensor2"]["first_tick"]
+    first = r["sensors"][1]["first_tick"]
     pre = ks[:ks.index(first)]              # the killed instance: every tick until the kill
     assert pre == list(range(len(pre))) and 200 < len(pre) <= 282 and 320 <= first < n
     assert ks[len(pre):] == list(range(first, n))
     assert len((tmp_path / "plant.csv").read_text().splitlines()) == n + 1
-    assert len((tmp_path / "controller.jsonl").read_text().splitlines()) == n
+    recs = [json.loads(x) for x in (tmp_path / "controller.jsonl").read_text().splitlines()]
+    assert [x["k"] for x in recs] == list(range(n))        # killed + successor, no gap
+    held = [x["k"] for x in recs if not x.get("sent", True)]
+    assert held == list(range(c["restored_tick"] + 1, c["first_tick"]))
+    # the commands of the held ticks are the last one sent before the kill
+    assert all(recs[k]["u"] == recs[c["restored_tick"]]["u"] for k in held)
+    assert np.isfinite(r["u"]).all() and np.isnan(r["late_us"][held]).all()
 
 
 def test_parse_faults_and_cli_errors(tmp_path, monkeypatch, capsys):
@@ -108,8 +128,10 @@ def test_parse_faults_and_cli_errors(tmp_path, monkeypatch, capsys):
     from wncs_design.sim.hil import parse_faults
 
     f = parse_faults(["loss:0.1-0.2", "loss:0.5-0.6", "restart_controller:1"], 0.005)
-    assert f == {"loss": [(20, 40), (100, 120)], "restart_controller": 200}
-    for bad in ("loss:0.2-0.1", "jam:0-1", "kill_node:1", "restart_controller:x", "forge"):
+    assert f == {"loss": [(20, 40), (100, 120)], "restart_controller": (200, 201)}
+    assert parse_faults(["restart_controller:1-1.5"], 0.005) == {"restart_controller": (200, 300)}
+    for bad in ("loss:0.2-0.1", "jam:0-1", "kill_node:1", "restart_controller:x", "forge",
+                "restart_controller:1-0.5"):
         with pytest.raises(InputError, match="--fault"):
             parse_faults([bad], 0.005)
     from wncs_design.formats.gainfile import write_gains
