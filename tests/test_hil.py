@@ -79,9 +79,9 @@ def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     tr = make_trace("calm", 2, 8.0, h, 0.0)
     faults = parse_faults(["loss:0.3-0.4", "duplicate:0.5-0.6", "reorder:0.7-0.8",
                            "replay:0.9-1.0", "forge:1.1-1.2", "kill_node:1.4-1.6",
-                           "restart_controller:2.0", "replay:2.4-2.45"], h)
-    assert faults["kill_node"] == (280, 320) and faults["restart_controller"] == (400, 401)
-    r = run_hil(gs, tr, "C", 2.6, seed=2, key=KEY, faults=faults, log_dir=str(tmp_path),
+                           "restart_controller:2.4", "replay:2.8-2.85"], h)
+    assert faults["kill_node"] == (280, 320) and faults["restart_controller"] == (480, 481)
+    r = run_hil(gs, tr, "C", 3.0, seed=2, key=KEY, faults=faults, log_dir=str(tmp_path),
                 predictors=str(default_predictor_path()))
     n = r["ticks"]
     assert r["summary"]["stable"], r["summary"]
@@ -101,7 +101,7 @@ def test_hil_fault_injection_with_the_shipped_gru(tmp_path):
     c = r["controller"]
     killed = r["killed_pids"]["controller"]
     assert killed != r["pid"] and r["pid"] != os.getpid()
-    assert 395 <= c["restored_tick"] <= 400 and c["log_cut_bytes"] >= 0
+    assert 475 <= c["restored_tick"] <= 480 and c["log_cut_bytes"] >= 0
     assert c["first_tick"] == c["restored_tick"] + 1 + c["replayed_ticks"] < n - 50
     assert fs["controller_down_ticks"] == c["replayed_ticks"] >= 1
     # logs: complete to the end of each process (flushed per tick)

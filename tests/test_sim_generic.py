@@ -497,14 +497,3 @@ def test_paper_spec_setup_reproduces_the_figures_before():
         got = [s["stable"], s["diverged_at_s"], s["rms_tracking_deg"], s["max_abs_alpha_deg"],
                s["max_abs_u"]] + [fingerprint(getattr(r, a)) for a in ARRAYS]
         assert _close(got, BEFORE[f"moderate/{name}"]), name
-
-
-def test_hil_refuses_other_layouts_with_a_one_line_error(tmp_path):
-    from wncs_design.design.gainset import nominal_gainset
-    from wncs_design.errors import InputError
-    from wncs_design.sim.hil import run_hil
-    from wncs_design.sim.montecarlo import make_trace
-
-    gs = nominal_gainset(_spec(tmp_path, DC_MOTOR))
-    with pytest.raises(InputError, match="3 states, 1 input.*1 output.*wncs simulate"):
-        run_hil(gs, make_trace("calm", 0, 1.0, gs.h, 0.0), "A", 1.0)

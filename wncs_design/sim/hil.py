@@ -212,9 +212,10 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
     if kill is not None:
         events.append((kill[0], ("sensor", 1), ctx.Process(target=sensor_proc, args=(
             1, len(rows[1]), p_node[1], n, h, q, sync, key, log_dir, kill[1])), "node"))
+    killed_ev = ctx.Event()
     if rst is not None:
         events.append((rst[0], "controller", ctx.Process(target=controller_proc, args=(
-            ctrl_cfg, q, sync, rst)), "controller"))
+            ctrl_cfg, q, sync, rst, killed_ev)), "controller"))
     events.sort(key=lambda e: e[0])
     standbys = [e[2] for e in events]
     for p in list(procs.values()) + standbys:
@@ -249,6 +250,8 @@ def run_hil(gains: Any, trace: Any, law: str = "C", duration_s: float = 60.0, *,
                 standbys.remove(succ)
                 restarts[kind] += 1
                 killed[kind] = old.pid
+                if kind == "controller":
+                    killed_ev.set()
                 if kind == "node":
                     restarts["killed_node_auth_dropped"] = last_dropped(log_dir, sensor_name(1))
         expect = len(procs)

@@ -10,14 +10,15 @@ state and counts.
 
 A successor (``restart_controller``: the main process SIGKILLs the controller process at the
 start of tick k_kill) is a new OS process started with the run (a cold Python start takes
-seconds on a loaded host), waiting, not bound, until k_kill + 1/2 tick. It then binds the
-controller's port, reads the tail of the log (an incomplete last line, cut by the kill, is cut
-off the file and counted), restores the last complete line's checkpoint into a new Controller,
+seconds on a loaded host), waiting, not bound, until the main process has reaped the killed
+one. It then reads the tail of the log (an incomplete last line, cut by the kill, is cut off
+the file and counted), restores the last complete line's checkpoint into a new Controller,
 re-warms the predictors with the logged RTTs of the last ``REWARM`` ticks, and replays the ticks
 the loop ran without a controller (from the last logged tick to the resume tick) with no
 packets, the input held at the last command sent (what the plant holds, eq. (3)): estimator
-open loop, integrator as under packet loss. Its sequence numbers resume at 8 k, its anti-replay
-window, address bindings and drop counts come from the log.
+open loop, integrator as under packet loss; then it binds the controller's port and serves
+from the next tick of the clock. Its sequence numbers resume at 8 k, its anti-replay window,
+address bindings and drop counts come from the log.
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ from .hil_nodes import (
     decode_measurement,
     drain,
     encode_command,
-    join_late,
     open_,
     seal,
     start,
@@ -48,9 +48,9 @@ from .hil_nodes import (
 )
 
 #: ticks of logged RTTs a successor feeds its predictors
-REWARM = 100
+REWARM = 40
 #: bytes of the log's tail a successor reads (a line is about 11 kB for the pendulum)
-TAIL_BYTES = 1 << 21
+TAIL_BYTES = 1 << 20
 LOG_NAME = "controller.jsonl"
 
 
@@ -142,9 +142,11 @@ def resume(ctrl: Any, auth: Any, log_path: str) -> dict[str, Any]:
     return info
 
 
-def controller_proc(cfg: dict, q, sync, restart: tuple[int, int] | None = None) -> None:
+def controller_proc(cfg: dict, q, sync, restart: tuple[int, int] | None = None,
+                    killed: Any = None) -> None:
     """The controller process (``restart`` None) or the standby successor of a killed one
-    (``restart`` = (k_kill, k_resume)). Puts ("controller", result) on ``q`` at the end."""
+    (``restart`` = (k_kill, k_resume); ``killed``: the event the main process sets once the
+    killed process is reaped). Puts ("controller", result) on ``q`` at the end."""
     from ..network._udp import realtime, wait_until
     from ..runtime import packets
     from .simulate import monitor_summary
@@ -172,13 +174,15 @@ def controller_proc(cfg: dict, q, sync, restart: tuple[int, int] | None = None) 
             log = Log(log_dir, LOG_NAME)
             t0 = start(sync)
         else:
-            t0 = join_late(sync, hn, restart[0] + 1)
+            sync[1].wait()
+            t0 = int(sync[2].value)
+            killed.wait()               # set by the main process once the old one is reaped
             t_wake = time.perf_counter()
-            sock = udp_retry(cfg["port"])
             k0 = min(n, max(restart[1], (time.time_ns() - t0) // hn + 1))
             auth = auth_for(cfg["key"], 255, tuple(range(nn)), k0)
+            info = resume(ctrl, auth, log_path)    # the killed process's log is final
             log = Log(log_dir, LOG_NAME)
-            info = resume(ctrl, auth, log_path)
+            sock = udp_retry(cfg["port"])
             while info["restored_tick"] is not None:   # replay up to the clock's next tick
                 k1 = min(n, max(k0, (time.time_ns() - t0) // hn + 1))
                 if ctrl.k + 1 >= k1:
