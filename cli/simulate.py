@@ -137,7 +137,9 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
 @click.option("--law", default="C", show_default=True, help="Controller law (A, B, C, D).")
 @duration_option("Seconds.", default=60.0)
 @seed_option()
-@click.option("--predictors", default="persistence", show_default=True)
+@click.option("--predictors", default="persistence", show_default=True,
+              help="RTT predictors of laws B, C: persistence, oracle, const:N, a predictor "
+                   "file or 'P1,P2' (the shipped GRU: 2 nodes, trained at h = 5 ms).")
 @click.option("--compare/--no-compare", default=True, show_default=True,
               help="Also run `simulate` on the same trace and report both.")
 @key_options("every packet of the loop")
