@@ -109,3 +109,104 @@ def test_hil_cli_with_a_gallery_spec(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "hil A: stable" in out and "max |gap|" in out and "simulate A: stable" in out, out
     assert "alpha" not in out and "deg" not in out, out
+
+
+def test_framing_of_several_inputs_and_rows():
+    from wncs_design.errors import DataError
+    from wncs_design.runtime import packets
+    from wncs_design.sim.hil_nodes import (
+        SensorState,
+        decode_command,
+        decode_measurement,
+        encode_command,
+        encode_measurement,
+    )
+
+    b = encode_command(7, [0.5, -1.25])
+    assert len(b) == 18 and decode_command(b, 2)[0] == 7
+    assert decode_command(b, 2)[1].tolist() == [0.5, -1.25]
+    assert encode_command(7, [0.5]) == packets.encode_command(7, 0.5)   # m = 1: the plain packet
+    a = decode_measurement(encode_measurement(1, 3, [0.25, 2.0], 9))
+    assert (a.node, a.ts, a.value, a.sample) == (1, 3, [0.25, 2.0], 9)
+    assert decode_measurement(encode_measurement(0, 3, [0.25], 9)).value == 0.25
+    mixed = encode_measurement(1, 3, [0.25], 9) + encode_measurement(1, 4, [2.0], 9)
+    for bad, rows in ((b"", None), (b"Y" * 15, None), (mixed, None),
+                      (encode_measurement(1, 3, [0.25, 2.0], 9), 1)):
+        with pytest.raises(DataError):
+            decode_measurement(bad, rows)
+    with pytest.raises(DataError):
+        decode_command(b[:9] + packets.encode_command(8, 1.0), 2)
+    st = SensorState(rows=2)
+    st.on_datagram(encode_measurement(9, 0, [1.0], 4), ("127.0.0.1", 1))     # one row short
+    st.on_datagram(encode_measurement(9, 0, [1.0, 2.0], 5), ("127.0.0.1", 1))
+    assert st.malformed == 1 and st.values.tolist() == [1.0, 2.0] and st.a_tick == 5
+
+
+def test_read_log_tail_cuts_a_line_the_kill_interrupted(tmp_path):
+    from wncs_design.sim.hil_faults import read_log_tail
+
+    p = tmp_path / "c.jsonl"
+    p.write_bytes(b"".join(b'{"k": %d}\n' % k for k in range(100)) + b'{"k": 100, "u": [0.')
+    lines, cut = read_log_tail(str(p), 1 << 20)
+    assert cut == len(b'{"k": 100, "u": [0.') and len(lines) == 100 and lines[-1] == b'{"k": 99}'
+    assert p.read_bytes().endswith(b'{"k": 99}\n')               # cut off the file
+    lines, cut = read_log_tail(str(p), 40)                        # a tail: the first, cut, dropped
+    assert cut == 0 and lines[-1] == b'{"k": 99}' and all(ln.startswith(b'{"k"') for ln in lines)
+
+
+def test_a_resumed_controller_continues_as_the_killed_one_would(tmp_path):
+    """Drive the three-tank Controller 60 ticks through a loop with delays, logging as the hil
+    controller process does; a fresh Controller resumed from the log (no gap) then gives the
+    same commands as the original on the same arrivals, tick for tick; with a gap of 5 ticks it
+    replays them with u held (logged ``sent: false``)."""
+    import json
+
+    from wncs_design.runtime.controller import Arrival
+    from wncs_design.sim.hil_ctrl import LOG_NAME, _auth_state, hold_ticks, make_controller, resume
+    from wncs_design.sim.hil_faults import checkpoint
+    from wncs_design.sim.hil_nodes import Log
+    from wncs_design.sim.setup import reference_matrix
+
+    gs, su = _gallery("three_tanks")
+    rows = [list(r) for r in su.node_rows]
+    cfg = {"gains": gs, "law": "C", "predictors": "persistence", "h": gs.h, "node_rows": rows,
+           "options": {"u_min": su.u_min, "u_max": su.u_max}}
+    n = 80
+    ref = reference_matrix(su, n, gs.h)
+    Ad, Bd, C = np.asarray(gs.Ad), np.asarray(gs.Bd), np.asarray(gs.C)
+    x, X, U = np.zeros(3), [], []
+    ctrl = make_controller(cfg)
+    log = Log(str(tmp_path), LOG_NAME)
+
+    def arrivals(k):   # node 0 two ticks old, node 1 three ticks old
+        out = []
+        for i, d in ((0, 2), (1, 3)):
+            if k - d >= 0:
+                out.append(Arrival(i, k - d, (C @ X[k - d])[rows[i]].tolist(), k - d))
+        return out
+
+    for k in range(n):
+        X.append(x.copy())
+        u = ctrl.step(k, arrivals(k), ref[k])
+        ctrl.prepare_next()
+        U.append(u)
+        if k < 60:
+            log.write(json.dumps({"k": k, "u": u.tolist(), "rtt": ctrl.rtt[:2],
+                                  "ckpt": checkpoint(ctrl), "auth": _auth_state(None)}))
+        x = Ad @ x + Bd @ (U[k - 1] if k >= 1 else np.zeros(2))
+    log.close()
+    new = make_controller(cfg)
+    info = resume(new, None, str(tmp_path / LOG_NAME))
+    assert info["restored_tick"] == 59 and info["log_cut_bytes"] == 0
+    for k in range(60, n):
+        assert np.allclose(new.step(k, arrivals(k), ref[k]), U[k], rtol=0, atol=1e-12), k
+        new.prepare_next()
+    gap = make_controller(cfg)
+    resume(gap, None, str(tmp_path / LOG_NAME))
+    log = Log(str(tmp_path), LOG_NAME)
+    assert hold_ticks(gap, 60, 65, ref, log) == 5
+    log.close()
+    tail = [json.loads(x) for x in (tmp_path / LOG_NAME).read_text().splitlines()[-5:]]
+    assert [t["k"] for t in tail] == list(range(60, 65)) and not any(t["sent"] for t in tail)
+    assert all(t["u"] == U[59].tolist() for t in tail) and gap.k == 64
+    assert np.isfinite(gap.step(65, arrivals(65), ref[65])).all()
