@@ -154,7 +154,8 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
                    "process), restart_controller:T_KILL[-T_RESUME] (the controller process "
                    "SIGKILLed, a new process resumes from its log; needs --log-dir).")
 @click.option("--log-dir", "log_dir", type=click.Path(file_okay=False), default=None,
-              help="Folder of the per-process logs (one flushed line per tick).")
+              help="Folder of the per-process logs (one flushed line per tick): "
+                   "controller.jsonl, plant.csv, sensor2.csv ... (replaced by each run).")
 @json_option()
 def hil_cmd(gains, trace, law, duration, seed, predictors, compare, key_file, key_env, spec,
             fault, log_dir, as_json) -> None:
