@@ -98,3 +98,85 @@ def test_complex_dataset_is_refused_not_truncated(tmp_path, gs):
         f["F0"] = F0 + 1j
     with pytest.raises(DataError, match=r"F0.*expected real numbers, got a dataset of type complex"):
         read_gains(p)
+
+
+# ----------------------------------------------------------------------------- names, units, limits
+GALLERY = SPECS / "examples"
+
+
+@pytest.fixture()
+def three_tanks():
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.spec.loader import load_spec
+
+    return nominal_gainset(load_spec(GALLERY / "three_tanks.yaml"))
+
+
+def test_names_units_nodes_limits_round_trip(tmp_path, three_tanks):
+    gs = three_tanks
+    assert gs.outputs == ("h1", "h2", "h3") and gs.node_rows == ((0, 2), (1,))
+    assert gs.units["q1"] == "m3/s" and gs.plant_kind == "state_space"
+    back = read_gains(write_gains(tmp_path / "g.h5", gs))
+    for k in ("states", "inputs", "outputs", "tracked", "units", "node_rows", "plant_kind"):
+        assert getattr(back, k) == getattr(gs, k), k
+    for k in ("u_min", "u_max"):
+        assert np.array_equal(getattr(back, k), [-2.0, 2.0][k == "u_max"] * np.ones(2))
+    assert back.u_rate is None and back.nodes() == ((0, 2), (1,))
+
+
+def test_file_without_names_reads_with_defaults():
+    # written before the signals group and the limits existed
+    old = read_gains(SPECS.parent / "tests" / "data" / "baseline_default.h5")
+    with h5py.File(SPECS.parent / "tests" / "data" / "baseline_default.h5") as f:
+        assert "signals" not in f and "u_min" not in f
+    assert old.states == () and old.names("states") == ("x1", "x2", "x3", "x4")
+    assert old.names("inputs") == ("u1",) and old.names("outputs") == ("y1", "y2")
+    assert old.nodes() == ((0,), (1,)) and old.u_min is old.u_max is old.u_rate is None
+    assert old.units == {} and old.unit("theta") == "" and old.plant_kind == ""
+
+
+@pytest.mark.parametrize("corrupt,match", [
+    ("names", r"signals/outputs.*expected 3 names, got 2"),
+    ("nodes", r"signals/nodes.*exactly one node"),
+    ("limit", r"u_max.*expected 2 numbers"),
+    ("order", r"u_max.*u_min < u_max"),
+])
+def test_bad_signals_group(tmp_path, three_tanks, corrupt, match):
+    p = write_gains(tmp_path / "g.h5", three_tanks)
+    with h5py.File(p, "r+") as f:
+        if corrupt == "names":
+            f["signals"].attrs["outputs"] = np.array(["a", "b"], dtype=h5py.string_dtype())
+        elif corrupt == "nodes":
+            del f["signals/nodes/1"]
+        elif corrupt == "limit":
+            del f["u_max"]
+            f["u_max"] = np.ones(3)
+        else:
+            f["u_max"][...] = -3.0
+    with pytest.raises(DataError, match=match) as e:
+        read_gains(p)
+    assert str(p) in str(e.value)
+
+
+def test_controller_from_a_gain_file_applies_its_limits(tmp_path):
+    """The runtime Controller, given only a gain file, saturates u at the file's u_min/u_max
+    (dc_motor: +-24 V) and takes its nodes; a huge reference step would ask far more."""
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.runtime.controller import Arrival, Controller
+    from wncs_design.spec.loader import load_spec
+
+    spec = load_spec(GALLERY / "dc_motor.yaml")
+    gs = read_gains(write_gains(tmp_path / "g.h5", nominal_gainset(spec)))
+    assert np.array_equal(gs.u_max, [24.0]) and np.array_equal(gs.u_min, [-24.0])
+    ctrl = Controller(gs, [], "A")
+    assert ctrl.limited and ctrl.node_rows == [list(r) for r in gs.nodes()]
+    free = Controller(gs, [], "A", u_min=-np.inf, u_max=np.inf)
+    assert not free.limited
+    us, us_free = [], []
+    for k in range(20):
+        for c, out in ((ctrl, us), (free, us_free)):
+            arr = [Arrival(i, k - 1, np.zeros(len(r)), k - 1) for i, r in enumerate(c.node_rows)]
+            out.append(float(np.ravel(c.step(k, arr, 1e3))[0]))
+            c.prepare_next()
+    assert np.max(np.abs(us_free)) > 24.0 * 10  # the unlimited law asks for far more
+    assert np.max(np.abs(us)) == pytest.approx(24.0)

@@ -41,7 +41,19 @@ def gainset_from_F0(
         h=plant.h, L=plant.L, d_m=design.d_m, d_M=design.d_m if d_M is None else int(d_M),
         certificate=dict(certificate or {}), tuning=dict(tuning or {}),
         provenance=provenance(spec, **facts), output_bounds=spec.plant.output_bounds,
+        **signal_fields(spec),
     )
+
+
+def signal_fields(spec: SystemSpec) -> dict[str, Any]:
+    """The gain file's names, units, nodes and actuator limits from ``spec.plant`` (the
+    :class:`GainSet` fields states, inputs, outputs, tracked, units, node_rows, u_min, u_max,
+    u_rate, plant_kind), so that a gain file alone labels and limits the loop."""
+    pl = spec.plant
+    return {"states": tuple(pl.states), "inputs": tuple(pl.inputs), "outputs": tuple(pl.outputs),
+            "tracked": tuple(pl.tracked), "units": dict(pl.units),
+            "node_rows": tuple(tuple(r) for r in pl.node_rows), "u_min": pl.u_min,
+            "u_max": pl.u_max, "u_rate": pl.u_rate, "plant_kind": pl.kind}
 
 
 def nominal_gainset(spec: SystemSpec) -> GainSet:

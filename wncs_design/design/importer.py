@@ -18,6 +18,7 @@ from ..errors import DataError, SpecError
 from ..formats.gainfile import GainSet, check_gainset, provenance
 from ..lti.servo import servo_F1_H0
 from ..spec.loader import _check_keys, _Ctx, _integer, _matrix, load_spec, read_yaml
+from .gainset import signal_fields
 
 GAINS_YAML_KEYS = {"source", "plant_spec", "d_m", "d_M", "F0", "F1", "G", "H0", "K", "note"}
 
@@ -88,7 +89,8 @@ def import_gains(path: str | Path, spec_path: str | Path | None = None) -> GainS
                  d_m=d_m, d_M=d_M,
                  certificate={"certified": False, "claimed_d_M": d_M,
                               "note": "imported; not verified (run wncs certify)"},
-                 tuning={}, provenance=provenance(spec, **facts))
+                 tuning={}, provenance=provenance(spec, **facts),
+                 **(signal_fields(spec) if spec is not None else {}))
     return check_gainset(gs, file=str(path))
 
 

@@ -6,13 +6,19 @@ root datasets  Ad (n, n), Bd (n, m), C (p, n) measured outputs, C_track (q, n),
                F0 (m, n), F1 (q, n), G (m, q), H0 (m, q), K (n, p)
                output_bounds (p,), optional: |y_i| above it is implausible (the runtime
                rejects it; from the spec's plant.output_bounds; older files lack it)
+               u_min, u_max (m,), u_rate (m,) [per tick], optional: actuator limits in the
+               model's units of u (plant.u_min/u_max/u_rate; absent: none)
 root attrs     schema = "wncs-gains/1", h [s], L [samples], d_m, d_M [samples]
 groups         certificate/ (criterion, d_m, d_M, certified, margin, solver facts ...),
                tuning/ (G search result), provenance/ (spec file and SHA-256, tool version,
                solver and status, time), running_loop/ (one subgroup per law "A".."D": the
                certificate of the loop the runtime runs, in the network's terms: certified (bool,
                numpy re-verified), rtt_min_samples / rtt_max_samples (per node, the certified box),
-               the criterion, its margin and the matrices needed to re-verify it)
+               the criterion, its margin and the matrices needed to re-verify it),
+               signals/ (optional; files before it lack it and read with empty names: the
+               readers' defaults x1.., u1.., y1..): attrs states, inputs, outputs, tracked (names),
+               plant_kind (the spec's plant.type), subgroups units/ (attr per signal name) and
+               nodes/ (datasets "0", "1", ...: rows of C carried by each network node)
 Inside the groups: str/int/float/bool values are attributes, arrays are datasets, dicts are
 subgroups. Writes are atomic; reads check the schema, the shapes and finiteness.
 
@@ -40,6 +46,10 @@ from ..errors import DataError
 SCHEMA = "wncs-gains/1"
 MATRICES = ("Ad", "Bd", "C", "C_track", "F0", "F1", "G", "H0", "K")
 GROUPS = ("certificate", "tuning", "provenance", "running_loop")
+#: optional (m,) actuator-limit datasets at the root (model units of u; u_rate per tick)
+LIMITS = ("u_min", "u_max", "u_rate")
+#: the name lists of the optional ``signals`` group, with the default prefix of each
+NAMES = {"states": "x", "inputs": "u", "outputs": "y", "tracked": "r"}
 
 
 @dataclass(frozen=True)
@@ -84,6 +94,19 @@ class GainSet:
     output_bounds : ndarray or None
         (p,) bound on |y_i| per row of C beyond which the runtime rejects a measurement as
         implausible (from the spec's ``plant.output_bounds``); None: the runtime's fallback.
+    states, inputs, outputs, tracked : tuple of str
+        Names of the n states, m inputs, p measured outputs (rows of C) and q tracked outputs
+        (the spec's ``plant``); empty: unknown (:meth:`names` gives x1.., u1.., y1.., r1..).
+    units : dict
+        Display unit per signal name (``plant.units``; e.g. {"theta": "deg"}).
+    node_rows : tuple of tuple of int
+        Rows of C carried by each network node, node 0 first (``plant.nodes``); empty: one
+        node per row.
+    u_min, u_max, u_rate : ndarray or None
+        (m,) actuator saturation and maximum |u[k] - u[k-1]| per tick, in the model's units of
+        u (``plant.u_min`` ...); None: no limit.
+    plant_kind : str
+        The spec's ``plant.type`` ("pendulum_manipulator", "state_space", ...); "" if unknown.
     """
 
     Ad: np.ndarray
@@ -104,6 +127,16 @@ class GainSet:
     provenance: dict = field(default_factory=dict)
     running_loop: dict = field(default_factory=dict)
     output_bounds: np.ndarray | None = None
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ()
+    tracked: tuple[str, ...] = ()
+    units: dict = field(default_factory=dict)
+    node_rows: tuple[tuple[int, ...], ...] = ()
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    u_rate: np.ndarray | None = None
+    plant_kind: str = ""
 
     @property
     def n(self) -> int:
@@ -112,6 +145,24 @@ class GainSet:
     @property
     def m(self) -> int:
         return self.Bd.shape[1]
+
+    def names(self, which: str) -> tuple[str, ...]:
+        """The names of ``which`` ("states", "inputs", "outputs", "tracked"): the file's, else
+        the defaults x1.., u1.., y1.., r1.. (a file written before names were stored)."""
+        own = getattr(self, which)
+        if own:
+            return tuple(own)
+        count = {"states": self.n, "inputs": self.m, "outputs": np.shape(self.C)[0],
+                 "tracked": np.shape(self.C_track)[0]}[which]
+        return tuple(f"{NAMES[which]}{i + 1}" for i in range(count))
+
+    def unit(self, name: str) -> str:
+        """The display unit of signal ``name`` ("" if none is stored)."""
+        return str(self.units.get(name, ""))
+
+    def nodes(self) -> tuple[tuple[int, ...], ...]:
+        """Rows of C per network node: the file's, else one node per row."""
+        return self.node_rows or tuple((i,) for i in range(np.shape(self.C)[0]))
 
     def replace(self, **changes: Any) -> GainSet:
         """A copy with some fields changed (matrices as arrays, groups as dicts)."""
@@ -164,7 +215,77 @@ def check_gainset(gs: GainSet, file: str | None = None) -> GainSet:
         raise DataError(f"expected d_M >= d_m, got d_m={gs.d_m}, d_M={gs.d_M}", file=file,
                         field="d_M")
     return replace(gs, **mats, h=float(gs.h), L=int(gs.L), d_m=int(gs.d_m), d_M=int(gs.d_M),
-                   output_bounds=ob)
+                   output_bounds=ob, **_check_signals(gs, n, m, p, q, file))
+
+
+def _check_signals(gs: GainSet, n: int, m: int, p: int, q: int, file: str | None) -> dict:
+    """The names, units, nodes and actuator limits of ``gs``, validated against its shapes."""
+    out: dict[str, Any] = {}
+    for k, count in (("states", n), ("inputs", m), ("outputs", p), ("tracked", q)):
+        v = tuple(str(x) for x in (getattr(gs, k) or ()))
+        if v and len(v) != count:
+            raise DataError(f"expected {count} names, got {len(v)}", file=file, field=f"signals/{k}")
+        out[k] = v
+    out["units"] = {str(k): str(v) for k, v in dict(gs.units or {}).items()}
+    rows = tuple(tuple(int(i) for i in r) for r in (gs.node_rows or ()))
+    if rows and sorted(i for r in rows for i in r) != list(range(p)):
+        raise DataError(f"expected every row 0..{p - 1} of C on exactly one node, got {rows}",
+                        file=file, field="signals/nodes")
+    out["node_rows"] = rows
+    for k in LIMITS:
+        v = getattr(gs, k)
+        if v is not None:
+            v = np.asarray(v, dtype=float).reshape(-1)
+            if v.shape != (m,) or np.any(np.isnan(v)) or (k == "u_rate" and np.any(v <= 0)):
+                raise DataError(f"expected {m} numbers (one per input)"
+                                + (", each > 0" if k == "u_rate" else "") + f", got {v}",
+                                file=file, field=k)
+        out[k] = v
+    if out["u_min"] is not None and out["u_max"] is not None and np.any(out["u_min"] >= out["u_max"]):
+        raise DataError("expected u_min < u_max for every input", file=file, field="u_max")
+    out["plant_kind"] = str(gs.plant_kind or "")
+    return out
+
+
+def _signals_facts(gs: GainSet) -> dict:
+    """The ``signals`` group of ``gs`` (only what is known)."""
+    d: dict[str, Any] = {k: list(getattr(gs, k)) for k in NAMES if getattr(gs, k)}
+    if gs.plant_kind:
+        d["plant_kind"] = gs.plant_kind
+    if gs.units:
+        d["units"] = dict(gs.units)
+    if gs.node_rows:
+        d["nodes"] = {str(i): np.asarray(r, dtype=np.int64) for i, r in enumerate(gs.node_rows)}
+    return d
+
+
+def _signals_from_facts(d: dict, file: str) -> dict:
+    """Inverse of :func:`_signals_facts` (DataError naming the field on a malformed group)."""
+    out: dict[str, Any] = {}
+    for k in NAMES:
+        v = d.get(k, [])
+        v = [v] if isinstance(v, str) else v
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise DataError("expected a list of names", file=file, field=f"signals/{k}")
+        out[k] = tuple(v)
+    kind = d.get("plant_kind", "")
+    units = d.get("units", {})
+    nodes = d.get("nodes", {})
+    if not isinstance(kind, str):
+        raise DataError("expected a string", file=file, field="signals/plant_kind")
+    if not isinstance(units, dict) or not all(isinstance(u, str) for u in units.values()):
+        raise DataError("expected one unit string per signal name", file=file, field="signals/units")
+    if not isinstance(nodes, dict) or not all(k.isdigit() for k in nodes):
+        raise DataError('expected datasets "0", "1", ... (rows of C per node)', file=file,
+                        field="signals/nodes")
+    try:
+        rows = tuple(tuple(int(i) for i in np.asarray(nodes[str(j)]).reshape(-1))
+                     for j in range(len(nodes)))
+    except (KeyError, TypeError, ValueError):
+        raise DataError('expected datasets "0", "1", ... of row indices', file=file,
+                        field="signals/nodes") from None
+    out.update(plant_kind=kind, units=units, node_rows=rows)
+    return out
 
 
 # ----------------------------------------------------------------------------- dict <-> HDF5
@@ -287,8 +408,14 @@ def write_gains(path: str | os.PathLike, gs: GainSet) -> Path:
                 f.create_dataset(k, data=getattr(gs, k))
             if gs.output_bounds is not None:
                 f.create_dataset("output_bounds", data=gs.output_bounds)
+            for k in LIMITS:
+                if getattr(gs, k) is not None:
+                    f.create_dataset(k, data=getattr(gs, k))
             for grp in GROUPS:
                 write_facts(f.create_group(grp), getattr(gs, grp) or {})
+            sig = _signals_facts(gs)
+            if sig:
+                write_facts(f.create_group("signals"), sig)
     return Path(path)
 
 
@@ -340,6 +467,20 @@ def read_gains(path: str | os.PathLike) -> GainSet:
                 raise DataError("expected a 1-D dataset (one bound per row of C)", file=file,
                                 field="output_bounds")
             vals["output_bounds"] = real_values(ds, file=file, field="output_bounds")
+        for k in LIMITS:
+            if k in f:
+                ds = f[k]
+                if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or ds.shape[0] > 4096:
+                    raise DataError("expected a 1-D dataset (one limit per input)", file=file, field=k)
+                vals[k] = real_values(ds, file=file, field=k)
+        if "signals" in f:
+            if not isinstance(f["signals"], h5py.Group):
+                raise DataError("expected a group", file=file, field="signals")
+            try:
+                sig = read_facts(f["signals"], file=file)
+            except (OSError, TypeError, ValueError) as e:
+                raise DataError(f"unreadable ({e})", file=file, field="signals") from None
+            vals.update(_signals_from_facts(sig, file))
         for k in ("h", "L", "d_m", "d_M"):
             if k not in f.attrs:
                 raise DataError("missing root attribute", file=file, field=k)

@@ -81,7 +81,8 @@ class Controller:
     estimator : str
         ``"kalman"`` (eq. (16)) or ``"direct"`` (full state, xhat = pinv(C) Y).
     node_rows : sequence of sequence of int, optional
-        Rows of C owned by each node (default: one row per node, in C's order).
+        Rows of C owned by each node (default: the gain file's ``node_rows``, else one row per
+        node, in C's order).
     horizon_floor : int, optional
         Minimum horizon of (B)/(C) [samples] (default L: Section V-C).
     horizon_max : int
@@ -166,7 +167,8 @@ class Controller:
         self._Lw = np.hstack([self.F0, self.H0, self.G])
         self._lz = np.zeros(n + 2 * q)
         self._lz_x, self._lz_r, self._lz_z = self._lz[:n], self._lz[n:n + q], self._lz[n + q:]
-        self.node_rows = [list(r) for r in (node_rows or [[i] for i in range(p)])]
+        self.node_rows = [list(r) for r in (node_rows or getattr(gains, "node_rows", None)
+                                            or [[i] for i in range(p)])]
         self.nnodes = len(self.node_rows)
         # one predictor per node, or one multi-node predictor (``n_nodes`` > 1, e.g. the
         # shipped wncs_design.runtime.gru.GruPredictor: update([rtt1_ms, rtt2_ms]) -> (nodes,))

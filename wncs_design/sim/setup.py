@@ -155,8 +155,18 @@ def is_paper_shaped(gains: Any) -> bool:
 
 
 def default_setup(gains: Any) -> SimSetup:
-    """:func:`paper_setup` for a gain file of the pendulum's layout, else :func:`generic_setup`."""
-    return paper_setup() if is_paper_shaped(gains) else generic_setup(gains)
+    """The setup a gain file alone gives: :func:`paper_setup` for the pendulum's layout, else
+    :func:`generic_setup`; with the names, units, nodes and actuator limits the file stores
+    (``GainSet.states`` ..., ``u_min`` ...; files without them keep the defaults)."""
+    base = paper_setup() if is_paper_shaped(gains) else generic_setup(
+        gains, getattr(gains, "node_rows", None) or None)
+    lims = {k: getattr(gains, k, None) for k in ("u_min", "u_max", "u_rate")}
+    names = {k: tuple(getattr(gains, k, ()) or ()) for k in ("states", "inputs", "outputs", "tracked")}
+    if not any(names.values()) or base.name == "pendulum_manipulator":
+        return base.replace(**lims)
+    units = dict(getattr(gains, "units", {}) or {})
+    sig = {k: _signals(v, units) if v else getattr(base, k) for k, v in names.items()}
+    return base.replace(**sig, **lims, name=str(getattr(gains, "plant_kind", "") or "generic"))
 
 
 # ----------------------------------------------------------------------------- reference
