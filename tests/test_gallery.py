@@ -57,3 +57,26 @@ def test_wncs_run_on_gallery_plant(spec, tmp_path):
                     setup=su)
     for name, v in calm.summary().items():
         assert v["stable"], (spec.stem, name, json.dumps(v, default=str))
+
+
+def test_nominal_gains_d_M_equal_d_m_give_a_clean_result(tmp_path):
+    """Nominal gains (d_M = d_m: no interval) crashed analysis.check in lmi.criteria ("need
+    d_m < d_M"); now: not certified, "no delay range certified", no SDP, `wncs check` exit 1."""
+    from wncs_cli.main import cli
+
+    from wncs_design.analysis.check import NO_RANGE, certify, run_check
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.spec.loader import load_spec
+
+    spec = GALLERY[0]
+    gs = nominal_gainset(load_spec(spec))
+    assert gs.d_M == gs.d_m
+    c = certify(gs)
+    assert not c.certified and c.status == NO_RANGE and not c.values
+    g = write_gains(tmp_path / "nominal.h5", gs)
+    res = run_check(g, requirements=load_spec(spec).requirements)
+    assert not res.ok and [i.name for i in res.failed] == ["d_M"]
+    assert "no delay range certified" in res.failed[0].message
+    r = CliRunner().invoke(cli, ["check", str(g), "--spec", str(spec)])
+    assert r.exit_code == 1 and "Traceback" not in r.output and "no delay range certified" in r.output

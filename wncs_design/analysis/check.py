@@ -162,6 +162,10 @@ def reverify_stored(gs: GainSet, d_M: int, criterion: str):
                                 str(c.get("solver_status", "")), V, ver, att, s, scales)
 
 
+#: the certificate status of a gain set whose d_M is not above d_m (nothing to certify)
+NO_RANGE = "no delay range certified (d_M = d_m: the gain file claims no interval [d_m, d_M])"
+
+
 def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
             solvers: tuple[str, ...] | None = None, reuse: bool = False):
     """Certify a gain set's loop for every delay d(k) in [d_m, d_M] (LMI of (14)).
@@ -188,13 +192,17 @@ def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
     Returns
     -------
     Certificate
-        ``certified`` (numpy verification passed), ``margin``, the solver's matrices
+        ``certified`` (numpy verification passed; False with status :data:`NO_RANGE` and no
+        SDP when d_M <= d_m, e.g. nominal gains), ``margin``, the solver's matrices
         ``values`` (balanced coordinates) and the verification's details.
     """
     from ..lmi import analysis
 
     d_M = int(gs.d_M if d_M is None else d_M)
     criterion = criterion or gain_criterion(gs)
+    if d_M <= int(gs.d_m):  # nominal gains: d_M = d_m, no interval for the LMI of (14)
+        return analysis.Certificate(criterion, int(gs.d_m), d_M, False, float("nan"), "none",
+                                    NO_RANGE, attempts=[{"solver": "none", "status": NO_RANGE}])
     if reuse and (stored := reverify_stored(gs, d_M, criterion)) is not None:
         return stored
     kw = {} if not solvers else {"solvers": tuple(solvers)}
@@ -319,6 +327,9 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
     # 1. the certificate at the required d_M
     if cur.certified:
         msg = f"certified ({cur.criterion}) for {rng}, verified margin {cur.cert_margin:.3g}"
+    elif cur.d_M <= cur.d_m:
+        msg = (f"no delay range certified: d_M = d_m = {cur.d_m} (the gains claim no interval "
+               f"[d_m, d_M] of the idealised model (14); nominal gains? run wncs synth-lmi)")
     else:
         msg = (f"NOT certified ({cur.criterion}) for {rng}: the numpy verification fails "
                f"(margin {cur.cert_margin:.3g})")

@@ -10,7 +10,6 @@ available: ... not run") instead of failing.
 from __future__ import annotations
 
 import datetime as _dt
-import math
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +19,8 @@ from ..analysis.check import CheckResult
 from ..formats.gainfile import GainSet
 from . import figures as F
 from .model import Report, Section, Table, fmt, fmt_matrix
+from .signals import figure_columns, figure_value, figures_text, report_setup, response_panels, tag
 
-DEG = math.pi / 180.0
 #: (d, H) grid the report computes itself when no sweep file is given [samples]
 DEFAULT_MAP_D = (0, 60)
 
@@ -95,6 +94,7 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any,
     one row per simulated controller) and, with ``gs``, certified against simulated (Table 2)."""
     sec = Section("summary", "Verdict and requirements")
     h = gs.h if gs is not None else float("nan")
+    su = report_setup(gs, spec) if gs is not None else None
     req = dict(getattr(spec, "requirements", None) or {})
     if spec is None:
         sec.paragraphs.append("No spec found (give --spec, or keep the spec named in the gain "
@@ -116,8 +116,7 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any,
             a = c.get("attrs", {})
             st = bool(a.get("stable", False))
             msg = ("stable" if st else f"diverged at {fmt(a.get('diverged_at_s'))} s") + \
-                f", rms tracking {fmt(a.get('rms_tracking_deg'), 4)} deg, max |alpha| " \
-                f"{fmt(a.get('max_abs_alpha_deg'), 4)} deg"
+                (", " + figures_text(a, su, fmt) if su is not None else "")
             if "region_certified" in a:  # the runtime monitor (runtime/monitor.py)
                 msg += (f"; outside the certified running-loop region {fmt(a.get('time_outside_s'))}"
                         f" s, longest excursion {fmt(a.get('longest_excursion_s'))} s"
@@ -134,7 +133,7 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any,
                             ["margin", "value", "requirement", "baseline", "status", "detail"],
                             rows, status))
     if gs is not None:
-        sec.tables.append(_certified_vs_simulated(gs, check, runs))
+        sec.tables.append(_certified_vs_simulated(gs, check, runs, su))
     sec.paragraphs.append(
         "Provenance: requirements from the spec file; the margins recomputed by the report "
         "stage (analysis.check: the LMI certificate of (14) re-verified in numpy, rho(Phi(d)) of "
@@ -145,7 +144,7 @@ def section_summary(check: CheckResult, runs: list[dict], spec: Any,
     return sec
 
 
-def _certified_vs_simulated(gs: GainSet, check: CheckResult, runs: list[dict]) -> Table:
+def _certified_vs_simulated(gs: GainSet, check: CheckResult, runs: list[dict], su: Any) -> Table:
     """Per law: what is certified (the running loop's RTT box, when the gain file has one) and
     what is only simulated (the runs)."""
     h = gs.h
@@ -182,7 +181,7 @@ def _certified_vs_simulated(gs: GainSet, check: CheckResult, runs: list[dict]) -
             mx = (f", RTT seen up to {dly(int(np.nanmax(rtt)), h)}"
                   if rtt.size and np.isfinite(rtt).any() else "")
             msg = ("stable" if st else f"diverged at {fmt(a.get('diverged_at_s'))} s") + \
-                f", rms tracking {fmt(a.get('rms_tracking_deg'), 4)} deg{mx}"
+                ", " + figures_text(a, su, fmt).split(", ")[0] + mx
             if "region_certified" in a and a["region_certified"]:
                 msg += (f"; outside the certified region {fmt(a.get('time_outside_s'))} s, "
                         f"longest excursion {fmt(a.get('longest_excursion_s'))} s")
@@ -210,13 +209,13 @@ def section_plant(gs: GainSet, spec: Any) -> Section:
             rows.append([f"param {k}", fmt(v)])
     sec.tables.append(Table("Plant", ["quantity", "value"], rows))
     if spec is not None and spec.plant.A is not None:
-        sec.blocks.append(("Continuous A of (1)/(33)", fmt_matrix(spec.plant.A)))
-        sec.blocks.append(("Continuous B of (1)/(34)", fmt_matrix(spec.plant.B)))
+        sec.blocks.append(("Continuous A" + tag(gs, spec, " of (1)/(33)"), fmt_matrix(spec.plant.A)))
+        sec.blocks.append(("Continuous B" + tag(gs, spec, " of (1)/(34)"), fmt_matrix(spec.plant.B)))
         dA = float(np.max(np.abs(spec.plant.Ad - gs.Ad)))
         sec.paragraphs.append(f"Zero-order-hold discretization (5) at h = {gs.h:g} s; the gain "
                               f"file's Ad differs from the spec's ZOH by {dA:.2e} (max abs).")
-    sec.blocks.append(("Ad of (4)-(5), (35)", fmt_matrix(gs.Ad)))
-    sec.blocks.append(("Bd of (4)-(5), (35)", fmt_matrix(gs.Bd)))
+    sec.blocks.append(("Ad of (4)-(5)" + tag(gs, spec, ", (35)"), fmt_matrix(gs.Ad)))
+    sec.blocks.append(("Bd of (4)-(5)" + tag(gs, spec, ", (35)"), fmt_matrix(gs.Bd)))
     sec.blocks.append(("C (measured outputs)", fmt_matrix(gs.C, 3)))
     sec.blocks.append(("C_track (tracked output)", fmt_matrix(gs.C_track, 3)))
     ol = np.linalg.eigvals(gs.Ad)
@@ -260,7 +259,9 @@ def section_certificate(gs: GainSet, check: CheckResult) -> Section:
         f"Recomputed for x[k+1] = Ad x[k] + Bd F0 x[k - d(k)] (14), every time-varying delay "
         f"d(k) in [{m.d_m}, {m.d_M}] samples, criterion {m.criterion}: "
         + ("CERTIFIED (the solver's matrices pass the numpy re-verification)." if m.certified
-           else "NOT certified (the numpy re-verification of the solver's answer fails)."))
+           else "no delay range certified (d_M = d_m: no interval, no SDP solved)."
+           if m.d_M <= m.d_m else
+           "NOT certified (the numpy re-verification of the solver's answer fails)."))
     rows = [["criterion", m.criterion], ["d_m .. d_M", f"{m.d_m} .. {m.d_M}"],
             ["certified (numpy-verified)", fmt(m.certified)],
             ["verified margin (min eigenvalue of the normalized blocks)", fmt(m.cert_margin)],
@@ -309,8 +310,9 @@ def section_synthesis(gs: GainSet) -> Section:
         return sec
     tc_F0 = cert.get("nominal_time_constant_s")
     sec.paragraphs.append(
-        "The gain-scale search analyzes alpha F for the best gain F found so far: a smaller "
-        "gain tolerates longer delays until the delay-free loop Ad + Bd F0 becomes too slow. "
+        "The gain-scale search analyzes the scaled gains c F (scale c) of the best gain F found "
+        "so far: a smaller gain tolerates longer delays until the delay-free loop Ad + Bd F0 "
+        "becomes too slow. "
         "Gains slower than the guard are never analyzed; the constant-delay bound is a "
         "necessary condition (no certificate beyond it), so only gains whose bound beats the "
         "best so far are analyzed ({fig:fig-gain-scale}).")
@@ -458,7 +460,7 @@ def section_rtt(runs: list[dict], gs: GainSet) -> Section:
     return sec
 
 
-def section_responses(runs: list[dict], gs: GainSet) -> Section:
+def section_responses(runs: list[dict], gs: GainSet, spec: Any = None) -> Section:
     sec = Section("responses", "Control laws and their simulated responses")
     laws = sorted({k for r in runs for k in r["controllers"]}) or list(LAW_TEXT)
     sec.tables.append(Table("The control laws (runtime/controller.py)", ["law", "what it does"],
@@ -467,46 +469,34 @@ def section_responses(runs: list[dict], gs: GainSet) -> Section:
         sec.available = False
         sec.note = "not available: simulate not run (give RUN.h5 files)"
         return sec
-    a_state = int(np.argmax(np.abs(gs.C[1]))) if gs.C.shape[0] > 1 else 0
-    t_state = int(np.argmax(np.abs(gs.C_track.reshape(-1))))
+    su = report_setup(gs, spec)
+    cols = figure_columns(su)
     for k, r in enumerate(runs):
         t = np.asarray(r["t"])
-        panels: dict[str, dict[str, np.ndarray]] = {"alpha": {}, "theta": {}, "u": {}}
-        for name, c in r["controllers"].items():
-            x = np.asarray(c["x"], dtype=float)
-            st = c.get("attrs", {}).get("stable", True)
-            lab = name + ("" if st else " (diverged)")
-            panels["alpha"][lab] = x[:, a_state] / DEG
-            panels["theta"][lab] = x[:, t_state] / DEG
-            panels["u"][lab] = np.asarray(c["u"], dtype=float) / DEG
-        panels["theta"]["reference"] = np.asarray(r["reference"], dtype=float) / DEG
-        panels = {"alpha": panels["alpha"], "u": panels["u"], "theta": panels["theta"],
-                  "theta (zoom)": panels["theta"]}
+        panels, units = response_panels(r, gs, su)
         names = ", ".join(r["controllers"])
         title = f"Simulation responses ({names}): {r['label']}"
         same = same_laws(r["controllers"], gs.L)
-        sec.figures.append(F.fig_responses(f"fig-response-{k}", title, t, panels,
-                                           units={"alpha": "deg", "theta": "deg", "u": "deg",
-                                                  "theta (zoom)": "deg"},
+        sec.figures.append(F.fig_responses(f"fig-response-{k}", title, t, panels, units=units,
                                            overlap=[p[1] for p in same]))
+        what = [f"the measured output {s.label()}" for s in su.outputs
+                if s.name not in {x.name for x in su.tracked}]
+        what += [f"the tracked output {s.label()} against its reference" for s in su.tracked]
         sec.paragraphs.append(
-            f"{{fig:fig-response-{k}}} shows the pendulum angle alpha, the tracked angle theta "
-            f"against its reference (last panel: zoom on the first reference step) and the "
-            f"input u of each controller on {r['label']} (source: RUN.h5 of "
-            f"the simulate stage). " + " ".join(f"Laws {a} and {b} give the same numbers: {why}."
-                                                for a, b, why in same))
+            f"{{fig:fig-response-{k}}} shows " + ", ".join(what) + " (last panel: zoom on the "
+            f"first reference step) and the input"
+            f"{'s' if len(su.inputs) > 1 else ''} {', '.join(s.label() for s in su.inputs)} of "
+            f"each controller on {r['label']} (source: RUN.h5 of the simulate stage). "
+            + " ".join(f"Laws {a} and {b} give the same numbers: {why}." for a, b, why in same))
         rows = []
         for name, c in r["controllers"].items():
             a = c.get("attrs", {})
             rows.append([name, LAW_TEXT.get(name, str(a.get("law", name))).split(":")[0],
-                         fmt(a.get("stable")),
-                         fmt(a.get("diverged_at_s")), fmt(a.get("rms_tracking_deg"), 4),
-                         fmt(a.get("max_abs_alpha_deg"), 4), fmt(a.get("max_abs_u"), 4)])
+                         fmt(a.get("stable")), fmt(a.get("diverged_at_s"))]
+                        + [fmt(figure_value(a, keys), 4) for _, keys in cols])
         sec.tables.append(Table(f"Figures of {r['label']} (simulated only)",
-                                ["controller", "law", "stable",
-                                                             "diverged at [s]",
-                                                             "rms tracking [deg]",
-                                                             "max |alpha| [deg]", "max |u|"],
+                                ["controller", "law", "stable", "diverged at [s]"]
+                                + [head for head, _ in cols],
                                 rows, ["pass" if rr[2] == "yes" else "unstable" for rr in rows]))
     return sec
 
@@ -578,7 +568,7 @@ def build_report(
         section_dh_map(gs, check, sweep, map_delays),
         section_poles(gs, check),
         section_rtt(runs, gs),
-        section_responses(runs, gs),
+        section_responses(runs, gs, spec),
     ]
     now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     from .. import __version__
