@@ -39,6 +39,42 @@ def cli(ctx: click.Context, debug: bool) -> None:
     ctx.obj["debug"] = debug
 
 
+#: words whose "." does not end a sentence (click's own summary would stop at "eq." or "Fig.")
+ABBREVIATIONS = ("eq", "eqs", "fig", "figs", "sec", "e.g", "i.e", "cf", "vs", "approx", "no", "ref")
+
+
+#: a first sentence longer than this is cut at its first ":" or ";" (outside parentheses)
+SUMMARY_CHARS = 100
+
+
+def summary(text: str | None) -> str:
+    """The first sentence of a command's help (its first paragraph), for ``wncs --help``: a
+    "." after an abbreviation ("eq.", "Fig.", "e.g.") or inside parentheses ends nothing; a
+    sentence over ``SUMMARY_CHARS`` is cut after its first clause instead."""
+    para = " ".join((text or "").strip().split("\n\n")[0].split())
+    depth, clause = 0, None
+    for i, ch in enumerate(para):
+        depth += (ch in "([") - (ch in ")]")
+        end = i + 1 == len(para) or para[i + 1] == " "
+        if ch in ":;" and depth <= 0 and end and clause is None and i >= 20:
+            clause = para[:i] + "."
+        if ch == "." and depth <= 0 and end and para[i - 1] != ".":  # "TRACE..." goes on
+            word = para[:i].rsplit(" ", 1)[-1].lstrip("(").lower()
+            if word not in ABBREVIATIONS:
+                para = para[:i + 1]
+                break
+    # a long sentence: its first clause (up to ":" or ";"), so the command table stays short
+    return clause if clause is not None and len(para) > SUMMARY_CHARS else para
+
+
+def _set_summaries(cmd: click.Command) -> None:
+    """Give every command without a short_help the full first sentence of its help."""
+    if cmd.short_help is None and cmd.help:
+        cmd.short_help = summary(cmd.help)
+    for sub in getattr(cmd, "commands", {}).values():
+        _set_summaries(sub)
+
+
 def _register() -> None:
     import wncs_cli
 
@@ -47,6 +83,7 @@ def _register() -> None:
             continue
         module = importlib.import_module(f"wncs_cli.{mod.name}")
         for command in getattr(module, "COMMANDS", []):
+            _set_summaries(command)
             cli.add_command(command)
 
 

@@ -58,7 +58,7 @@ def _split(s: str) -> list[str]:
 @json_option("Print the figures as JSON.")
 def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, predictors,
                  split2, spec, diverge_deg, monitor, scheduler, workers, output, plot, as_json) -> None:
-    """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
+    """Closed-loop WNCS simulation (Section V-C/V-D): the gain file's plant on a trace's delays, laws A-D."""
     import h5py  # noqa: F401  (heavy import inside the command)
 
     from wncs_design.errors import InputError
@@ -107,8 +107,18 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
         write_output(output, res, mc)
     if plot and res is not None:
         plot_run(res, plot)
-    if not as_json and output:
-        click.echo(f"wrote {output}" + (f", {plot}" if plot and res is not None else ""))
+    if output:
+        what = []
+        if res is not None:
+            what.append(f"{len(res.runs)} run(s) ({', '.join(res.runs)}), {len(res.t)} ticks of "
+                        f"{res.h * 1e3:g} ms ({len(res.t) * res.h:g} s) each")
+        if mc is not None:
+            what.append(f"the Monte Carlo table ({runs} traces per severity)")
+    if output and not as_json:  # --json: the JSON alone
+        click.echo(f"wrote {output} (RUN.h5, wncs-run/1): " + "; ".join(what)
+                   + (f"; figure {plot}" if plot and res is not None else ""))
+    elif plot and res is not None and not as_json:
+        click.echo(f"wrote {plot}")
     if as_json:
         echo_json(out)
     else:

@@ -94,6 +94,8 @@ def _synth_facts(gs) -> dict:
         "solver": cert["solver"],
         "solver_status": cert["solver_status"],
         "constant_delay_max_stable": cert["constant_delay_max_stable"],
+        "d_M_cap": cert.get("d_M_cap"),
+        "d_M_capped": cert.get("d_M_capped"),
         "lqr_scan_best_d_M": scan_best.get("d_M"),
         "nominal_time_constant_s": cert["nominal_time_constant_s"],
         "lqr_time_constant_s": cert["lqr_time_constant_s"],
@@ -104,14 +106,16 @@ def _synth_facts(gs) -> dict:
 def _echo_synth(gs) -> None:
     import numpy as np
 
+    from wncs_design.pipeline.stages import capped_note
+
     cert = gs.certificate
     scan_best = cert.get("lqr_scan_best") or {}
     with np.printoptions(precision=5, suppress=True, linewidth=100):
         click.echo(f"F0 = {gs.F0}")
     click.echo(f"certified d in [{gs.d_m}, {gs.d_M}] for the idealised model (14) (full state, "
                f"one delay; `wncs certify` covers the loop that runs) by {cert['criterion']} (margin "
-               f"{cert['margin']:.3g}, {cert['solver']} {cert['solver_status']}); constant "
-               f"delays stable up to {cert['constant_delay_max_stable']}")
+               f"{cert['margin']:.3g}, {cert['solver']} {cert['solver_status']}); "
+               f"{capped_note(cert, gs.d_M)}")
     click.echo(f"delay-free loop time constant {cert['nominal_time_constant_s']:.3g} s "
                f"(LQR gain {cert['lqr_time_constant_s']:.3g} s, allowed "
                f"{cert['max_time_constant_s']:.3g} s); LQR scan best d_M "

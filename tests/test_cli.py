@@ -158,3 +158,79 @@ def test_show_versions(capsys, monkeypatch):
         assert ver._compiled_rollout()["runs"] is False
     monkeypatch.setattr(ver, "_version", lambda dist: None if dist == "torch" else "1")
     assert "torch:                not installed" in ver.format_versions(ver.versions())
+
+
+def test_help_summaries_are_whole_sentences(capsys):
+    """`wncs --help` (and each group's) shows every command's first sentence, never click's
+    summary cut at "eq." or "Fig." (issue 15, item 7)."""
+    from wncs_cli.main import ABBREVIATIONS, summary
+
+    assert summary("Run eq. (14) on Fig. 8 data (e.g. a trace). More.") == \
+        "Run eq. (14) on Fig. 8 data (e.g. a trace)."
+    assert summary("The real-time loop of Fig. 8: " + "x " * 60 + ".") == "The real-time loop of Fig. 8."
+    groups = [()] + [p for p in _all_commands(cli) if isinstance(_cmd(p), click.Group)]
+    seen = 0
+    for g in groups:
+        code, out, _ = _run(capsys, *g, "--help")
+        assert code == 0
+        table = " ".join(out.split("Commands:", 1)[1].split())
+        grp = _cmd(g) if g else cli
+        for name, cmd in grp.commands.items():
+            s = cmd.get_short_help_str()
+            assert s == summary(cmd.help) and s in table, (g, name, s)
+            last = s.rstrip(".").rsplit(" ", 1)[-1].lstrip("(").lower()
+            assert not s.endswith("...") and last not in ABBREVIATIONS, (g, name, s)
+            seen += 1
+    assert seen >= 25
+
+
+def _cmd(path):
+    c = cli
+    for p in path:
+        c = c.commands[p]
+    return c
+
+
+def test_synth_lmi_says_when_d_M_is_capped_by_the_search_range(tmp_path, capsys):
+    """A d_M at d_M_range's upper end is reported as capped, never as 'stable up to' the cap;
+    a progress line claiming more says that the result stops at the cap."""
+    from wncs_design.pipeline.stages import capped_note, honest_progress
+
+    spec = tmp_path / "dc.yaml"
+    spec.write_text((SPECS / "examples" / "dc_motor.yaml").read_text()
+                    .replace("d_M_range: [2, 20]", "d_M_range: [2, 4]"))
+    code, out, err = _run(capsys, "synth-lmi", spec, "--no-scan", "--no-scale", "--max-iters", "0",
+                          "-o", tmp_path / "g.h5")
+    assert code == 0, err
+    assert "certified d in [1, 4]" in out and "capped by d_M_range" in out
+    assert "stable up to" not in out and "none beyond the cap was scanned" in out
+    assert all(int(d) <= 4 for d in __import__("re").findall(r"d_M=(\d+)", err))
+    lines = []
+    say = honest_progress(lines.append, 20)
+    say("improve (Nelder-Mead): certified d_M=22 after 10 SDPs")
+    say("gain scale 0.4: certified d_M=20")
+    assert "capped at d_M = 20" in lines[0] and lines[1] == "gain scale 0.4: certified d_M=20"
+    assert capped_note({"d_M_cap": 20, "d_m": 1, "constant_delay_max_stable": 9}, 7) == \
+        "constant delays stable up to 9"
+
+
+def test_output_folders_only_the_last_is_created(tmp_path, capsys, paper_gains_file):
+    """`simulate -o` says what it wrote; a missing folder is created only when its parent
+    exists, else a one-line error (exit 2) and nothing is created."""
+    from wncs_design.network.traces import Trace, write_trace
+
+    t = tmp_path / "t.csv"
+    write_trace(t, Trace(0.005 * np.arange(200), np.full((200, 2), 10.0), ["rtt1", "rtt2"],
+                         0.005, {}))
+    code, out, err = _run(capsys, "simulate", paper_gains_file, "--trace", t, "--controllers", "A",
+                          "--predictors", "persistence", "-o", tmp_path / "new" / "run.h5")
+    assert code == 0, err
+    assert f"wrote {tmp_path / 'new' / 'run.h5'} (RUN.h5, wncs-run/1): 1 run(s) (A), 200 ticks" in out
+    deep = tmp_path / "typo" / "deeper" / "run.h5"
+    code, out, err = _run(capsys, "simulate", paper_gains_file, "--trace", t, "--controllers", "A",
+                          "--predictors", "persistence", "-o", deep)
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "its parent" in err and str(tmp_path / "typo") in err
+    assert not (tmp_path / "typo").exists()
+    code, _, err = _run(capsys, "run", "--only", "synth", "-o", tmp_path / "typo2" / "out")
+    assert code == 2 and "its parent" in err and not (tmp_path / "typo2").exists()

@@ -28,6 +28,26 @@ def _create(folder: Path, prefix: str, suffix: str) -> Path:
     raise FileExistsError(f"no free temporary name in {folder}")
 
 
+def make_folder(folder: str | os.PathLike) -> Path:
+    """Create an output folder, only its last component: a missing folder whose parent exists is
+    made; deeper missing folders (a typo in the path) raise InputError instead of being created
+    silently somewhere unintended."""
+    from ..errors import InputError
+
+    folder = Path(folder)
+    if folder.is_dir():
+        return folder
+    if folder.exists():
+        raise InputError(f"{folder}: exists and is not a folder (expected an output folder)")
+    parent = folder.parent
+    if not parent.is_dir():
+        raise InputError(f"{folder}: cannot create this output folder: its parent {parent} does "
+                         f"not exist (only the last folder of an output path is created; "
+                         f"create {parent} first)")
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
 def _fsync(path: Path, flags: int) -> None:
     try:
         fd = os.open(path, flags)
@@ -49,7 +69,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     The temporary name keeps the target's suffix (h5py, matplotlib pick formats by it).
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(target.parent)
     tmp_path = _create(target.parent, f".{target.name}.",
                        suffix if suffix is not None else target.suffix)
     try:

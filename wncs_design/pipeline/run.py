@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._util.atomic import write_text
+from .._util.atomic import make_folder, write_text
 from .._util.hashing import sha256_file, sha256_obj
 from .._util.jsonio import jsonable
 from ..errors import DataError, InputError, WncsError
@@ -292,7 +292,7 @@ class Pipeline:
     # -- the stages
     def run(self) -> PipelineResult:
         t0 = time.perf_counter()
-        self.outdir.mkdir(parents=True, exist_ok=True)
+        make_folder(self.outdir)
         spec = self.spec
         order = list(STAGES)
         last = order.index(self.only) if self.only else len(order) - 1

@@ -133,8 +133,55 @@ def synthesize(spec: Any, *, solvers: tuple[str, ...] | None = None,
     """
     from ..design import synthesis
 
-    return synthesis.synthesize_gainset(spec, solvers=solvers, progress=progress,
-                                        command=command, **options)
+    cap = d_M_cap(spec)
+    gs = synthesis.synthesize_gainset(spec, solvers=solvers, progress=honest_progress(progress, cap),
+                                      command=command, **options)
+    cert = dict(gs.certificate)
+    cert["d_M_cap"] = cap                 # the search's upper end (design.d_M_range[1])
+    cert["d_M_capped"] = bool(gs.d_M >= cap)
+    return gs.replace(certificate=cert)
+
+
+#: the synthesis' d_M cap of a spec without design.d_M_range (design.synthesis' default d_cap)
+DEFAULT_D_M_CAP = 200
+
+
+def d_M_cap(spec: Any) -> int:
+    """The largest d_M the synthesis analyzes: the spec's design.d_M_range[1], else 200."""
+    rng = getattr(spec.design, "d_M_range", None)
+    return int(rng[1]) if rng else DEFAULT_D_M_CAP
+
+
+def honest_progress(progress: Callable[[str], None] | None, cap: int):
+    """``progress`` whose lines claiming a d_M above ``cap`` say that the result stops at the
+    cap (the improvement may certify past it; the final analysis is bounded by d_M_range)."""
+    if progress is None:
+        return None
+    import re
+
+    def say(msg: str) -> None:
+        m = re.search(r"d_M=(\d+)", msg)
+        if m and int(m.group(1)) > cap:
+            msg += f" (above d_M_range's upper end {cap}: the result is capped at d_M = {cap})"
+        progress(msg)
+
+    return say
+
+
+def capped_note(cert: dict, d_M: int) -> str:
+    """How a synthesized d_M relates to the search cap, for the command's last lines: capped
+    ("capped by d_M_range", never "stable up to" the cap: the scan stops there) or the
+    constant-delay bound."""
+    cap = cert.get("d_M_cap")
+    cmax = cert.get("constant_delay_max_stable")
+    if cap is not None and d_M >= int(cap):
+        return (f"d_M = {d_M} capped by d_M_range (its upper end {cap}: a larger d_M was not "
+                f"analyzed, the true bound may be higher); every constant delay "
+                f"{cert.get('d_m', '')}..{cap} is stable, none beyond the cap was scanned")
+    if cap is not None and cmax is not None and int(cmax) >= int(cap):
+        return (f"every constant delay {cert.get('d_m', '')}..{cap} (d_M_range's upper end) is "
+                f"stable, none beyond the cap was scanned")
+    return f"constant delays stable up to {cmax}"
 
 
 def tune_bracket(spec: Any, gs: Any) -> tuple[float, float]:
