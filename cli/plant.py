@@ -66,9 +66,11 @@ def spec_cmd(spec: str) -> None:
     The format, every key with type, default, unit and allowed values, is docs/specs.md
     (generated from wncs_design/spec/schema.py, the schema the loader validates against);
     `wncs init KIND -o SPEC` writes a commented start; specs/examples/ has a gallery."""
+    from wncs_design.pipeline.stages import validate_spec
     from wncs_design.spec.loader import load_spec
 
     s = load_spec(spec)
+    validate_spec(s)
     n, m = s.plant.Bd.shape
     click.echo(f"{spec}: ok ({s.plant.kind}, n={n}, m={m}, h={s.plant.h}, L={s.plant.L}, "
                f"d_m={s.design.d_m}, network nodes={len(s.network.nodes) if s.network else 0})")

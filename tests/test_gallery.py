@@ -80,3 +80,87 @@ def test_nominal_gains_d_M_equal_d_m_give_a_clean_result(tmp_path):
     assert "no delay range certified" in res.failed[0].message
     r = CliRunner().invoke(cli, ["check", str(g), "--spec", str(spec)])
     assert r.exit_code == 1 and "Traceback" not in r.output and "no delay range certified" in r.output
+
+
+# ----------------------------------------------------------------------------- acceptance sweep
+def _wncs(capsys, *argv) -> tuple[int, str, str]:
+    """Run the console entry point in-process (its own error handling: one-line errors); an
+    exception that escapes it fails the test with its traceback."""
+    from wncs_cli.main import main
+
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return e.value.code, out.out, out.err
+
+
+def sweep_commands(spec: Path, d: Path) -> list[tuple[str, ...]]:
+    """Every command that takes a spec, or a file made from one, on ``spec`` with tiny budgets
+    (one synthesized gain file reused; `wncs hil` is left out: it is tested on its own)."""
+    from wncs_design.formats.predictor import default_predictor_path
+
+    g, s, t, r = d / "lmi.h5", d / "sweep.h5", d / "trace.h5", d / "run.h5"
+    short = ("--no-scan", "--no-scale", "--max-iters", "0", "--quiet")
+    return [
+        ("spec", spec), ("plant", spec), ("plant", spec, "--json"),
+        ("design", spec, "-o", d / "nominal.h5"),
+        ("synth-lmi", spec, "-o", g, *short),
+        ("tune-g", g, "--scan", "11", "-o", d / "tuned.h5"),
+        ("synth", spec, *short, "-o", d / "synth.h5"),
+        ("gains", "show", g),
+        ("analyze", g, "--delays", "0:8", "--horizons", "0:3", "--workers", "1",
+         "--no-progress", "-o", s),
+        ("net", "generate", spec, "--duration", "2", "-o", t),
+        ("net", "stats", t), ("net", "netem", spec), ("net", "fit", t),
+        ("simulate", g, "--trace", t, "--spec", spec, "--controllers", "A,B,C,D",
+         "--predictors", "persistence", "-o", r),
+        ("simulate", g, "--runs", "1", "--severities", "calm", "--duration", "1",
+         "--predictors", "persistence", "--workers", "1", "--spec", spec),
+        ("check", g, "--spec", spec, "--solver", "CLARABEL"),
+        ("certify", g, "--law", "A", "--tradeoff-points", "0", "-o", d / "cert.h5"),
+        ("verify", d / "cert.h5"),
+        ("falsify", g, "--horizon", "200", "--iterations", "1", "--batch", "2", "--workers", "1"),
+        ("rtt", "evaluate", default_predictor_path(), t, "--horizon", "2"),
+        ("report", g, s, r, "-o", d / "report", "--solver", "CLARABEL"),
+    ]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spec", GALLERY, ids=[p.stem for p in GALLERY])
+def test_every_command_on_every_gallery_plant(spec, tmp_path, capsys):
+    """Issue 15's acceptance: every command runs on every gallery plant with no traceback
+    (exit 0; `wncs check` may say FAIL with exit 1 only for a margin, never crash)."""
+    failed = []
+    for argv in sweep_commands(spec, tmp_path):
+        code, out, err = _wncs(capsys, *argv)
+        ok = code == 0 or (argv[0] == "check" and code == 1 and "FAIL" in out)
+        if not ok or "Traceback" in out + err:
+            failed.append((" ".join(map(str, argv)), code, err.strip()[-300:]))
+    assert not failed, failed
+    code, out, err = _wncs(capsys, "init", "state_space", "-o", tmp_path / "new.yaml")
+    assert code == 0 and _wncs(capsys, "spec", tmp_path / "new.yaml")[0] == 0
+
+
+@pytest.mark.parametrize("old,new,expected", [
+    ("  domain: continuous\n", "", "missing required field 'domain' (one of 'continuous', 'discrete')"),
+    ("type: state_space", "type: statespace", "expected one of 'pendulum_manipulator', 'state_space'"),
+    ("  u_max: 24", "  u_max: lots", "plant.u_max: expected a number or a list of 1 numbers"),
+    ("  A: [[0, 1, 0], [0, -10, 1], [0, -0.02, -2]]\n", "", "missing required field 'A' (the (n, n)"),
+    ("units: {angle: rad,", "units: {angl: rad,", "signals are ['angle', 'current', 'speed', 'voltage']"),
+    # sections read only by later stages: `wncs spec` and `wncs run` check them up front
+    ("type: trapezoid", "type: square", "simulation.reference[0].type: expected one of step, ramp"),
+    ("  noise: [0.001]", "  noise: [0.001, 2]", "simulation.noise: expected a number or a list of 1"),
+    ("preset: wifi-5ghz", "preset: wifi-9ghz", "expected one of ['wifi-2.4ghz', 'wifi-5ghz']"),
+])
+def test_bad_gallery_spec_is_one_located_line_with_allowed_values(tmp_path, capsys, old, new,
+                                                                   expected):
+    text = (GALLERY[0].parent / "dc_motor.yaml").read_text()
+    assert old in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace(old, new))
+    for argv in (("spec", bad), ("run", bad, "-o", tmp_path / "out", "--no-progress")):
+        code, out, err = _wncs(capsys, *argv)
+        assert code == 2 and len(err.strip().splitlines()) == 1, (argv, err)
+        assert err.startswith(f"error: {bad}:") and expected in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "gains.h5").exists()

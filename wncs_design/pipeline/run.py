@@ -294,6 +294,7 @@ class Pipeline:
         t0 = time.perf_counter()
         make_folder(self.outdir)
         spec = self.spec
+        _stages.validate_spec(spec)  # simulation and network sections: fail before any stage
         order = list(STAGES)
         last = order.index(self.only) if self.only else len(order) - 1
 

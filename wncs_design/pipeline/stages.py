@@ -142,6 +142,19 @@ def synthesize(spec: Any, *, solvers: tuple[str, ...] | None = None,
     return gs.replace(certificate=cert)
 
 
+def validate_spec(spec: Any) -> None:
+    """Check the sections a loaded spec's later stages read (the loader checks plant and
+    design): ``simulation`` (reference, noise, divergence: :func:`sim.setup.setup_from_spec`)
+    and ``network`` (each node's RTT model or trace: :func:`network.netspec.load_network`), so
+    a bad key fails with its one-line located error before any stage runs. Raises SpecError."""
+    from ..network.netspec import load_network
+    from ..sim.setup import setup_from_spec
+
+    setup_from_spec(spec)
+    if getattr(spec, "network", None) is not None:
+        load_network(spec)
+
+
 #: the synthesis' d_M cap of a spec without design.d_M_range (design.synthesis' default d_cap)
 DEFAULT_D_M_CAP = 200
 
