@@ -46,6 +46,8 @@ def show_cmd(gains_file: str, as_json: bool) -> None:
         return
     with np.printoptions(precision=5, suppress=True, linewidth=100):
         click.echo(f"h = {gs.h} s, L = {gs.L}, d_m = {gs.d_m}, d_M = {gs.d_M}")
+        for k, v in s["signals"].items():
+            click.echo(f"{k}: {v}")
         for k in ("F0", "F1", "G", "H0", "K"):
             click.echo(f"{k} =\n{getattr(gs, k)}")
         for grp in ("certificate", "tuning", "provenance"):
@@ -57,8 +59,23 @@ def _summary(gs) -> dict:
 
     d = {k: getattr(gs, k) for k in MATRICES}
     d.update(h=gs.h, L=gs.L, d_m=gs.d_m, d_M=gs.d_M, certificate=gs.certificate,
-             tuning=gs.tuning, provenance=gs.provenance)
+             tuning=gs.tuning, provenance=gs.provenance, signals=_signals(gs))
     return d
+
+
+def _signals(gs) -> dict:
+    """Names with units (the file's, else the defaults x1.. marked as such), nodes, limits."""
+    lab = lambda n: f"{n} [{gs.unit(n)}]" if gs.unit(n) else n  # noqa: E731
+    out = {k: ", ".join(lab(n) for n in gs.names(k)) + ("" if getattr(gs, k) else " (defaults)")
+           for k in ("states", "inputs", "outputs", "tracked")}
+    outs = gs.names("outputs")
+    out["nodes"] = "; ".join(f"node {i}: {', '.join(outs[r] for r in rows)}"
+                             for i, rows in enumerate(gs.nodes()))
+    for k in ("u_min", "u_max", "u_rate"):
+        v = getattr(gs, k)
+        out[k] = "none" if v is None else ", ".join(f"{x:g}" for x in v)
+    out["plant_kind"] = gs.plant_kind or "(not stored)"
+    return out
 
 
 COMMANDS = [gains]

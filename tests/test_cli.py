@@ -234,3 +234,17 @@ def test_output_folders_only_the_last_is_created(tmp_path, capsys, paper_gains_f
     assert not (tmp_path / "typo").exists()
     code, _, err = _run(capsys, "run", "--only", "synth", "-o", tmp_path / "typo2" / "out")
     assert code == 2 and "its parent" in err and not (tmp_path / "typo2").exists()
+
+
+def test_gains_show_prints_names_units_nodes_limits(capsys, tmp_path):
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.formats.gainfile import write_gains
+    from wncs_design.spec.loader import load_spec
+
+    g = write_gains(tmp_path / "g.h5", nominal_gainset(load_spec(SPECS / "examples" / "three_tanks.yaml")))
+    code, out, _ = _run(capsys, "gains", "show", g)
+    assert code == 0
+    assert "inputs: q1 [m3/s], q2 [m3/s]" in out and "nodes: node 0: h1, h3; node 1: h2" in out
+    assert "u_max: 2, 2" in out and "u_rate: none" in out and "plant_kind: state_space" in out
+    code, out, _ = _run(capsys, "gains", "show", g, "--json")
+    assert json.loads(out)["signals"]["outputs"] == "h1 [m], h2 [m], h3 [m]"
