@@ -39,11 +39,13 @@ def _split(s: str) -> list[str]:
               help="RTT predictors: a predictor file (or 'P1,P2'), 'persistence', 'oracle', "
                    "'const:N' (default: the shipped GRU if present, else persistence).")
 @click.option("--split2", type=click.Choice(["uplink", "half"]), default="uplink",
-              show_default=True, help="How RTT2 splits between poll and alpha packet.")
+              show_default=True, help="How RTT2 splits between the poll and Sensor2's packet.")
 @click.option("--spec", "spec", type=click.Path(dir_okay=False), default=None,
               help="System spec: signal names and units, nodes, reference, noise, divergence, "
-                   "actuator limits (docs/specs.md; default: the paper's for a gain file of the "
-                   "pendulum's layout, else x1.., u1.., y1.., a unit step).")
+                   "actuator limits (docs/specs.md). Default: the names, units, nodes and "
+                   "limits the gain file stores, with the paper's reference, noise and "
+                   "divergence for the pendulum's layout, else a unit step on each tracked "
+                   "output, no noise, divergence at |y| > 100.")
 @click.option("--diverge-deg", type=float, default=None,
               help="Paper layout: |alpha| [deg] beyond which a run counts as diverged "
                    "(default 30; other plants: the spec's simulation.diverge).")

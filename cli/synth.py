@@ -46,7 +46,7 @@ def _synth_options(f):
         click.option("--time-budget", type=float, default=None,
                      help="Optional upper bound [s] on the improvement: stops early (the gains "
                           "then depend on the machine's speed). Default: none."),
-        click.option("--no-scale", is_flag=True, help="Skip the gain-scale search (alpha F0)."),
+        click.option("--no-scale", is_flag=True, help="Skip the gain-scale search (scaled gains c F0)."),
         click.option("--max-time-constant", type=float, default=None,
                      help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 "
                           "(default: the spec's design.max_time_constant_s, else 5 x the LQR "
