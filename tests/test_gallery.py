@@ -99,8 +99,10 @@ def sweep_commands(spec: Path, d: Path) -> list[tuple[str, ...]]:
     """Every command that takes a spec, or a file made from one, on ``spec`` with tiny budgets
     (one synthesized gain file reused; `wncs hil` is left out: it is tested on its own)."""
     from wncs_design.formats.predictor import default_predictor_path
+    from wncs_design.spec.loader import load_spec
 
     g, s, t, r = d / "lmi.h5", d / "sweep.h5", d / "trace.h5", d / "run.h5"
+    seconds = f"{max(2.0, 150 * load_spec(spec).plant.h):g}"  # `net fit` needs 100 packets
     short = ("--no-scan", "--no-scale", "--max-iters", "0", "--quiet")
     return [
         ("spec", spec), ("plant", spec), ("plant", spec, "--json"),
@@ -111,7 +113,7 @@ def sweep_commands(spec: Path, d: Path) -> list[tuple[str, ...]]:
         ("gains", "show", g),
         ("analyze", g, "--delays", "0:8", "--horizons", "0:3", "--workers", "1",
          "--no-progress", "-o", s),
-        ("net", "generate", spec, "--duration", "2", "-o", t),
+        ("net", "generate", spec, "--duration", seconds, "-o", t),
         ("net", "stats", t), ("net", "netem", spec), ("net", "fit", t),
         ("simulate", g, "--trace", t, "--spec", spec, "--controllers", "A,B,C,D",
          "--predictors", "persistence", "-o", r),
