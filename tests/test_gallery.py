@@ -97,18 +97,19 @@ def _wncs(capsys, *argv) -> tuple[int, str, str]:
 
 def sweep_commands(spec: Path, d: Path) -> list[tuple[str, ...]]:
     """Every command that takes a spec, or a file made from one, on ``spec`` with tiny budgets
-    (one synthesized gain file reused; `wncs hil` is left out: it is tested on its own)."""
+    (one synthesized gain file, G tuned, reused downstream as `wncs run` would; `wncs hil` is
+    left out: it is tested on its own)."""
     from wncs_design.formats.predictor import default_predictor_path
     from wncs_design.spec.loader import load_spec
 
-    g, s, t, r = d / "lmi.h5", d / "sweep.h5", d / "trace.h5", d / "run.h5"
+    lmi, g, s, t, r = d / "lmi.h5", d / "tuned.h5", d / "sweep.h5", d / "trace.h5", d / "run.h5"
     seconds = f"{max(2.0, 150 * load_spec(spec).plant.h):g}"  # `net fit` needs 100 packets
     short = ("--no-scan", "--no-scale", "--max-iters", "0", "--quiet")
     return [
         ("spec", spec), ("plant", spec), ("plant", spec, "--json"),
         ("design", spec, "-o", d / "nominal.h5"),
-        ("synth-lmi", spec, "-o", g, *short),
-        ("tune-g", g, "--scan", "11", "-o", d / "tuned.h5"),
+        ("synth-lmi", spec, "-o", lmi, *short),
+        ("tune-g", lmi, "--scan", "11", "-o", g),
         ("synth", spec, *short, "-o", d / "synth.h5"),
         ("gains", "show", g),
         ("analyze", g, "--delays", "0:8", "--horizons", "0:3", "--workers", "1",
@@ -129,15 +130,20 @@ def sweep_commands(spec: Path, d: Path) -> list[tuple[str, ...]]:
     ]
 
 
+#: exit status 1 as a verdict, not a failure: a margin that does not hold, nothing certified
+VERDICTS = {"check": "FAIL", "verify": "not certified"}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("spec", GALLERY, ids=[p.stem for p in GALLERY])
 def test_every_command_on_every_gallery_plant(spec, tmp_path, capsys):
     """Issue 15's acceptance: every command runs on every gallery plant with no traceback
-    (exit 0; `wncs check` may say FAIL with exit 1 only for a margin, never crash)."""
+    (exit 0, or 1 with the verdict of `wncs check` / `wncs verify`: a margin that fails or a
+    region not certified is a result, a traceback never is)."""
     failed = []
     for argv in sweep_commands(spec, tmp_path):
         code, out, err = _wncs(capsys, *argv)
-        ok = code == 0 or (argv[0] == "check" and code == 1 and "FAIL" in out)
+        ok = code == 0 or (code == 1 and argv[0] in VERDICTS and VERDICTS[argv[0]] in out)
         if not ok or "Traceback" in out + err:
             failed.append((" ".join(map(str, argv)), code, err.strip()[-300:]))
     assert not failed, failed
