@@ -173,3 +173,14 @@ def test_bad_gallery_spec_is_one_located_line_with_allowed_values(tmp_path, caps
         assert code == 2 and len(err.strip().splitlines()) == 1, (argv, err)
         assert err.startswith(f"error: {bad}:") and expected in err and "Traceback" not in err
     assert not (tmp_path / "out" / "gains.h5").exists()
+
+
+def test_constant_delay_stability_at_the_curve_cap_says_so():
+    from types import SimpleNamespace
+
+    from wncs_design.analysis.check import stable_to
+
+    assert stable_to(SimpleNamespace(max_stable_delay=12, d_cap=60)) == \
+        "constant-delay stability up to d = 12"
+    capped = stable_to(SimpleNamespace(max_stable_delay=60, d_cap=60))
+    assert "up to" not in capped and "end of the computed range" in capped

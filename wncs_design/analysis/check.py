@@ -218,6 +218,15 @@ def rho_curve(gs: GainSet, d_cap: int) -> tuple[np.ndarray, np.ndarray]:
     return d, rho
 
 
+def stable_to(m: Margins) -> str:
+    """"constant-delay stability up to d = N", or, when N is the end of the computed rho curve
+    (``d_cap``), that it holds to the cap and nothing beyond it was computed."""
+    if m.max_stable_delay >= m.d_cap:
+        return (f"constant-delay stability for every d to d = {m.d_cap}, the end of the computed "
+                f"range (larger d not computed)")
+    return f"constant-delay stability up to d = {m.max_stable_delay}"
+
+
 def max_stable_prefix(d: np.ndarray, rho: np.ndarray, d_lo: int, limit: float = 1.0) -> int:
     """Largest D with rho < limit for every d in [d_lo, D] on the curve (d_lo - 1: none)."""
     best = int(d_lo) - 1
@@ -365,8 +374,7 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
     items.append(CheckItem(
         "stable_delays", not bad, cur.max_stable_delay, limit=[int(lo), int(hi)],
         baseline=None if b is None else b.max_stable_delay,
-        message=(f"Phi(d) Schur for every d in [{lo}, {hi}] (constant-delay stability up to "
-                 f"d = {cur.max_stable_delay})" if not bad else
+        message=(f"Phi(d) Schur for every d in [{lo}, {hi}] (" + stable_to(cur) + ")" if not bad else
                  f"Phi(d) not Schur at d = {format_ranges(bad)} within [{lo}, {hi}] (largest rho "
                  f"{float(cur.rho[sel].max()):.6f})")))
     if b is not None:

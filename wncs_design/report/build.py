@@ -357,7 +357,10 @@ def section_rho_phi(check: CheckResult, sweep: Any, h: float = float("nan")) -> 
     sec.paragraphs.append(
         f"{{fig:fig-rho-phi}} shows the spectral radius of Phi(d) (15) for each constant loop "
         f"delay d. Source: {src}. Phi(d) is Schur for every constant d in "
-        f"{dly((m.d_m, m.max_stable_delay), h)}; rho(Phi({m.d_M})) = {m.rho_dM:.6f}; first "
+        f"{dly((m.d_m, m.max_stable_delay), h)}"
+        + (" (the end of the computed range: larger d not computed)"
+           if m.max_stable_delay >= m.d_cap else "")
+        + f"; rho(Phi({m.d_M})) = {m.rho_dM:.6f}; first "
         f"unstable d on the axis: {dly(int(first.min()), h) if first.size else 'none'}.")
     rows = [[dly(int(k), h), f"{r:.6f}", "yes" if r < 1 else "NO"] for k, r in zip(d, rho,
                                                                                  strict=True)
