@@ -39,11 +39,13 @@ def _split(s: str) -> list[str]:
               help="RTT predictors: a predictor file (or 'P1,P2'), 'persistence', 'oracle', "
                    "'const:N' (default: the shipped GRU if present, else persistence).")
 @click.option("--split2", type=click.Choice(["uplink", "half"]), default="uplink",
-              show_default=True, help="How RTT2 splits between poll and alpha packet.")
+              show_default=True, help="How RTT2 splits between the poll and Sensor2's packet.")
 @click.option("--spec", "spec", type=click.Path(dir_okay=False), default=None,
               help="System spec: signal names and units, nodes, reference, noise, divergence, "
-                   "actuator limits (docs/specs.md; default: the paper's for a gain file of the "
-                   "pendulum's layout, else x1.., u1.., y1.., a unit step).")
+                   "actuator limits (docs/specs.md). Default: the names, units, nodes and "
+                   "limits the gain file stores, with the paper's reference, noise and "
+                   "divergence for the pendulum's layout, else a unit step on each tracked "
+                   "output, no noise, divergence at |y| > 100.")
 @click.option("--diverge-deg", type=float, default=None,
               help="Paper layout: |alpha| [deg] beyond which a run counts as diverged "
                    "(default 30; other plants: the spec's simulation.diverge).")
@@ -58,7 +60,7 @@ def _split(s: str) -> list[str]:
 @json_option("Print the figures as JSON.")
 def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, predictors,
                  split2, spec, diverge_deg, monitor, scheduler, workers, output, plot, as_json) -> None:
-    """Closed-loop WNCS simulation of Section V-C/V-D (plant (35), trace delays, laws A-D)."""
+    """Closed-loop WNCS simulation (Section V-C/V-D): the gain file's plant on a trace's delays, laws A-D."""
     import h5py  # noqa: F401  (heavy import inside the command)
 
     from wncs_design.errors import InputError
@@ -107,8 +109,18 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
         write_output(output, res, mc)
     if plot and res is not None:
         plot_run(res, plot)
-    if not as_json and output:
-        click.echo(f"wrote {output}" + (f", {plot}" if plot and res is not None else ""))
+    if output:
+        what = []
+        if res is not None:
+            what.append(f"{len(res.runs)} run(s) ({', '.join(res.runs)}), {len(res.t)} ticks of "
+                        f"{res.h * 1e3:g} ms ({len(res.t) * res.h:g} s) each")
+        if mc is not None:
+            what.append(f"the Monte Carlo table ({runs} traces per severity)")
+    if output and not as_json:  # --json: the JSON alone
+        click.echo(f"wrote {output} (RUN.h5, wncs-run/1): " + "; ".join(what)
+                   + (f"; figure {plot}" if plot and res is not None else ""))
+    elif plot and res is not None and not as_json:
+        click.echo(f"wrote {plot}")
     if as_json:
         echo_json(out)
     else:
