@@ -90,17 +90,22 @@ def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | Non
               help="Baselines fit on this first part; scores on the rest. 0: score all "
                    "(held-out trace; baselines fit on the first 80 %).")
 @click.option("--plot", default=None, help="Save a Fig. 9a-like figure here (PNG/PDF).")
+@click.option("--floor", type=click.IntRange(0, None), default=5, show_default=True,
+              help="Floor of the horizon H^ (30) in samples for the exact/under/over rates "
+                   "(Section V-C; 0: none).")
 @json_option("Print the results as JSON.")
 def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: int | None,
-                 train_fraction: float, plot: str | None, as_json: bool) -> None:
-    """Score PREDICTOR... on TRACE: RMSE, MAE, p99 of the H-step error beside the baselines.
+                 train_fraction: float, plot: str | None, floor: int, as_json: bool) -> None:
+    """Score PREDICTOR... on TRACE: RMSE, MAE, p99 of the H-step error beside the baselines,
+    and the rates at which the horizon H^ (30) is exact, under-predicted (the law's delay too
+    short: the dangerous side) and over-predicted.
 
     Several predictors (e.g. hidden 50, 85, 120) give the Table 2 comparison.
     """
     from wncs_design.rtt.evaluate import evaluate_files, format_report
 
     res = evaluate_files(list(predictors), trace, horizon=horizon, node=node,
-                         train_fraction=train_fraction, plot=plot)
+                         train_fraction=train_fraction, plot=plot, floor=floor or None)
     if as_json:
         from .options import echo_json
         echo_json(res)

@@ -5,7 +5,10 @@ baselines' fitting part (AR, Markov), ticks t >= fit_end are scored. At tick t e
 predicts x[t + H + 1] (the paper's y_GRU[k+H] with RTT[k-1] = x[t] the newest sample). The GRU
 runs through the streaming runtime path (:class:`wncs_design.runtime.gru.GruPredictor`),
 started ``warmup`` ticks before fit_end. Errors in ms: RMSE, MAE and the 99th percentile of
-|error|. Methods: ``gru`` (raw y_GRU[k+H]), ``gru_kalman`` (smoothed, (27)-(29)),
+|error|, and the control-relevant score of the horizon (:func:`horizon_rates`): how often
+H^ = max(floor, Round(prediction / h)) (30) equals the true horizon max(floor, Round(RTT[k+H] /
+h)), is below it (under-predicted: the law assumes too short a delay, the dangerous side) or
+above it (over-predicted). Methods: ``gru`` (raw y_GRU[k+H]), ``gru_kalman`` (smoothed, (27)-(29)),
 ``gru_rounded`` (Round(yhat / h) * h, (30) without the floor), ``gru_horizon`` (H^_k * h
 with the 5-sample floor of Section V-C: what the controller uses; not an RTT estimate when the
 RTT is below 25 ms), and the baselines of :mod:`wncs_design.rtt.baselines`.
@@ -19,7 +22,7 @@ import numpy as np
 
 from ..formats.predictor import NodeModel, read_predictor
 from ..runtime.gru import GruPredictor
-from ..runtime.smoother import round_to_samples
+from ..runtime.smoother import FLOOR_SAMPLES, round_to_samples
 from .baselines import baseline_predictions
 from .series import RttSeries, load_series, split_index
 
@@ -29,6 +32,35 @@ def metrics(err: np.ndarray) -> dict[str, float]:
     e = e[np.isfinite(e)]
     return {"rmse_ms": float(np.sqrt(np.mean(e ** 2))), "mae_ms": float(np.mean(np.abs(e))),
             "p99_abs_ms": float(np.percentile(np.abs(e), 99)), "n": int(e.size)}
+
+
+def horizon_rates(pred_ms: np.ndarray, target_ms: np.ndarray, h_ms: float,
+                  floor: int | None = FLOOR_SAMPLES) -> dict[str, float]:
+    """Rates of exact, under- and over-predicted horizons (30), over the finite predictions.
+
+    pred_ms, target_ms : (N,) ms; both are rounded half-up to samples of h_ms and floored at
+    ``floor`` (the Section V-C floor the controller applies; None: no floor). Returns the
+    fractions ``exact``, ``under`` (H^ < H: the law's horizon too short) and ``over``, which
+    sum to 1, and ``n``.
+    """
+    p = np.asarray(pred_ms, dtype=np.float64)
+    y = np.asarray(target_ms, dtype=np.float64)
+    ok = np.isfinite(p) & np.isfinite(y)
+    Hp = round_to_samples(p[ok], h_ms, floor)
+    Ht = round_to_samples(y[ok], h_ms, floor)
+    n = int(ok.sum())
+    if n == 0:
+        return {"exact": float("nan"), "under": float("nan"), "over": float("nan"), "n": 0}
+    return {"exact": float(np.mean(Hp == Ht)), "under": float(np.mean(Hp < Ht)),
+            "over": float(np.mean(Hp > Ht)), "n": n}
+
+
+def score(pred_ms: np.ndarray, target_ms: np.ndarray, h_ms: float,
+          floor: int | None = FLOOR_SAMPLES) -> dict[str, float]:
+    """Errors (:func:`metrics`) and horizon rates (:func:`horizon_rates`) of one method, ms."""
+    r = horizon_rates(pred_ms, target_ms, h_ms, floor)
+    return {**metrics(np.asarray(pred_ms) - np.asarray(target_ms)),
+            "h_exact": r["exact"], "h_under": r["under"], "h_over": r["over"]}
 
 
 def gru_predictions(model: NodeModel, x: np.ndarray, start: int, horizon: int
@@ -53,8 +85,12 @@ def gru_predictions(model: NodeModel, x: np.ndarray, start: int, horizon: int
 
 
 def evaluate_series(models: list[NodeModel], s: RttSeries, horizon: int = 7,
-                    train_fraction: float = 0.8, warmup: int = 500) -> dict[str, Any]:
-    """Scores of the GRU models (one per predictor file) and the baselines on one series."""
+                    train_fraction: float = 0.8, warmup: int = 500,
+                    floor: int | None = FLOOR_SAMPLES) -> dict[str, Any]:
+    """Scores of the GRU models (one per predictor file) and the baselines on one series.
+
+    Per method: RMSE, MAE, p99 of |error| (ms) and the horizon rates h_exact, h_under, h_over
+    (:func:`score`, H^ floored at ``floor``)."""
     x = s.x_ms
     N = len(x)
     lead = horizon + 1
@@ -72,19 +108,19 @@ def evaluate_series(models: list[NodeModel], s: RttSeries, horizon: int = 7,
         tag = "" if i == 0 else f"[hidden {m.params.hidden}]"
         for k, v in g.items():
             if i == 0 or k == "gru":
-                methods[k + tag] = metrics(v[t] - target)
+                methods[k + tag] = score(v[t], target, h_ms, floor)
         if i == 0:
             series_out.update({k: v[t] for k, v in g.items()})
         table2.append({"hidden": m.params.hidden, "node": m.name,
                        **{k: v for k, v in metrics(g["gru"][t] - target).items() if k != "n"},
                        "rmse_kalman_ms": metrics(g["gru_kalman"][t] - target)["rmse_ms"]})
     for k, v in baseline_predictions(x, lead, fit_end, h_ms).items():
-        methods[k] = metrics(v[t] - target)
+        methods[k] = score(v[t], target, h_ms, floor)
         if k in ("persistence", "rfc6298_srtt"):
             series_out[k] = v[t]
     return {"series": f"{s.source}:{s.column}", "column": s.column, "ticks_scored": int(t.size),
             "fit_end": int(fit_end), "n": int(N), "horizon": horizon, "lead_samples": lead,
-            "h_ms": h_ms, "methods": methods, "table2": table2,
+            "h_ms": h_ms, "floor_samples": floor, "methods": methods, "table2": table2,
             "_plot": {"t_s": (t + lead) * s.h_s, "measured": target, **series_out}}
 
 
@@ -96,8 +132,10 @@ def _match(pf, column: str, j: int) -> NodeModel:
 
 
 def evaluate_files(predictors: list[str], trace: str, horizon: int = 7, node: int | None = None,
-                   train_fraction: float = 0.8, plot: str | None = None) -> dict[str, Any]:
-    """CLI entry: evaluate predictor files on a trace file (every node, or ``node``)."""
+                   train_fraction: float = 0.8, plot: str | None = None,
+                   floor: int | None = FLOOR_SAMPLES) -> dict[str, Any]:
+    """CLI entry: evaluate predictor files on a trace file (every node, or ``node``); the
+    horizon rates floor H^ at ``floor`` samples (0 or None: no floor)."""
     pfs = [read_predictor(p) for p in predictors]
     series = load_series(trace, node)
     if node is None:
@@ -105,12 +143,12 @@ def evaluate_files(predictors: list[str], trace: str, horizon: int = 7, node: in
     out = []
     for j, s in enumerate(series):
         models = [_match(pf, s.column, (node - 1) if node else j) for pf in pfs]
-        out.append(evaluate_series(models, s, horizon, train_fraction))
+        out.append(evaluate_series(models, s, horizon, train_fraction, floor=floor))
     if plot:
         plot_fig9a(out, plot)
     for r in out:
         r.pop("_plot", None)
-    return {"trace": trace, "predictors": predictors, "horizon": horizon,
+    return {"trace": trace, "predictors": predictors, "horizon": horizon, "floor_samples": floor,
             "train_fraction": train_fraction, "nodes": out}
 
 
@@ -151,10 +189,17 @@ def format_report(res: dict[str, Any]) -> str:
     for r in res["nodes"]:
         lines.append(f"{r['series']}: {r['ticks_scored']} ticks scored, prediction of RTT[k+"
                      f"{r['horizon']}] ({r['lead_samples']} samples after the newest)")
-        lines.append(f"  {'method':<28}{'RMSE ms':>10}{'MAE ms':>10}{'p99 |e| ms':>12}")
+        lines.append(f"  {'method':<28}{'RMSE ms':>10}{'MAE ms':>10}{'p99 |e| ms':>12}"
+                     f"{'H exact':>9}{'H under':>9}{'H over':>9}")
         for k, v in r["methods"].items():
             lines.append(f"  {k:<28}{v['rmse_ms']:>10.3f}{v['mae_ms']:>10.3f}"
-                         f"{v['p99_abs_ms']:>12.3f}")
+                         f"{v['p99_abs_ms']:>12.3f}{v['h_exact']:>9.1%}{v['h_under']:>9.1%}"
+                         f"{v['h_over']:>9.1%}")
+        fl = r.get("floor_samples")
+        lines.append(f"  H: horizon (30) in samples, floored at {fl}; under = predicted below the "
+                     "true horizon (the law's delay too short)" if fl is not None else
+                     "  H: horizon (30) in samples, no floor; under = predicted below the true "
+                     "horizon (the law's delay too short)")
         if len(r["table2"]) > 1:
             lines.append("  Table 2 style: hidden units -> RMSE of the H-step prediction")
             for row in r["table2"]:
