@@ -1,14 +1,21 @@
-"""Predictor files: the paper GRU weights per node, input scaling and provenance (HDF5).
+"""Predictor files: per node, a GRU (weights, input scaling) or a baseline, with provenance (HDF5).
 
-Schema ``wncs-predictor/1``::
+Schema ``wncs-predictor/2`` (written; ``wncs-predictor/1``, GRU nodes only, still reads)::
 
     /                       attrs: schema, n_nodes, node_names (comma separated), created
     /provenance             attrs: tool, version, time, trace files + sha256, command facts
-    /nodes/<name>           attrs: cell = "paper-gru-reset-before-matmul", tau, n_lags, hidden,
+    /nodes/<name>           attrs: kind (one of KINDS; absent in /1: "gru"), sample_period_ms,
+                                   node, rtt_doubled
+      kind "gru"            attrs: cell = "paper-gru-reset-before-matmul", tau, n_lags, hidden,
                                    input_offset_ms, input_scale_ms, sample_period_ms, node,
                                    rtt_doubled (bool: trained on the doubled RTT1, Section V-D)
                             datasets: W_r W_z W_h (hidden, n_lags), U_r U_z U_h (hidden, hidden),
                                       b_r b_z b_h (hidden,), V (hidden,), c (1,)
+      kind "ar"             datasets: coef (1 + n_lags,) = [a0, a1 .. aL] of x[t] = a0 + sum a_i x[t-i]
+      kind "markov"         attrs: state_ms; datasets: P (S, S) row-stochastic transitions of the
+                                   state round(x / state_ms) capped at S - 1, mean (S,) RTT per state
+      kind "rfc6298"        attrs: alpha (SRTT gain)
+      kind "persistence"    nothing more
     /nodes/<name>/training  attrs: epochs, best_epoch, train_mse, val_mse, seed, lr, ... (scaled)
 
 Scaling: the GRU sees x = (RTT_ms - input_offset_ms) / input_scale_ms and its output y maps back
@@ -108,8 +115,11 @@ class GruParams:
                    b_r=u(hidden), b_z=u(hidden), b_h=u(hidden), V=u(hidden), c=float(u(1)[0]))
 
 
-SCHEMA = "wncs-predictor/1"
+SCHEMA = "wncs-predictor/2"
+SCHEMAS_READ = ("wncs-predictor/1", SCHEMA)
 CELL = "paper-gru-reset-before-matmul"
+#: node kinds of a predictor file: the paper GRU and the baselines of ``wncs_design.rtt.baselines``
+KINDS = ("gru", "ar", "markov", "rfc6298", "persistence")
 
 
 @dataclass(frozen=True)
@@ -126,6 +136,8 @@ class NodeModel:
     rtt_doubled: bool = False
     training: dict[str, Any] = field(default_factory=dict)
 
+    kind = "gru"
+
     def to_scaled(self, rtt_ms: np.ndarray | float) -> np.ndarray:
         return (np.asarray(rtt_ms, dtype=np.float64) - self.offset_ms) / self.scale_ms
 
@@ -133,15 +145,76 @@ class NodeModel:
         return self.offset_ms + self.scale_ms * np.asarray(y, dtype=np.float64)
 
 
+_BASELINE_DATA = {"ar": ("coef",), "markov": ("P", "mean"), "rfc6298": (), "persistence": ()}
+_BASELINE_ATTRS = {"ar": (), "markov": ("state_ms",), "rfc6298": ("alpha",), "persistence": ()}
+
+
+@dataclass(frozen=True)
+class BaselineModel:
+    """One node's non-GRU predictor (kind "ar", "markov", "rfc6298" or "persistence"), in ms.
+
+    arrays: "ar": coef (1 + n_lags,); "markov": P (S, S), mean (S,). attrs: "markov": state_ms;
+    "rfc6298": alpha. Checked on construction (a bad file is a DataError naming the field).
+    """
+
+    name: str
+    kind: str
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    attrs: dict[str, float] = field(default_factory=dict)
+    sample_period_ms: float = 5.0
+    node: int = 0
+    rtt_doubled: bool = False
+    training: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in _BASELINE_DATA:
+            raise DataError(f"kind is {self.kind!r}, expected one of {', '.join(KINDS)}",
+                            field="kind")
+        arr = {}
+        for k in _BASELINE_DATA[self.kind]:
+            if k not in self.arrays:
+                raise DataError(f"missing dataset {k} of a {self.kind} predictor", field=k)
+            a = np.ascontiguousarray(np.asarray(self.arrays[k], dtype=np.float64))
+            if not np.all(np.isfinite(a)):
+                raise DataError(f"{k} has non-finite entries", field=k)
+            arr[k] = a
+        at = {}
+        for k in _BASELINE_ATTRS[self.kind]:
+            if k not in self.attrs:
+                raise DataError(f"missing attribute {k} of a {self.kind} predictor", field=k)
+            at[k] = float(self.attrs[k])
+        if self.kind == "ar" and (arr["coef"].ndim != 1 or arr["coef"].size < 2):
+            raise DataError(f"coef has shape {arr['coef'].shape}, expected (1 + n_lags,)",
+                            field="coef")
+        if self.kind == "markov":
+            P, m = arr["P"], arr["mean"]
+            if P.ndim != 2 or P.shape[0] != P.shape[1] or m.shape != (P.shape[0],):
+                raise DataError(f"P {P.shape} and mean {m.shape} must be (S, S) and (S,)",
+                                field="P")
+            if np.any(P < 0) or np.max(np.abs(P.sum(axis=1) - 1.0)) > 1e-9:
+                raise DataError("P must be row-stochastic (entries >= 0, rows sum to 1)",
+                                field="P")
+            if not at["state_ms"] > 0:
+                raise DataError(f"state_ms must be > 0, got {at['state_ms']}", field="state_ms")
+        if self.kind == "rfc6298" and not 0.0 < at["alpha"] <= 1.0:
+            raise DataError(f"alpha must be in (0, 1], got {at['alpha']}", field="alpha")
+        object.__setattr__(self, "arrays", arr)
+        object.__setattr__(self, "attrs", at)
+
+
 @dataclass(frozen=True)
 class PredictorFile:
     """The contents of a predictor file: node models in order, plus provenance."""
 
-    nodes: list[NodeModel]
+    nodes: list[NodeModel | BaselineModel]
     provenance: dict[str, Any] = field(default_factory=dict)
     path: str | None = None
 
-    def node(self, name: str) -> NodeModel:
+    @property
+    def kinds(self) -> list[str]:
+        return [m.kind for m in self.nodes]
+
+    def node(self, name: str) -> NodeModel | BaselineModel:
         for m in self.nodes:
             if m.name == name:
                 return m
@@ -149,9 +222,9 @@ class PredictorFile:
                         file=self.path, field="nodes")
 
 
-def write_predictor(path: str | os.PathLike, nodes: list[NodeModel],
+def write_predictor(path: str | os.PathLike, nodes: list[NodeModel | BaselineModel],
                     provenance: dict[str, Any] | None = None) -> None:
-    """Write node models to an HDF5 predictor file atomically (schema ``wncs-predictor/1``)."""
+    """Write node models to an HDF5 predictor file atomically (schema ``wncs-predictor/2``)."""
     import h5py
 
     from .._util.atomic import atomic_path
@@ -167,6 +240,14 @@ def write_predictor(path: str | os.PathLike, nodes: list[NodeModel],
         g_nodes = f.create_group("nodes")
         for m in nodes:
             g = g_nodes.create_group(m.name)
+            g.attrs.update({"kind": m.kind, "sample_period_ms": float(m.sample_period_ms),
+                            "node": int(m.node), "rtt_doubled": np.bool_(m.rtt_doubled)})
+            if isinstance(m, BaselineModel):
+                g.attrs.update(m.attrs)
+                for name, a in m.arrays.items():
+                    g.create_dataset(name, data=a)
+                write_facts(g.create_group("training"), dict(m.training))
+                continue
             g.attrs.update({
                 "cell": CELL, "tau": int(m.tau), "n_lags": m.params.n_lags,
                 "hidden": m.params.hidden, "input_offset_ms": float(m.offset_ms),
@@ -193,8 +274,9 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
         schema = f.attrs.get("schema")
         if isinstance(schema, bytes):
             schema = schema.decode()
-        if schema != SCHEMA:
-            raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=p, field="schema")
+        if schema not in SCHEMAS_READ:
+            raise DataError(f"schema is {schema!r}, expected one of {', '.join(SCHEMAS_READ)}",
+                            file=p, field="schema")
         if "nodes" not in f or not len(f["nodes"]):
             raise DataError("no node models", file=p, field="nodes")
         names = str(f.attrs.get("node_names", "")).split(",") if "node_names" in f.attrs \
@@ -204,6 +286,14 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
         for name in names:
             g = f["nodes"][name]
             where = f"nodes/{name}"
+            kind = g.attrs.get("kind", "gru")
+            kind = kind.decode() if isinstance(kind, bytes) else str(kind)
+            if kind not in KINDS:
+                raise DataError(f"kind is {kind!r}, expected one of {', '.join(KINDS)}", file=p,
+                                field=f"{where}.kind")
+            if kind != "gru":
+                nodes.append(_read_baseline(g, name, kind, p, where))
+                continue
             cell = g.attrs.get("cell")
             if isinstance(cell, bytes):
                 cell = cell.decode()
@@ -237,6 +327,18 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
                 training=training))
         prov = read_facts(f["provenance"]) if "provenance" in f else {}
     return PredictorFile(nodes=nodes, provenance=prov, path=p)
+
+
+def _read_baseline(g, name: str, kind: str, p: str, where: str) -> BaselineModel:
+    try:
+        return BaselineModel(
+            name=name, kind=kind, arrays={k: g[k][()] for k in _BASELINE_DATA[kind] if k in g},
+            attrs={k: g.attrs[k] for k in _BASELINE_ATTRS[kind] if k in g.attrs},
+            sample_period_ms=float(g.attrs.get("sample_period_ms", 5.0)),
+            node=int(g.attrs.get("node", 0)), rtt_doubled=bool(g.attrs.get("rtt_doubled", False)),
+            training=read_facts(g["training"]) if "training" in g else {})
+    except DataError as e:
+        raise DataError(e.message, file=p, field=f"{where}/{e.field}") from None
 
 
 def default_predictor_path() -> Path:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
+from ..formats.predictor import BaselineModel
 from ..runtime.gru_cell import lag_matrix
 
 RFC6298_ALPHA = 1.0 / 8.0
@@ -65,6 +66,11 @@ class LinearAR:
         out[L - 1:] = y
         return out
 
+    def to_model(self, name: str, h_ms: float = 5.0, **kw) -> BaselineModel:
+        """The fitted coefficients as a predictor-file node (kind "ar")."""
+        return BaselineModel(name=name, kind="ar", arrays={"coef": self.coef},
+                             sample_period_ms=h_ms, **kw)
+
 
 class MarkovChain:
     """First-order Markov chain on delays in samples; conditional-mean lead-step prediction."""
@@ -94,6 +100,11 @@ class MarkovChain:
     def predict(self, x: np.ndarray, lead: int) -> np.ndarray:
         v = np.linalg.matrix_power(self.P, lead) @ self.mean
         return v[self._state(x)]
+
+    def to_model(self, name: str, h_ms: float = 5.0, **kw) -> BaselineModel:
+        """The fitted chain as a predictor-file node (kind "markov")."""
+        return BaselineModel(name=name, kind="markov", arrays={"P": self.P, "mean": self.mean},
+                             attrs={"state_ms": self.h_ms}, sample_period_ms=h_ms, **kw)
 
 
 def baseline_predictions(x: np.ndarray, lead: int, fit_end: int, h_ms: float = 5.0,

@@ -78,9 +78,10 @@ class OraclePredictor:
 
 
 def load_predictor(path: str, h: float, nodes: Sequence[str] | None = None) -> RttPredictor:
-    """Load a predictor file with ``wncs_design.runtime.gru.GruPredictor.from_file`` (numpy inference);
-    ``"gru"`` is the shipped default predictor. ``nodes`` picks node models by name (None: all
-    nodes in the file, one multi-node predictor).
+    """Load a predictor file (``wncs-predictor/1`` or ``/2``, any node kind: GRU, AR, Markov,
+    RFC 6298, persistence; :func:`wncs_design.runtime.baselines.from_predictor_file`, numpy
+    inference); ``"gru"`` is the shipped default predictor. ``nodes`` picks node models by
+    name (None: all nodes in the file, one multi-node predictor).
 
     ``path`` may also be ``"persistence"`` or ``"const:N"`` for the built-in doubles.
     """
@@ -88,15 +89,8 @@ def load_predictor(path: str, h: float, nodes: Sequence[str] | None = None) -> R
         return PersistencePredictor(h)
     if path.startswith("const:"):
         return ConstantPredictor(int(path.split(":", 1)[1]))
-    from ..errors import DependencyError
+    from ..formats.predictor import default_predictor_path, read_predictor
+    from .baselines import from_predictor_file
 
-    try:
-        from .gru import GruPredictor  # numpy-only inference path
-    except ImportError as e:  # pragma: no cover - depends on the rtt module
-        raise DependencyError(
-            f"cannot load RTT predictor {path!r}: wncs_design.rtt is not available ({e}); "
-            "use --predictors persistence"
-        ) from e
-    if path == "gru":
-        return GruPredictor.from_default(nodes)
-    return GruPredictor.from_file(path, nodes)
+    return from_predictor_file(read_predictor(default_predictor_path() if path == "gru" else path),
+                               nodes)
