@@ -61,6 +61,35 @@ def _report(label: str, fn, xs, warm: int = 50, period_s: float = 0.0) -> None:
     print(f"  {'':34s}  cpu: {_percentiles(cpu)}")
 
 
+def _bench_baselines(H: int, ticks: int) -> None:
+    """Per-tick cost of the runtime baselines (runtime/baselines.py), 1 and 2 nodes (the
+    controller passes a list of RTTs, as here)."""
+    from wncs_design.network.generate import generate
+    from wncs_design.rtt.baselines import LinearAR, MarkovChain
+    from wncs_design.rtt.series import series_from_trace
+    from wncs_design.runtime.baselines import (
+        ArPredictor,
+        HoldPredictor,
+        MarkovPredictor,
+        NodeSetPredictor,
+        SrttPredictor,
+    )
+
+    tr = generate("wifi-2.4ghz", (ticks + 50) * 0.005, seed=1)
+    xs = np.stack([series_from_trace(tr, i).x_ms for i in (1, 2)], axis=1)
+    ar = [LinearAR(5).fit(xs[:, i]) for i in (0, 1)]
+    mc = [MarkovChain(5.0).fit(xs[:, i]) for i in (0, 1)]
+    print(f"Runtime baseline predictors, 2 nodes, H = {H}, {ticks} ticks of a wifi-2.4ghz trace")
+    for label, preds in [
+            ("ArPredictor (AR(5))", [ArPredictor(a.coef, H) for a in ar]),
+            ("MarkovPredictor", [MarkovPredictor(m.P, m.mean, 5.0, H) for m in mc]),
+            ("SrttPredictor (RFC 6298)", [SrttPredictor(1 / 8, H) for _ in mc]),
+            ("HoldPredictor (persistence)", [HoldPredictor(H) for _ in mc])]:
+        _report(f"{label}, 2 nodes", NodeSetPredictor(preds).update, xs.tolist())
+        one = preds[0]
+        _report(f"{label}, 1 node", one.update, xs[:, 0])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=5000)
@@ -70,6 +99,8 @@ def main() -> None:
     ap.add_argument("--naive-ticks", type=int, default=30)
     ap.add_argument("--paced-ticks", type=int, default=2000,
                     help="ticks of the paced run at 5 ms (0: skip); 2000 = 10 s")
+    ap.add_argument("--baselines-only", action="store_true",
+                    help="only the AR / Markov / RFC 6298 / persistence runtime predictors")
     ap.add_argument("--blas-threads", action="store_true",
                     help="also time with BLAS pinned to 1 thread vs the default, in-process")
     args = ap.parse_args()
@@ -85,6 +116,9 @@ def main() -> None:
     )
 
     n, tau, H = args.hidden, args.tau, args.horizon
+    _bench_baselines(H, args.ticks)
+    if args.baselines_only:
+        return
     models = [NodeModel(name=f"rtt{i + 1}", params=GruParams.random(n, seed=i, scale=2.0),
                         tau=tau, offset_ms=20.0, scale_ms=40.0) for i in range(2)]
     rng = np.random.default_rng(0)

@@ -149,7 +149,7 @@ class NodeSetPredictor:
         return len(self.preds)
 
     def update(self, rtt_ms) -> np.ndarray:
-        x = np.asarray(rtt_ms, dtype=np.float64).reshape(-1).tolist()
+        x = rtt_ms if isinstance(rtt_ms, list) else np.asarray(rtt_ms, np.float64).reshape(-1).tolist()
         if len(x) != len(self.preds):
             raise ValueError(f"expected {len(self.preds)} RTT values, got {len(x)}")
         return np.array([p.update(v) for p, v in zip(self.preds, x, strict=True)], dtype=np.int64)
