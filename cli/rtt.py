@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import json_option, output_option, seed_option
+from .options import json_option, output_option, progress_option, seed_option
 
 
 @click.group("rtt")
@@ -111,6 +111,70 @@ def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: in
         echo_json(res)
     else:
         click.echo(format_report(res))
+
+
+@rtt.command("select")
+@click.argument("trace")
+@click.option("--candidates", default="gru,ar,markov,persistence,rfc6298", show_default=True,
+              help="Comma-separated candidates: gru, ar, markov, persistence, rfc6298.")
+@click.option("--horizon", type=int, default=7, show_default=True,
+              help="Rollout steps H (the prediction is of RTT[k+H]).")
+@click.option("--node", type=click.IntRange(1, None), default=None,
+              help="Trace node to select for (default: every node).")
+@click.option("--train-fraction", type=float, default=0.8, show_default=True,
+              help="Fit/train on this first part; score on the rest.")
+@click.option("--rmse-tolerance", type=float, default=0.05, show_default=True,
+              help="Candidates within this fraction of the lowest RMSE compete on the "
+                   "horizon under-prediction rate.")
+@click.option("--floor", type=click.IntRange(0, None), default=5, show_default=True,
+              help="Floor of the horizon H^ (30) in samples (0: none).")
+@click.option("--gru", "gru_file", default=None,
+              help="Score this GRU predictor file instead of training one.")
+@click.option("--hidden", type=int, default=120, show_default=True, help="GRU hidden units.")
+@click.option("--epochs", type=int, default=10, show_default=True, help="GRU maximum epochs.")
+@click.option("--max-windows", type=int, default=16384, show_default=True,
+              help="GRU training windows per epoch (a seeded random subset).")
+@click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
+@seed_option()
+@progress_option()
+@json_option("Print the results as JSON.")
+@output_option("Predictor file (.h5) to write: the winner per node.")
+def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
+               train_fraction: float, rmse_tolerance: float, floor: int, gru_file: str | None,
+               hidden: int, epochs: int, max_windows: int, threads: int, seed: int,
+               progress: bool | None, as_json: bool, output: str) -> None:
+    """Fit each candidate predictor on the first part of TRACE, score it on the held-out rest
+    (RMSE of the H-step prediction, rates of exact / under- / over-predicted horizons H^ (30))
+    and write the winner per node as a predictor file the runtime loads.
+
+    Rule: among the candidates within --rmse-tolerance of the lowest RMSE, the lowest
+    under-prediction rate (0.1 percentage point: a tie), then the lowest RMSE, then the cheaper
+    (persistence, rfc6298, markov, ar, gru).
+    """
+    from wncs_design.rtt.select import format_selection, select_trace, write_selection
+
+    cands = [c.strip() for c in candidates.split(",") if c.strip()]
+    cfg = None
+    if "gru" in cands and gru_file is None:
+        from wncs_design.rtt.train import TrainConfig, _torch
+
+        _torch()  # a clear DependencyError before any work
+        cfg = TrainConfig(hidden=hidden, epochs=epochs, max_train_windows=max_windows, seed=seed,
+                          threads=threads)
+    log = None if as_json else (lambda m: click.echo(m, err=True))
+    res = select_trace(trace, cands, horizon=horizon, node=node, train_fraction=train_fraction,
+                       rmse_tolerance=rmse_tolerance, floor=floor or None, gru_cfg=cfg,
+                       gru_file=gru_file, progress=progress, log=log)
+    write_selection(res, output)
+    for r in res["nodes"]:
+        r.pop("_model")
+    res["output"] = output
+    if as_json:
+        from .options import echo_json
+        echo_json(res)
+    else:
+        click.echo(format_selection(res))
+        click.echo(f"wrote {output}")
 
 
 COMMANDS = [rtt]

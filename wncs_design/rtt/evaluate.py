@@ -84,6 +84,19 @@ def gru_predictions(model: NodeModel, x: np.ndarray, start: int, horizon: int
     return {"gru": raw, "gru_kalman": sm, "gru_rounded": rounded, "gru_horizon": hz}
 
 
+def held_out(s: RttSeries, horizon: int, train_fraction: float
+             ) -> tuple[int, np.ndarray, np.ndarray]:
+    """(fit_end, t, target): the first scored tick, the scored ticks t and x[t + H + 1] (ms)."""
+    x, lead = s.x_ms, horizon + 1
+    fit_end = split_index(len(x), train_fraction)
+    if len(x) - fit_end <= lead + 1:
+        from ..errors import DataError
+        raise DataError(f"scored part too short ({len(x) - fit_end} ticks) for horizon "
+                        f"{horizon}", file=s.source, field=s.column)
+    t = np.arange(fit_end, len(x) - lead)
+    return fit_end, t, x[t + lead]
+
+
 def evaluate_series(models: list[NodeModel], s: RttSeries, horizon: int = 7,
                     train_fraction: float = 0.8, warmup: int = 500,
                     floor: int | None = FLOOR_SAMPLES) -> dict[str, Any]:
@@ -94,11 +107,7 @@ def evaluate_series(models: list[NodeModel], s: RttSeries, horizon: int = 7,
     x = s.x_ms
     N = len(x)
     lead = horizon + 1
-    fit_end = split_index(N, train_fraction)
-    if N - fit_end <= lead + 1:
-        raise ValueError(f"scored part too short ({N - fit_end} ticks) for horizon {horizon}")
-    t = np.arange(fit_end, N - lead)
-    target = x[t + lead]
+    fit_end, t, target = held_out(s, horizon, train_fraction)
     h_ms = 1000.0 * s.h_s
     methods: dict[str, dict[str, float]] = {}
     series_out: dict[str, np.ndarray] = {}

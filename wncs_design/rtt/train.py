@@ -146,6 +146,23 @@ class TrainConfig:
     max_val_windows: int | None = 8192     # a fixed evenly spaced subset (None: all)
     seed: int = 0
     threads: int | None = None
+    #: "robust": offset = median, scale = 1.4826 MAD (outliers cannot move them); "mean-std": the
+    #: training parts' mean and standard deviation (the first shipped predictor)
+    scaling: str = "robust"
+    #: training inputs and targets clipped to offset +- clip * scale (None: no clipping), so a
+    #: few huge RTTs (losses held for 0.5 s) cannot dominate the MSE
+    clip: float | None = 8.0
+
+
+def input_scaling(x: np.ndarray, how: str = "robust", h_ms: float = 5.0) -> tuple[float, float]:
+    """(offset_ms, scale_ms) of the GRU input x' = (RTT - offset) / scale from training data x
+    (ms); "robust": median and 1.4826 MAD, at least one sample period h_ms (quantized RTTs)."""
+    if how == "robust":
+        med = float(np.median(x))
+        return med, float(max(1.4826 * np.median(np.abs(x - med)), h_ms))
+    if how == "mean-std":
+        return float(np.mean(x)), float(max(np.std(x), 1e-3))
+    raise ValueError(f"scaling must be 'robust' or 'mean-std', got {how!r}")
 
 
 def _window_targets(tau: int, n_lags: int, lo: int, hi: int) -> np.ndarray:
@@ -181,8 +198,7 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     # scaling from the training parts only
     tr_parts = [s.x_ms[: split_index(len(s.x_ms), cfg.train_fraction)] for s in series]
     allx = np.concatenate(tr_parts)
-    offset = float(np.mean(allx))
-    scale = float(max(np.std(allx), 1e-3))
+    offset, scale = input_scaling(allx, cfg.scaling, 1000.0 * h_s)
     if init is not None:
         from dataclasses import replace
 
@@ -194,7 +210,8 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
         sp = split_index(n, cfg.train_fraction)
         tr_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, 0, sp))
         va_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, sp, n))
-        xs.append((s.x_ms - offset) / scale)
+        z = (s.x_ms - offset) / scale
+        xs.append(z if cfg.clip is None else np.clip(z, -cfg.clip, cfg.clip))
         base += n
     x = torch.from_numpy(np.concatenate(xs).astype(np.float32))
     tr = torch.from_numpy(np.concatenate(tr_idx))
@@ -266,7 +283,8 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
         "epochs_run": len(history), "epochs_max": cfg.epochs, "best_epoch": best_epoch,
         "stopped_by": stopped, "val_mse_scaled": best,
         "train_mse_scaled": history[best_epoch - 1][0], "val_rmse_ms": float(np.sqrt(best)) * scale,
-        "seed": cfg.seed, "lr": cfg.lr, "batch": cfg.batch, "optimizer": "Adam(amsgrad=True)",
+        "seed": cfg.seed, "scaling": cfg.scaling, "clip": "none" if cfg.clip is None else cfg.clip,
+        "lr": cfg.lr, "batch": cfg.batch, "optimizer": "Adam(amsgrad=True)",
         "loss": "MSE (26)", "train_fraction": cfg.train_fraction, "patience": cfg.patience,
         "train_windows": int(len(tr)), "val_windows": int(len(va)),
         "wall_s": round(time.monotonic() - t0, 2), "torch": str(torch.__version__),
