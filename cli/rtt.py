@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import click
 
-from .options import json_option, output_option, progress_option, seed_option
+from .options import (
+    duration_option,
+    json_option,
+    output_option,
+    progress_option,
+    seed_option,
+    workers_option,
+)
 
 
 @click.group("rtt")
@@ -175,6 +182,79 @@ def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
     else:
         click.echo(format_selection(res))
         click.echo(f"wrote {output}")
+
+
+FITTED = ("ar", "markov", "rfc6298")
+
+
+@rtt.command("closed-loop")
+@click.argument("gains")
+@click.option("--predictors", default="gru,ar,markov,persistence,oracle", show_default=True,
+              help="Comma-separated: gru (shipped), ar, markov, rfc6298 (fitted on separate "
+                   "generated traces), persistence, oracle, or predictor files (.h5).")
+@click.option("--law", type=click.Choice(["B", "C"]), default="C", show_default=True)
+@click.option("--severities", default="mild,moderate,severe", show_default=True,
+              help="Congestion severities of the generated traces: calm, mild, moderate, severe.")
+@click.option("--runs", type=int, default=20, show_default=True, help="Traces per severity.")
+@click.option("--fit-runs", type=int, default=2, show_default=True,
+              help="Generated traces per severity the fitted predictors learn from (seeds "
+                   "1000000 + seed + i, disjoint from the scored runs).")
+@duration_option("Length of each run [s].", default=8.0)
+@seed_option()
+@workers_option()
+@json_option("Print the results as JSON.")
+def closed_loop_cmd(gains: str, predictors: str, law: str, severities: str, runs: int,
+                    fit_runs: int, duration: float, seed: int, workers: int | None,
+                    as_json: bool) -> None:
+    """Monte Carlo of law C (or B) with each RTT predictor on the same generated traces per
+    congestion severity: P(stable) with 95 % Wilson intervals and RMS tracking error with
+    95 % Student-t intervals (over the stable runs)."""
+    import os
+    import tempfile
+
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.rtt.select import fit_predictor_file
+    from wncs_design.rtt.series import series_from_trace
+    from wncs_design.sim.montecarlo import make_trace, monte_carlo_predictors
+
+    gs = read_gains(gains)
+    sev = [s.strip() for s in severities.split(",") if s.strip()]
+    names = [p.strip() for p in predictors.split(",") if p.strip()]
+    with tempfile.TemporaryDirectory(prefix="wncs-closed-loop-") as tmp:
+        kinds: dict[str, str] = {}
+        fit_traces = None
+        for n in names:
+            if n in FITTED:
+                if fit_traces is None:
+                    fit_traces = [make_trace(s, 1_000_000 + seed + i, duration, gs.h, 3.0)
+                                  for s in sev for i in range(fit_runs)]
+                per_node = [[series_from_trace(t, j + 1) for t in fit_traces]
+                            for j in range(len(fit_traces[0].names))]
+                kinds[n] = os.path.join(tmp, f"{n}.h5")
+                fit_predictor_file(n, per_node, kinds[n],
+                                   {"fit_traces": f"montecarlo.make_trace x {len(fit_traces)}"})
+            else:
+                kinds[os.path.basename(n)] = n
+        res = monte_carlo_predictors(gs, kinds, law, sev, runs, seed=seed, duration_s=duration,
+                                     workers=workers)
+    for n in FITTED:
+        if n in res["predictors"]:
+            res["predictors"][n] = f"{n} fitted on {len(fit_traces)} generated traces"
+    res.pop("monte_carlo")
+    if as_json:
+        from .options import echo_json
+        echo_json(res)
+        return
+    click.echo(f"law {law}, {runs} runs per severity, {duration:g} s each, seed {seed}; "
+               f"RMS tracking ({res['rms_key']}) over the stable runs")
+    click.echo(f"  {'severity':<10}{'predictor':<14}{'P(stable)':>10}  {'95% Wilson':<14}"
+               f"{'RMS':>9}  95% t-interval")
+    for s, row in res["table"].items():
+        for label, v in row.items():
+            lo, hi = v["rms_tracking_ci95"]
+            click.echo(f"  {s:<10}{label:<14}{v['p_stable']:>10.2f}  "
+                       f"[{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}]  "
+                       f"{v['rms_tracking_mean']:>9.4f}  [{lo:.4f}, {hi:.4f}]")
 
 
 COMMANDS = [rtt]

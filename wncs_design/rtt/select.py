@@ -76,6 +76,25 @@ def fit_candidate(kind: str, s: RttSeries, fit_end: int, node: int, *, gru_cfg=N
     raise ValueError(f"unknown candidate {kind!r}; expected one of {', '.join(CANDIDATES)}")
 
 
+def fit_predictor_file(kind: str, series: Sequence[Sequence[RttSeries]], path: str,
+                       provenance: dict[str, Any] | None = None) -> None:
+    """Fit a baseline ``kind`` (ar, markov, rfc6298, persistence) per node on whole series and
+    write a predictor file. series[i] : the traces of node i (concatenated for the fit)."""
+    from dataclasses import replace
+
+    from ..formats.predictor import write_predictor
+
+    if kind == "gru":
+        raise ValueError("fit_predictor_file fits the baselines; train a GRU with train_node")
+    models = []
+    for i, ss in enumerate(series):
+        s = replace(ss[0], x_ms=np.concatenate([t.x_ms for t in ss]),
+                    source=",".join(sorted({t.source for t in ss})))
+        models.append(fit_candidate(kind, s, len(s.x_ms), i + 1))
+    write_predictor(path, models, {"tool": "wncs_design.rtt.select.fit_predictor_file",
+                                   "kind": kind, **(provenance or {})})
+
+
 def stream_predictions(model, x: np.ndarray, start: int, horizon: int,
                        floor: int | None = FLOOR_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
     """The runtime predictor of ``model`` run over x[start:]: (prediction ms, H^ samples), (N,)."""

@@ -145,3 +145,46 @@ def monte_carlo(
                          "controllers": list(controllers), "seed": seed,
                          "duration_s": duration_s, "start_s": start_s, "predictors": predictors,
                          "split2": split2, "diverge_deg": diverge_deg}}
+
+
+def t_interval(v: Sequence[float], conf: float = 0.95) -> tuple[float, float, float]:
+    """(mean, lo, hi): Student-t interval of the mean of the finite values (nan if < 2)."""
+    a = np.asarray([x for x in v if np.isfinite(x)], dtype=float)
+    if a.size < 2:
+        m = float(a.mean()) if a.size else float("nan")
+        return (m, float("nan"), float("nan"))
+    from scipy.stats import t as student_t
+
+    half = float(student_t.ppf(0.5 + conf / 2, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size))
+    return (float(a.mean()), float(a.mean()) - half, float(a.mean()) + half)
+
+
+def monte_carlo_predictors(gains: Any, predictors: dict[str, str], law: str = "C",
+                           severities: Sequence[str] = ("mild", "moderate", "severe"),
+                           runs: int = 20, **kw) -> dict[str, Any]:
+    """One law with each RTT predictor on the same generated traces (issue 20's closed loop).
+
+    predictors : label -> predictor kind of ``sim.predictors.make_predictors`` ("gru",
+        "persistence", "oracle", a predictor file). Every predictor runs on the same traces,
+        noise and seeds (one simulation per trace, controllers "LAW:kind").
+    Returns ``table[severity][label]``: P(stable) with its 95 % Wilson interval and the RMS
+    tracking error over the stable runs (mean with a 95 % Student-t interval, the setup's
+    display units), plus the raw ``monte_carlo`` result; ``kw`` goes to :func:`monte_carlo`.
+    """
+    ctrl = {label: f"{law}:{kind}" for label, kind in predictors.items()}
+    mc = monte_carlo(gains, severities, runs, tuple(ctrl.values()), **kw)
+    table: dict[str, dict[str, Any]] = {}
+    for s in severities:
+        rows = [o for o in mc["runs"] if o["severity"] == s]
+        table[s] = {}
+        for label, c in ctrl.items():
+            cell = dict(mc["table"][s][c])
+            rms = [next((v for k, v in o["runs"][c].items() if k.startswith("rms_tracking")),
+                        float("nan")) for o in rows if o["runs"][c]["stable"]]
+            m, lo, hi = t_interval(rms)
+            cell.update(rms_tracking_mean=m, rms_tracking_ci95=[lo, hi], rms_runs=len(rms))
+            table[s][label] = cell
+    units = next((k for k in (mc["runs"][0]["runs"][next(iter(ctrl.values()))] if mc["runs"]
+                              else {}) if k.startswith("rms_tracking")), "rms_tracking")
+    return {"table": table, "law": law, "predictors": dict(predictors), "rms_key": units,
+            "settings": mc["settings"], "monte_carlo": mc}
