@@ -14,6 +14,17 @@ from .options import (
 )
 
 
+def _loss_options(f):
+    """--rollout and --under-weight of the GRU training (train, select)."""
+    f = click.option("--under-weight", type=float, default=1.0, show_default=True,
+                     help="Weight of the squared error where the prediction is below the "
+                          "target (> 1 prefers over- to under-prediction; 1: MSE).")(f)
+    return click.option("--rollout", type=click.IntRange(0, None), default=0,
+                        show_default=True,
+                        help="0: the paper's next-sample target (26); H: train on y_GRU[k+H] "
+                             "through the rollout (about H + 1 times the cost per epoch).")(f)
+
+
 @click.group("rtt")
 def rtt() -> None:
     """GRU RTT predictor (Section IV-B): train (needs the [rtt] extra) and evaluate."""
@@ -32,14 +43,16 @@ def rtt() -> None:
 @click.option("--time-limit", type=float, default=None, help="Stop a node after this many s.")
 @click.option("--max-windows", type=int, default=None,
               help="Training windows per epoch (a random subset; default: all).")
+@_loss_options
 @seed_option()
 @click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
 @click.option("--init", "init", default=None,
               help="Continue from this predictor file's weights and scaling (same node names).")
 @output_option("Predictor file (.h5) to write.")
 def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | None, tau: int,
-              patience: int, time_limit: float | None, max_windows: int | None, seed: int,
-              threads: int, init: str | None, output: str) -> None:
+              patience: int, time_limit: float | None, max_windows: int | None, rollout: int,
+              under_weight: float, seed: int, threads: int, init: str | None,
+              output: str) -> None:
     """Train one GRU per node on TRACE... and write PREDICTOR.h5 (weights, scaling, provenance)."""
     import hashlib
     import sys
@@ -60,7 +73,7 @@ def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | Non
                         file=traces[0])
     cfg = TrainConfig(hidden=hidden, tau=tau, epochs=epochs, patience=patience,
                       time_limit_s=time_limit, max_train_windows=max_windows, seed=seed,
-                      threads=threads)
+                      threads=threads, rollout=rollout, under_weight=under_weight)
     models = []
     for j in range(n_nodes.pop()):
         series = [s[j] for s in per_trace]
@@ -72,7 +85,8 @@ def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | Non
         models.append(m)
         click.echo(f"{name}: hidden {m.params.hidden}, {m.training['epochs_run']} epochs "
                    f"(best {m.training['best_epoch']}, {m.training['stopped_by']}), "
-                   f"validation RMSE of the next sample {m.training['val_rmse_ms']:.3f} ms, "
+                   f"validation RMSE {m.training['val_rmse_ms']:.3f} ms "
+                   f"({m.training['loss']}), "
                    f"{m.training['wall_s']:.0f} s", err=True)
     prov = {
         "tool": "wncs rtt train", "version": __version__,
@@ -141,6 +155,7 @@ def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: in
 @click.option("--epochs", type=int, default=10, show_default=True, help="GRU maximum epochs.")
 @click.option("--max-windows", type=int, default=16384, show_default=True,
               help="GRU training windows per epoch (a seeded random subset).")
+@_loss_options
 @click.option("--threads", type=int, default=1, show_default=True, help="torch threads.")
 @seed_option()
 @progress_option()
@@ -148,7 +163,8 @@ def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: in
 @output_option("Predictor file (.h5) to write: the winner per node.")
 def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
                train_fraction: float, rmse_tolerance: float, floor: int, gru_file: str | None,
-               hidden: int, epochs: int, max_windows: int, threads: int, seed: int,
+               hidden: int, epochs: int, max_windows: int, rollout: int, under_weight: float,
+               threads: int, seed: int,
                progress: bool | None, as_json: bool, output: str) -> None:
     """Fit each candidate predictor on the first part of TRACE, score it on the held-out rest
     (RMSE of the H-step prediction, rates of exact / under- / over-predicted horizons H^ (30))
@@ -167,7 +183,7 @@ def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
 
         _torch()  # a clear DependencyError before any work
         cfg = TrainConfig(hidden=hidden, epochs=epochs, max_train_windows=max_windows, seed=seed,
-                          threads=threads)
+                          threads=threads, rollout=rollout, under_weight=under_weight)
     log = None if as_json else (lambda m: click.echo(m, err=True))
     res = select_trace(trace, cands, horizon=horizon, node=node, train_fraction=train_fraction,
                        rmse_tolerance=rmse_tolerance, floor=floor or None, gru_cfg=cfg,

@@ -94,14 +94,14 @@ def paper_gru_classes() -> tuple[type, type]:
 
         def to_params(self) -> GruParams:
             n = self.cell.hidden
-            W = self.cell.W.detach().double().numpy()
-            b = self.cell.b.detach().double().numpy()
-            Urz = self.cell.U_rz.detach().double().numpy()
+            W = self.cell.W.detach().cpu().double().numpy()
+            b = self.cell.b.detach().cpu().double().numpy()
+            Urz = self.cell.U_rz.detach().cpu().double().numpy()
             return GruParams(W_r=W[:n], W_z=W[n:2 * n], W_h=W[2 * n:], U_r=Urz[:n],
-                             U_z=Urz[n:], U_h=self.cell.U_h.detach().double().numpy(),
+                             U_z=Urz[n:], U_h=self.cell.U_h.detach().cpu().double().numpy(),
                              b_r=b[:n], b_z=b[n:2 * n], b_h=b[2 * n:],
-                             V=self.out.weight.detach().double().numpy()[0],
-                             c=float(self.out.bias.detach().double().numpy()[0]))
+                             V=self.out.weight.detach().cpu().double().numpy()[0],
+                             c=float(self.out.bias.detach().cpu().double().numpy()[0]))
 
         @classmethod
         def from_params(cls, p: GruParams, dtype=None) -> PaperGRU:
@@ -152,6 +152,15 @@ class TrainConfig:
     #: training inputs and targets clipped to offset +- clip * scale (None: no clipping), so a
     #: few huge RTTs (losses held for 0.5 s) cannot dominate the MSE
     clip: float | None = 8.0
+    #: 0: the paper's next-sample target (26); H > 0: the loss is on y_GRU[k+H], the prediction
+    #: after H feedback steps of the Section IV-B rollout (what the controller uses), trained
+    #: through the rollout (H + 1 windows per sample: about H + 1 times the cost per epoch)
+    rollout: int = 0
+    #: weight of the squared error where the prediction is below the target (under-prediction
+    #: of the RTT, hence of the horizon); 1: MSE (26); > 1 prefers over- to under-prediction
+    under_weight: float = 1.0
+    #: torch device ("cuda" or "cpu"; None: cuda when available, else cpu)
+    device: str | None = None
 
 
 def input_scaling(x: np.ndarray, how: str = "robust", h_ms: float = 5.0) -> tuple[float, float]:
@@ -190,6 +199,11 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     if any(abs(s.h_s - h_s) > 1e-12 for s in series):
         raise DataError("training series are on different control periods")
     torch.manual_seed(cfg.seed)
+    dev = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    if dev.type == "cuda":
+        import os
+
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")   # deterministic cuBLAS
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     torch.use_deterministic_algorithms(True)
@@ -208,28 +222,51 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     for s in series:
         n = len(s.x_ms)
         sp = split_index(n, cfg.train_fraction)
-        tr_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, 0, sp))
-        va_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, sp, n))
+        H = cfg.rollout
+        tr_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, 0, sp - H))
+        va_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, sp, n - H))
         z = (s.x_ms - offset) / scale
         xs.append(z if cfg.clip is None else np.clip(z, -cfg.clip, cfg.clip))
         base += n
-    x = torch.from_numpy(np.concatenate(xs).astype(np.float32))
-    tr = torch.from_numpy(np.concatenate(tr_idx))
-    va = torch.from_numpy(np.concatenate(va_idx))
+    x = torch.from_numpy(np.concatenate(xs).astype(np.float32)).to(dev)
+    tr = torch.from_numpy(np.concatenate(tr_idx)).to(dev)
+    va = torch.from_numpy(np.concatenate(va_idx)).to(dev)
     if cfg.max_val_windows and len(va) > cfg.max_val_windows:
-        va = va[torch.from_numpy(np.linspace(0, len(va) - 1, cfg.max_val_windows).astype(np.int64))]
+        va = va[torch.from_numpy(np.linspace(0, len(va) - 1, cfg.max_val_windows).astype(np.int64)
+                                 ).to(dev)]
     if len(tr) == 0 or len(va) == 0:
         raise DataError(f"series too short for tau = {cfg.tau}: need more than "
                         f"{(cfg.tau + cfg.n_lags) / (1 - cfg.train_fraction):.0f} samples")
-    offs = (torch.arange(cfg.tau)[:, None] - cfg.tau + 1 - 1 - torch.arange(cfg.n_lags)[None, :])
+    L, tau = cfg.n_lags, cfg.tau
+    offs = (torch.arange(tau)[:, None] - tau + 1 - 1 - torch.arange(L)[None, :]).to(dev)
+    # rollout: buffer x[t - tau - L + 1 .. t - 1] (oldest first), window lags buf[i + L - 1 - l]
+    boffs = torch.arange(-(tau + L - 1), 0, device=dev)
+    lagidx = (torch.arange(tau)[:, None] + L - 1 - torch.arange(L)[None, :]).to(dev)
 
     def batch(idx):
+        if cfg.rollout:
+            return x[idx[:, None] + boffs[None]], x[idx + cfg.rollout]
         return x[idx[:, None, None] + offs[None]], x[idx]
+
+    def predict(Xb):
+        if not cfg.rollout:
+            return net(Xb)
+        buf = Xb
+        for _ in range(cfg.rollout + 1):          # Section IV-B: prediction fed back as a lag
+            y = net(buf[:, lagidx])
+            buf = torch.cat([buf[:, 1:], y[:, None]], dim=1)
+        return y
 
     net = Net(cfg.n_lags, cfg.hidden) if init is None else \
         Net.from_params(init.params).to(torch.float32)
+    net = net.to(dev)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, amsgrad=True)
-    lossf = torch.nn.MSELoss()
+
+    def lossf(pred, y, reduce=True):
+        e2 = (pred - y) ** 2
+        if cfg.under_weight != 1.0:
+            e2 = torch.where(pred < y, cfg.under_weight * e2, e2)
+        return e2.mean() if reduce else e2.sum()
 
     def evaluate(idx) -> float:
         net.eval()
@@ -237,7 +274,7 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
         with torch.no_grad():
             for i in range(0, len(idx), 8192):
                 Xb, yb = batch(idx[i:i + 8192])
-                tot += float(((net(Xb) - yb) ** 2).sum())
+                tot += float(lossf(predict(Xb), yb, reduce=False))
         net.train()
         return tot / len(idx)
 
@@ -249,14 +286,14 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
                disable=not enabled)
     stopped = "epochs"
     for epoch in bar:
-        perm = tr[torch.randperm(len(tr), generator=gen)]
+        perm = tr[torch.randperm(len(tr), generator=gen).to(dev)]
         if cfg.max_train_windows:
             perm = perm[: cfg.max_train_windows]
         tot = 0.0
         for i in range(0, len(perm), cfg.batch):
             Xb, yb = batch(perm[i:i + cfg.batch])
             opt.zero_grad()
-            loss = lossf(net(Xb), yb)
+            loss = lossf(predict(Xb), yb)
             loss.backward()
             opt.step()
             tot += float(loss.detach()) * len(yb)
@@ -285,7 +322,11 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
         "train_mse_scaled": history[best_epoch - 1][0], "val_rmse_ms": float(np.sqrt(best)) * scale,
         "seed": cfg.seed, "scaling": cfg.scaling, "clip": "none" if cfg.clip is None else cfg.clip,
         "lr": cfg.lr, "batch": cfg.batch, "optimizer": "Adam(amsgrad=True)",
-        "loss": "MSE (26)", "train_fraction": cfg.train_fraction, "patience": cfg.patience,
+        "loss": ("MSE (26)" if cfg.under_weight == 1.0 else
+                 f"squared error, under-prediction weighted {cfg.under_weight:g}")
+        + (f", on y_GRU[k+{cfg.rollout}] through the rollout" if cfg.rollout else
+           ", next sample"), "rollout": cfg.rollout, "under_weight": cfg.under_weight,
+        "device": str(dev), "train_fraction": cfg.train_fraction, "patience": cfg.patience,
         "train_windows": int(len(tr)), "val_windows": int(len(va)),
         "wall_s": round(time.monotonic() - t0, 2), "torch": str(torch.__version__),
         "history_train_mse": np.array([a for a, _ in history]),
