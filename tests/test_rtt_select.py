@@ -62,6 +62,14 @@ def test_cli_select_writes_a_loadable_winner_deterministically(tmp_path, capsys)
     # seeded: the same table again
     code, out2, _ = _cli(capsys, *args, "-o", str(tmp_path / "b.h5"))
     assert code == 0 and json.loads(out2)["nodes"][0]["table"] == node["table"]
+    # wncs rtt evaluate scores a selected file of any kind beside the baselines
+    code, out4, err = _cli(capsys, "rtt", "evaluate", str(tmp_path / "a.h5"), str(tfile),
+                           "--node", "1", "--json")
+    assert code == 0, err
+    meth = json.loads(out4)["nodes"][0]["methods"]
+    key = "file:" + node["winner"] + "[1]" if node["winner"] != "gru" else "gru_kalman"
+    row = next(r for r in node["table"] if r["kind"] == node["winner"])
+    assert meth[key]["rmse_ms"] == pytest.approx(row["rmse_ms"], rel=1e-9)
     # text output names the rule and the winner
     code, out3, _ = _cli(capsys, "rtt", "select", str(tfile), "--node", "2", "--candidates",
                          "ar,persistence", "-o", str(tmp_path / "c.h5"))

@@ -84,6 +84,22 @@ def gru_predictions(model: NodeModel, x: np.ndarray, start: int, horizon: int
     return {"gru": raw, "gru_kalman": sm, "gru_rounded": rounded, "gru_horizon": hz}
 
 
+def stream_predictions(model, x: np.ndarray, start: int, horizon: int,
+                       floor: int | None = FLOOR_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """The runtime predictor of a file's node model (any kind) run over x[start:]: the
+    prediction of RTT[k+H] in ms (the GRU's smoothed yhat (27)-(29)) and H^ (30), both (N,)."""
+    from ..runtime.baselines import node_predictor
+
+    pred = node_predictor(model, horizon, floor)
+    N = len(x)
+    y, H = np.full(N, np.nan), np.full(N, -1, dtype=np.int64)
+    gru = model.kind == "gru"
+    for t in range(start, N):
+        H[t] = pred.update(x[t])
+        y[t] = pred.last_smoothed_ms[0] if gru else pred.last_prediction_ms
+    return y, H
+
+
 def held_out(s: RttSeries, horizon: int, train_fraction: float
              ) -> tuple[int, np.ndarray, np.ndarray]:
     """(fit_end, t, target): the first scored tick, the scored ticks t and x[t + H + 1] (ms)."""
@@ -113,12 +129,16 @@ def evaluate_series(models: list[NodeModel], s: RttSeries, horizon: int = 7,
     series_out: dict[str, np.ndarray] = {}
     table2 = []
     for i, m in enumerate(models):
+        if m.kind != "gru":     # a baseline node of a predictor file (e.g. from wncs rtt select)
+            y, _ = stream_predictions(m, x, 0, horizon, floor)
+            methods[f"file:{m.kind}[{i + 1}]"] = score(y[t], target, h_ms, floor)
+            continue
         g = gru_predictions(m, x, max(0, fit_end - warmup), horizon)
-        tag = "" if i == 0 else f"[hidden {m.params.hidden}]"
+        tag = "" if not series_out else f"[hidden {m.params.hidden}]"
         for k, v in g.items():
-            if i == 0 or k == "gru":
+            if not tag or k == "gru":
                 methods[k + tag] = score(v[t], target, h_ms, floor)
-        if i == 0:
+        if not tag:
             series_out.update({k: v[t] for k, v in g.items()})
         table2.append({"hidden": m.params.hidden, "node": m.name,
                        **{k: v for k, v in metrics(g["gru"][t] - target).items() if k != "n"},
@@ -175,10 +195,11 @@ def plot_fig9a(results: list[dict[str, Any]], path: str, span_s: float = 20.0) -
         c = ts[int(np.argmax(meas))]
         sel = (ts >= c - span_s / 2) & (ts <= c + span_s / 2)
         ax.plot(ts[sel], meas[sel], color="0.6", lw=1.0, label="measured RTT")
-        ax.plot(ts[sel], p["gru"][sel], lw=0.8, label=f"GRU {r['horizon']}-step (raw)")
-        ax.plot(ts[sel], p["gru_kalman"][sel], lw=1.4, label="GRU + Kalman (27)-(29)")
-        ax.step(ts[sel], p["gru_horizon"][sel], where="post", lw=1.0,
-                label="H^_k h (30), floor 5")
+        if "gru" in p:          # a file of baseline nodes has no GRU curves
+            ax.plot(ts[sel], p["gru"][sel], lw=0.8, label=f"GRU {r['horizon']}-step (raw)")
+            ax.plot(ts[sel], p["gru_kalman"][sel], lw=1.4, label="GRU + Kalman (27)-(29)")
+            ax.step(ts[sel], p["gru_horizon"][sel], where="post", lw=1.0,
+                    label="H^_k h (30), floor 5")
         ax.plot(ts[sel], p["rfc6298_srtt"][sel], lw=0.8, ls="--", label="RFC 6298 SRTT")
         top = float(np.percentile(meas[sel], 99.5))
         if meas[sel].max() > 3.0 * top:     # one huge outlier would flatten everything else

@@ -24,10 +24,9 @@ from typing import Any
 import numpy as np
 
 from ..formats.predictor import BaselineModel, NodeModel, read_predictor
-from ..runtime.baselines import node_predictor
 from ..runtime.smoother import FLOOR_SAMPLES
 from .baselines import RFC6298_ALPHA, LinearAR, MarkovChain
-from .evaluate import held_out, score
+from .evaluate import held_out, score, stream_predictions
 from .series import RttSeries
 
 #: candidates, cheapest first (the tie-break order)
@@ -93,19 +92,6 @@ def fit_predictor_file(kind: str, series: Sequence[Sequence[RttSeries]], path: s
         models.append(fit_candidate(kind, s, len(s.x_ms), i + 1))
     write_predictor(path, models, {"tool": "wncs_design.rtt.select.fit_predictor_file",
                                    "kind": kind, **(provenance or {})})
-
-
-def stream_predictions(model, x: np.ndarray, start: int, horizon: int,
-                       floor: int | None = FLOOR_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
-    """The runtime predictor of ``model`` run over x[start:]: (prediction ms, H^ samples), (N,)."""
-    pred = node_predictor(model, horizon, floor)
-    N = len(x)
-    y, H = np.full(N, np.nan), np.full(N, -1, dtype=np.int64)
-    gru = model.kind == "gru"
-    for t in range(start, N):
-        H[t] = pred.update(x[t])
-        y[t] = pred.last_smoothed_ms[0] if gru else pred.last_prediction_ms
-    return y, H
 
 
 def pick(rows: list[dict[str, Any]], rmse_tolerance: float = 0.05) -> tuple[str, str]:
