@@ -184,7 +184,10 @@ def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
         _torch()  # a clear DependencyError before any work
         cfg = TrainConfig(hidden=hidden, epochs=epochs, max_train_windows=max_windows, seed=seed,
                           threads=threads, rollout=rollout, under_weight=under_weight)
-    log = None if as_json else (lambda m: click.echo(m, err=True))
+
+    def log(m: str) -> None:     # progress on stderr (the JSON goes to stdout)
+        click.echo(m, err=True)
+
     res = select_trace(trace, cands, horizon=horizon, node=node, train_fraction=train_fraction,
                        rmse_tolerance=rmse_tolerance, floor=floor or None, gru_cfg=cfg,
                        gru_file=gru_file, progress=progress, log=log)
