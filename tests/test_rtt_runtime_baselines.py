@@ -97,3 +97,17 @@ def test_gru_file_of_schema_1_still_loads(tmp_path):
     pf = read_predictor(f)
     assert pf.kinds == ["gru"]
     assert isinstance(load_predictor(str(f), 0.005), GruPredictor)
+
+
+def test_shipped_schema_1_predictor_loads_through_load_predictor():
+    from wncs_design.formats.predictor import default_predictor_path
+    from wncs_design.runtime.gru import GruPredictor
+
+    if not default_predictor_path().exists():
+        pytest.skip("no shipped predictor in this tree")
+    with h5py.File(default_predictor_path(), "r") as h:
+        schema = h.attrs["schema"]
+    pred = load_predictor("gru", 0.005)
+    assert isinstance(pred, GruPredictor) and pred.n_nodes == 2
+    assert read_predictor(default_predictor_path()).kinds == ["gru", "gru"]
+    assert schema in ("wncs-predictor/1", "wncs-predictor/2")
