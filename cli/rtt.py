@@ -266,14 +266,17 @@ def closed_loop_cmd(gains: str, predictors: str, law: str, severities: str, runs
         return
     click.echo(f"law {law}, {runs} runs per severity, {duration:g} s each, seed {seed}; "
                f"RMS tracking ({res['rms_key']}) over the stable runs")
+    first = next(iter(res["predictors"]))
     click.echo(f"  {'severity':<10}{'predictor':<14}{'P(stable)':>10}  {'95% Wilson':<14}"
-               f"{'RMS':>9}  95% t-interval")
+               f"{'RMS':>9}  {'95% t-interval':<20}RMS - {first} (paired, 95% t)")
     for s, row in res["table"].items():
         for label, v in row.items():
             lo, hi = v["rms_tracking_ci95"]
+            d = v[f"rms_minus_{first}"]
             click.echo(f"  {s:<10}{label:<14}{v['p_stable']:>10.2f}  "
                        f"[{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}]  "
-                       f"{v['rms_tracking_mean']:>9.4f}  [{lo:.4f}, {hi:.4f}]")
+                       f"{v['rms_tracking_mean']:>9.4f}  [{lo:.4f}, {hi:.4f}]  "
+                       f"{d['mean']:+.4f} [{d['ci95'][0]:+.4f}, {d['ci95'][1]:+.4f}]")
 
 
 COMMANDS = [rtt]

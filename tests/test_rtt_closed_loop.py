@@ -33,6 +33,14 @@ def test_predictors_share_traces_and_intervals(paper_gains_file):
         assert v["rms_runs"] == len(rms)
         if rms:
             assert v["rms_tracking_mean"] == pytest.approx(np.mean(rms))
+    d = t["persistence"]["rms_minus_persistence"]
+    assert d["mean"] == 0.0 or d["runs"] == 0                 # paired with itself
+    both = [o["runs"] for o in res["monte_carlo"]["runs"]
+            if o["runs"]["C:oracle"]["stable"] and o["runs"]["C:persistence"]["stable"]]
+    diff = [r["C:oracle"][res["rms_key"]] - r["C:persistence"][res["rms_key"]] for r in both]
+    assert t["oracle"]["rms_minus_persistence"]["runs"] == len(diff)
+    if diff:
+        assert t["oracle"]["rms_minus_persistence"]["mean"] == pytest.approx(np.mean(diff))
     # one simulation per trace: both predictors saw the same trace (same peak, same seed)
     assert len(res["monte_carlo"]["runs"]) == 3
 

@@ -159,6 +159,11 @@ def t_interval(v: Sequence[float], conf: float = 0.95) -> tuple[float, float, fl
     return (float(a.mean()), float(a.mean()) - half, float(a.mean()) + half)
 
 
+def _rms(run: dict[str, Any]) -> float:
+    """The (first) RMS tracking figure of a run summary."""
+    return next((v for k, v in run.items() if k.startswith("rms_tracking")), float("nan"))
+
+
 def monte_carlo_predictors(gains: Any, predictors: dict[str, str], law: str = "C",
                            severities: Sequence[str] = ("mild", "moderate", "severe"),
                            runs: int = 20, **kw) -> dict[str, Any]:
@@ -167,9 +172,11 @@ def monte_carlo_predictors(gains: Any, predictors: dict[str, str], law: str = "C
     predictors : label -> predictor kind of ``sim.predictors.make_predictors`` ("gru",
         "persistence", "oracle", a predictor file). Every predictor runs on the same traces,
         noise and seeds (one simulation per trace, controllers "LAW:kind").
-    Returns ``table[severity][label]``: P(stable) with its 95 % Wilson interval and the RMS
+    Returns ``table[severity][label]``: P(stable) with its 95 % Wilson interval, the RMS
     tracking error over the stable runs (mean with a 95 % Student-t interval, the setup's
-    display units), plus the raw ``monte_carlo`` result; ``kw`` goes to :func:`monte_carlo`.
+    display units) and, paired on the same traces, the RMS difference to the first predictor
+    (``rms_minus_<first>``: mean and t-interval over the runs both kept stable), plus the raw
+    ``monte_carlo`` result; ``kw`` goes to :func:`monte_carlo`.
     """
     ctrl = {label: f"{law}:{kind}" for label, kind in predictors.items()}
     mc = monte_carlo(gains, severities, runs, tuple(ctrl.values()), **kw)
@@ -179,10 +186,15 @@ def monte_carlo_predictors(gains: Any, predictors: dict[str, str], law: str = "C
         table[s] = {}
         for label, c in ctrl.items():
             cell = dict(mc["table"][s][c])
-            rms = [next((v for k, v in o["runs"][c].items() if k.startswith("rms_tracking")),
-                        float("nan")) for o in rows if o["runs"][c]["stable"]]
+            rms = [_rms(o["runs"][c]) for o in rows if o["runs"][c]["stable"]]
             m, lo, hi = t_interval(rms)
             cell.update(rms_tracking_mean=m, rms_tracking_ci95=[lo, hi], rms_runs=len(rms))
+            c0 = next(iter(ctrl.values()))
+            d = [_rms(o["runs"][c]) - _rms(o["runs"][c0]) for o in rows
+                 if o["runs"][c]["stable"] and o["runs"][c0]["stable"]]
+            dm, dlo, dhi = t_interval(d)
+            cell[f"rms_minus_{next(iter(ctrl))}"] = {"mean": dm, "ci95": [dlo, dhi],
+                                                      "runs": len(d)}
             table[s][label] = cell
     units = next((k for k in (mc["runs"][0]["runs"][next(iter(ctrl.values()))] if mc["runs"]
                               else {}) if k.startswith("rms_tracking")), "rms_tracking")
