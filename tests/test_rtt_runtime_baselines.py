@@ -111,3 +111,21 @@ def test_shipped_schema_1_predictor_loads_through_load_predictor():
     assert isinstance(pred, GruPredictor) and pred.n_nodes == 2
     assert read_predictor(default_predictor_path()).kinds == ["gru", "gru"]
     assert schema in ("wncs-predictor/1", "wncs-predictor/2")
+
+
+def test_law_c_runs_on_a_baseline_predictor_file(tmp_path, paper_gains_file):
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.network.generate import generate
+    from wncs_design.rtt.series import series_from_trace
+    from wncs_design.sim.simulate import LinkDelays, run_simulation
+
+    gs = read_gains(paper_gains_file)
+    tr = generate("wifi-5ghz", 4.0, seed=2)
+    f = tmp_path / "mc.h5"
+    write_predictor(f, [MarkovChain(5.0).fit(series_from_trace(tr, i).x_ms).to_model(f"rtt{i}", node=i)
+                        for i in (1, 2)])
+    d = LinkDelays.from_trace(tr, gs.h, "uplink", nnodes=2)
+    res = run_simulation(gs, d, ["C", "C:persistence"], seed=1, predictors=str(f))
+    assert set(res.runs) == {"C", "C:persistence"}
+    H = res.runs["C"].Hhat
+    assert np.isfinite(H).sum() > 100 and np.all(H[np.isfinite(H)] >= 5)   # floored (30)
