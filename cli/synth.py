@@ -211,9 +211,7 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop
         raise FileNotFoundError(2, "no such file", source)
     problem = cert_mod.load_delay_problem(p)
     rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
-    import h5py
-
-    if not h5py.is_hdf5(p):
+    if not cert_mod.is_hdf5(p):     # (not h5py.is_hdf5: h5py costs ~0.4 s CPU to import)
         if as_json:
             echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
                        "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]

@@ -159,6 +159,31 @@ def test_balancing_is_exact_power_of_two():
     np.testing.assert_array_equal(s[:, None] * Az / s[None, :], A)
 
 
+def test_numpy_balancing_matches_lapack_gebal():
+    # scaling.gebal_scales (numpy, so that `wncs certify` does not import scipy.linalg) against
+    # LAPACK's dgebal through scipy, bit for bit: random nonnegative matrices over 24 binades
+    # with zeros (padded by 1e-300 as balancing_scales does), and the paper plant's alpha F0
+    from scipy.linalg import matrix_balance
+
+    from wncs_design.lti.servo import lqr_F0
+    from wncs_design.spec.loader import default_spec_path, load_spec
+
+    rng = np.random.default_rng(21)
+    for _ in range(500):
+        n = int(rng.integers(2, 9))
+        M = (np.abs(rng.normal(size=(n, n))) * np.exp2(rng.integers(-12, 12, (n, n)))
+             * (rng.random((n, n)) < 0.7)) + 1e-300
+        _, (s, _) = matrix_balance(M, permute=False, separate=True)
+        np.testing.assert_array_equal(scaling.gebal_scales(M), s)
+    spec = load_spec(default_spec_path())
+    p = spec.plant.build()
+    F = lqr_F0(p.Ad, p.Bd, spec.design.Q, spec.design.R)
+    for a in np.arange(0.05, 1.3, 0.05):
+        M = np.abs(p.Ad - np.eye(4)) + np.abs(p.Bd @ (a * F)) + 1e-300
+        _, (s, _) = matrix_balance(M, permute=False, separate=True)
+        np.testing.assert_array_equal(scaling.gebal_scales(M), s)
+
+
 def test_solver_claim_without_verification_is_not_certified(monkeypatch):
     # the solver's word is evidence only: the backend's solve returns status "optimal", a clear
     # t > 0, and matrices perturbed slightly (P shifted so that its smallest eigenvalue is

@@ -27,7 +27,8 @@ class DelayProblem:
     source: str = ""
 
 
-def _is_hdf5(path: Path) -> bool:
+def is_hdf5(path: Path) -> bool:
+    """The file starts with the HDF5 signature (a gain file), read without h5py."""
     with open(path, "rb") as f:
         return f.read(8) == b"\x89HDF\r\n\x1a\n"
 
@@ -53,7 +54,7 @@ def load_delay_problem(path: str | Path) -> DelayProblem:
     """Read a DELAYSPEC YAML or a gain file. Bad input raises DataError naming file and field."""
     path = Path(path)
     file = str(path)
-    if _is_hdf5(path):
+    if is_hdf5(path):
         from ..formats.gainfile import read_gains
 
         gs = read_gains(path)

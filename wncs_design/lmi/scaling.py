@@ -11,7 +11,6 @@ is a certificate for (A, A_d), with no rounding introduced by the change of coor
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import matrix_balance
 
 
 def balancing_scales(A: np.ndarray, A_d: np.ndarray) -> np.ndarray:
@@ -24,11 +23,58 @@ def balancing_scales(A: np.ndarray, A_d: np.ndarray) -> np.ndarray:
     A_d = np.asarray(A_d, dtype=float)
     n = A.shape[0]
     M = np.abs(A - np.eye(n)) + np.abs(A_d)
-    M = M + 1e-300  # matrix_balance skips all-zero rows/cols; keep scales defined
-    _, (s, _perm) = matrix_balance(M, permute=False, separate=True)
-    s = np.asarray(s, dtype=float)
-    # keep exact powers of two (matrix_balance returns them; re-round defensively)
+    M = M + 1e-300  # balancing skips all-zero rows/cols; keep scales defined
+    s = gebal_scales(M)
+    # keep exact powers of two (the balancing returns them; re-round defensively)
     return np.exp2(np.round(np.log2(s)))
+
+
+def _nrm2(x: np.ndarray, amax: float) -> float:
+    """2-norm of x (max |x_i| = amax), rescaled where the squares would under/overflow."""
+    if 1e-150 < amax < 1e150:
+        return float(np.sqrt(np.dot(x, x)))
+    return 0.0 if amax == 0.0 else amax * float(np.sqrt(np.dot(x / amax, x / amax)))
+
+
+def gebal_scales(M: np.ndarray) -> np.ndarray:
+    """Scales (n,) of LAPACK's dgebal with job 'S' (scaling only, radix 2; what
+    ``scipy.linalg.matrix_balance(M, permute=False)`` returns), in numpy: the certify path
+    then does not import scipy.linalg (about 1 s of CPU at start-up). Same iteration as
+    LAPACK 3.12 (2-norms of the column and row, factor 0.95, the under/overflow guards);
+    equal to scipy's on every matrix of tests/test_lmi.py."""
+    A = np.array(M, dtype=float, copy=True)
+    n = A.shape[0]
+    scale = np.ones(n)
+    sfmin1 = np.finfo(float).tiny / np.finfo(float).eps
+    sfmax1 = 1.0 / sfmin1
+    sfmin2 = 2.0 * sfmin1
+    sfmax2 = 1.0 / sfmin2
+    noconv = True
+    while noconv:
+        noconv = False
+        for i in range(n):
+            ca = float(np.abs(A[:, i]).max())
+            ra = float(np.abs(A[i, :]).max())
+            c, r = _nrm2(A[:, i], ca), _nrm2(A[i, :], ra)
+            if c == 0.0 or r == 0.0:
+                continue
+            g, f, s = r / 2.0, 1.0, c + r
+            while c < g and max(f, c, ca) < sfmax2 and min(r, g, ra) > sfmin2:
+                f, c, ca, r, g, ra = 2.0 * f, 2.0 * c, 2.0 * ca, r / 2.0, g / 2.0, ra / 2.0
+            g = c / 2.0
+            while g >= r and max(r, ra) < sfmax2 and min(f, c, g, ca) > sfmin2:
+                f, c, g, ca, r, ra = f / 2.0, c / 2.0, g / 2.0, ca / 2.0, 2.0 * r, 2.0 * ra
+            if c + r >= 0.95 * s:
+                continue
+            if f < 1.0 and scale[i] < 1.0 and f * scale[i] <= sfmin1:
+                continue
+            if f > 1.0 and scale[i] > 1.0 and scale[i] >= sfmax1 / f:
+                continue
+            scale[i] *= f
+            noconv = True
+            A[i, :] *= 1.0 / f
+            A[:, i] *= f
+    return scale
 
 
 def to_balanced(A: np.ndarray, A_d: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

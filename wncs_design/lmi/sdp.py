@@ -22,7 +22,6 @@ certificate's margins differ in the second digit (8.9e-7 against 1.0e-6, both ve
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 _SQRT2 = float(np.sqrt(2.0))
 
@@ -53,6 +52,26 @@ def smat(z: np.ndarray, N: int) -> np.ndarray:
     Z[ii, jj] = z / w
     Z[jj, ii] = z / w
     return Z
+
+
+class CscMatrix:
+    """A compressed-sparse-column matrix with the attributes Clarabel reads (those of
+    ``scipy.sparse.csc_matrix``), built in numpy: the certify path does not import scipy.sparse
+    (about 1 s of CPU at start-up)."""
+
+    has_canonical_format = True
+    has_sorted_indices = True
+    format = "csc"
+
+    def __init__(self, M: np.ndarray) -> None:
+        M = np.asarray(M, dtype=float)
+        self.shape = M.shape
+        nz = M.T != 0                       # column-major: column j's rows in order
+        _, rows = np.nonzero(nz)
+        self.data = np.ascontiguousarray(M.T[nz])
+        self.indices = rows.astype(np.int64)
+        self.indptr = np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int64)
+        self.nnz = int(self.data.size)
 
 
 def status_name(st) -> str:
@@ -102,10 +121,10 @@ def solve_direct(blocks: list[tuple[str, int, np.ndarray, bool, bool]],
     b.append(np.array([1.0]))
     cones.append(clarabel.NonnegativeConeT(1))
     del tcol
-    A = sp.csc_matrix(np.vstack(rows))
+    A = CscMatrix(np.vstack(rows))
     q = np.zeros(nv + 1)
     q[-1] = -1.0
-    P = sp.csc_matrix((nv + 1, nv + 1))
+    P = CscMatrix(np.zeros((nv + 1, nv + 1)))
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     # one thread: the factorization (faer) is then the same sequence of floating-point
