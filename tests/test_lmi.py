@@ -105,6 +105,22 @@ def test_ex1_jensen_below_wirtinger_and_monotone():
     assert rj.tried.get(rj.d_M + 1) is False
 
 
+def test_all_criteria_search_with_hint_gives_the_plain_results():
+    # max_certified_dM_all (what `wncs certify` runs): Jensen first, its d_M the Wirtinger
+    # search's start, the answer bracketed by the constant-delay scan; a search order only:
+    # the same maximal d_M as each criterion's plain search (EX1: 17 and 20), with fewer SDPs
+    both = analysis.max_certified_dM_all(EX1_A, EX1_AD, 2, ("wirtinger", "jensen"), d_cap=200)
+    assert list(both) == ["wirtinger", "jensen"]
+    assert both["jensen"].d_M == 17 and both["wirtinger"].d_M == 20
+    plain = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "wirtinger", d_cap=200)
+    assert plain.d_M == 20 and len(both["wirtinger"].tried) < len(plain.tried)
+    assert both["wirtinger"].tried[20] and both["wirtinger"].tried[21] is False
+    assert both["wirtinger"].certificate.certified
+    # a hint above the answer (not certified) costs one SDP and the search goes on below it
+    high = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "jensen", d_cap=200, start=30)
+    assert high.d_M == 17 and high.tried[30] is False
+
+
 def test_scalar_wirtinger_not_below_jensen():
     # |a| + |b| < 1: stable for every delay sequence, yet neither functional proves it for
     # long ranges (the d12^2 R2 weight on y must be dominated; no S-term at x[k-d(k)]).

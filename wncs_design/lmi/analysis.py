@@ -538,11 +538,18 @@ def max_certified_dM(
                 lo = D
                 break
             i += 1
+    step = 1
+    if lo > d_m and not from_top:
+        # lo from a hint (start, known): bracket the answer by the first unstable constant
+        # delay up to 2 lo + 2 (cheap, structured) and take its midpoint first, instead of
+        # galloping lo + 1, lo + 2, ... (each an SDP)
+        reach = min(d_cap, 2 * lo + 2)
+        necessary(reach)
+        step = max(1, (min(state["hi"], reach + 1) - lo) // 2)
     if lo == d_m:
         if not test(d_m + 1):
             return result(None, None)
         lo = d_m + 1
-    step = 1
     while lo + step < state["hi"]:              # gallop up: lo + 1, lo + 2, lo + 4, ...
         if not test(lo + step):
             break
@@ -555,3 +562,24 @@ def max_certified_dM(
     cert.verification.constant_delay_max_radius = scan.max_radius(d_m, lo)
     cert.verification.necessary_ok = cert.verification.constant_delay_max_radius < 1.0
     return result(lo, cert)
+
+
+def max_certified_dM_all(
+    A: np.ndarray,
+    A_d: np.ndarray,
+    d_m: int,
+    which: tuple[str, ...] = criteria.CRITERIA,
+    d_cap: int = 200,
+    solvers: tuple[str, ...] = DEFAULT_SOLVERS,
+) -> dict[str, MaxDelayResult]:
+    """:func:`max_certified_dM` for each criterion in ``which`` ({criterion: result}, in the
+    order of ``which``). Jensen's SDPs are the small ones, so it runs first and its d_M is the
+    ``start`` hint of the others (a hint only: a hint that does not certify costs one SDP and
+    the search goes on below it); the constant-delay scan is shared (one per system)."""
+    out: dict[str, MaxDelayResult] = {}
+    hint = None
+    for c in sorted(which, key=lambda c: c != "jensen"):
+        out[c] = max_certified_dM(A, A_d, d_m, c, d_cap=d_cap, solvers=solvers, start=hint)
+        if c == "jensen" and out[c].d_M is not None:
+            hint = out[c].d_M
+    return {c: out[c] for c in which}

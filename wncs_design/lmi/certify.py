@@ -96,13 +96,11 @@ def load_delay_problem(path: str | Path) -> DelayProblem:
 
 
 def certify_all(problem: DelayProblem, which: tuple[str, ...] = criteria.CRITERIA) -> list[dict]:
-    """Maximal certified d_M for each criterion in ``which`` (bisection, verified)."""
-    rows = []
-    for c in which:
-        r = analysis.max_certified_dM(problem.A, problem.A_d, problem.d_m, c,
-                                      d_cap=problem.d_M_max)
-        rows.append(r.summary())
-    return rows
+    """Maximal certified d_M for each criterion in ``which`` (bisection, verified; Jensen's
+    result is the others' start hint, ``analysis.max_certified_dM_all``)."""
+    res = analysis.max_certified_dM_all(problem.A, problem.A_d, problem.d_m, tuple(which),
+                                        d_cap=problem.d_M_max)
+    return [r.summary() for r in res.values()]
 
 
 def certificate_dict(r: analysis.MaxDelayResult, A: np.ndarray, A_d: np.ndarray) -> dict:
