@@ -90,6 +90,29 @@ def test_blocks_are_symmetric_and_linear_in_variables():
             np.testing.assert_allclose(B3[k], 2.0 * B1[k] - 3.0 * B2[k], atol=1e-10)
 
 
+def _numpy_blocks(crit, A, A_d, d_m, d_M):
+    bk = criteria.NumpyBackend()
+    return lambda V: criteria.blocks(crit, A, A_d, d_m, d_M, V, bk)
+
+
+def test_batched_linear_maps_equal_per_basis_evaluation_bit_for_bit():
+    # analysis.linear_maps evaluates every basis matrix in one batched pass (BatchBackend);
+    # the generic linear_maps_of evaluates them one by one with the numpy backend: same bits
+    rng = np.random.default_rng(8)
+    systems = [(EX1_A, EX1_AD)] + [(np.eye(3) + 0.1 * rng.normal(size=(3, 3)),
+                                    0.05 * rng.normal(size=(3, 3))) for _ in range(2)]
+    for A, A_d in systems:
+        for crit in criteria.CRITERIA:
+            for d_m, d_M in ((0, 3), (1, 2), (2, 9), (5, 25)):
+                i1, m1 = analysis.linear_maps(crit, A, A_d, d_m, d_M)
+                specs = criteria.variables(crit, A.shape[0], d_m)
+                i2, m2 = analysis.linear_maps_of(specs, _numpy_blocks(crit, A, A_d, d_m, d_M))
+                assert i1 == i2 and list(m1) == list(m2)
+                for name in m1:
+                    assert m1[name][0] == m2[name][0]
+                    np.testing.assert_array_equal(m1[name][1], m2[name][1])
+
+
 def test_ex1_jensen_below_wirtinger_and_monotone():
     d_m = 2
     rj = analysis.max_certified_dM(EX1_A, EX1_AD, d_m, "jensen", d_cap=40)

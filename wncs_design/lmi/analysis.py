@@ -93,8 +93,20 @@ def linear_maps(
     variables: one entry per i <= j) and maps[name] = (N_b, C_b).
     """
     specs = criteria.variables(criterion, A.shape[0], d_m)
-    np_bk = criteria.NumpyBackend()
-    return linear_maps_of(specs, lambda V: criteria.blocks(criterion, A, A_d, d_m, d_M, V, np_bk))
+    # every basis matrix in one batched evaluation (criteria.BatchBackend): the same products
+    # as one numpy evaluation per basis matrix (linear_maps_of), about 10 times faster
+    index = [(v.name, i, j) for v in specs for i in range(v.shape[0])
+             for j in range(i if v.symmetric else 0, v.shape[1])]
+    k = len(index)
+    V = {v.name: np.zeros((k, *v.shape)) for v in specs}
+    sym = {v.name: v.symmetric for v in specs}
+    for col, (name, i, j) in enumerate(index):
+        V[name][col, i, j] = 1.0
+        if sym[name]:
+            V[name][col, j, i] = 1.0
+    B = criteria.blocks(criterion, A, A_d, d_m, d_M, V, criteria.BatchBackend(k))
+    return index, {name: (M.shape[-1], np.ascontiguousarray(
+        np.broadcast_to(M, (k, *M.shape[-2:])).reshape(k, -1).T)) for name, M in B.items()}
 
 
 def linear_maps_of(specs, blocks_of: Callable[[dict], dict]

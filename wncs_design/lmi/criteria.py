@@ -74,6 +74,36 @@ class NumpyBackend:
     def sym(M: Any) -> Any:
         return 0.5 * (M + M.T)
 
+    @staticmethod
+    def tr(M: Any) -> Any:
+        return M.T
+
+
+class BatchBackend:
+    """Matrix algebra on stacks (k, r, c) of float64 matrices, the k-th of each operand in the
+    k-th slot (constants (r, c) broadcast): ``analysis.linear_maps`` evaluates a criterion's
+    blocks on every basis matrix in one pass; each slot's products are the ones the numpy
+    backend computes for that matrix alone (tests/test_lmi.py compares the bits)."""
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+
+    def bmat(self, rows: list[list[Any]]) -> np.ndarray:
+        return np.block([[np.broadcast_to(M, (self.k, *np.shape(M)[-2:])) for M in row]
+                         for row in rows])
+
+    @staticmethod
+    def vstack(items: list[Any]) -> np.ndarray:
+        return np.concatenate(items, axis=-2)
+
+    @staticmethod
+    def sym(M: Any) -> Any:
+        return 0.5 * (M + np.swapaxes(M, -1, -2))
+
+    @staticmethod
+    def tr(M: Any) -> Any:
+        return np.swapaxes(M, -1, -2)
+
 
 class CvxpyBackend:
     """Matrix algebra on cvxpy expressions (the solver path); blocks via cp.bmat."""
@@ -92,6 +122,10 @@ class CvxpyBackend:
     @staticmethod
     def sym(M: Any) -> Any:
         return 0.5 * (M + M.T)
+
+    @staticmethod
+    def tr(M: Any) -> Any:
+        return M.T
 
 
 def _sel(n: int, k: int, i: int) -> np.ndarray:
@@ -186,7 +220,7 @@ def _blocks_jensen(A, A_d, d1: int, d2: int, V, bk) -> dict[str, Any]:
         Psi = Psi - T0.T @ R1 @ T0
     G1, G2 = E1 - Ed, Ed - E2
     Gam = np.vstack([G1, G2])
-    RCC = bk.bmat([[R2, X], [X.T, R2]])
+    RCC = bk.bmat([[R2, X], [bk.tr(X), R2]])
     Psi = Psi - Gam.T @ RCC @ Gam
     Phi = Psi + Hp.T @ P @ Hp + Hy.T @ W @ Hy
     out = _lkf_positivity(V, positive_vars("jensen", n, d1))
@@ -247,12 +281,12 @@ def _blocks_wirtinger(A, A_d, d1: int, d2: int, V, bk) -> dict[str, Any]:
     Om = np.vstack([E1 - Ed, E1 + Ed - 2 * N1, Ed - E2, Ed + E2 - 2 * N2])
     Z = np.zeros((n, n))
     Rt = bk.bmat([[R2, Z], [Z, 3.0 * R2]])
-    RCC = bk.bmat([[Rt, X], [X.T, Rt]])
+    RCC = bk.bmat([[Rt, X], [bk.tr(X), Rt]])
     Psi0 = Psi0 - Om.T @ RCC @ Om
     Psi0 = Psi0 + HD.T @ P @ HD + Hy.T @ W @ Hy
     out = _lkf_positivity(V, positive_vars("wirtinger", n, d1))
     out["RCC>=0"] = bk.sym(RCC)
     for tag, d in (("d_m", d1), ("d_M", d2)):
         cross = G(d).T @ P @ HD
-        out[f"-Phi(d={tag})"] = bk.sym(-(Psi0 + cross + cross.T))
+        out[f"-Phi(d={tag})"] = bk.sym(-(Psi0 + cross + bk.tr(cross)))
     return out
