@@ -14,7 +14,8 @@ average is printed, the machine is shared):
 - ``sdp`` (alone, with ``--sdp``; after only): one margin SDP through cvxpy and handed to
   Clarabel directly, on the benchmark and on the paper plant.
 
-Each also reports the number of SDP solves and the mean seconds per solve
+``wncs certify`` is also timed as a command line (wall and CPU seconds, imports included)
+in each tree. Each also reports the number of SDP solves and the mean seconds per solve
 (``analysis.CertProblem.solve``). ``--before REV`` runs the same measurements on git revision
 REV (checked out in a temporary worktree, imported through PYTHONPATH) and prints both.
 Plain script: ``.venv/bin/python benchmarks/bench_lmi.py [--synth | --sdp] [--before REV] [--repeat N]``.
@@ -79,8 +80,14 @@ def child(kind: str) -> dict:
         pl = spec.plant.build()
         gains = {"lqr": lqr_F0(pl.Ad, pl.Bd, spec.design.Q, spec.design.R),
                  "paper": np.array(PAPER_F0)}
-        out["d_M"] = {f"{g}/{cr}": analysis.max_certified_dM(pl.Ad, pl.Bd @ F, 5, cr).d_M
-                      for g, F in gains.items() for cr in ("jensen", "wirtinger")}
+        out["d_M"] = {}
+        for g, F in gains.items():
+            if hasattr(analysis, "max_certified_dM_all"):   # both criteria, Jensen's d_M the hint
+                res = analysis.max_certified_dM_all(pl.Ad, pl.Bd @ F, 5, ("jensen", "wirtinger"))
+            else:                                           # the trees before it
+                res = {cr: analysis.max_certified_dM(pl.Ad, pl.Bd @ F, 5, cr)
+                       for cr in ("jensen", "wirtinger")}
+            out["d_M"].update({f"{g}/{cr}": r.d_M for cr, r in res.items()})
     elif kind == "synth":
         from wncs_design.design import synthesis
         from wncs_design.spec.loader import default_spec_path, load_spec
@@ -132,15 +139,25 @@ def run(kind: str, tree: Path) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def cli_certify_wall() -> float:
-    """Wall seconds of the real command line ``wncs certify`` (interpreter start included)."""
+def cli_certify(tree: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of the real command line ``wncs certify`` on the benchmark
+    (interpreter start and imports included; CPU = the child's user + system time)."""
     with tempfile.TemporaryDirectory() as d:
         f = Path(d) / "ex.yaml"
         f.write_text(f"A: {EX_A}\nA_d: {EX_AD}\nd_m: 2\n")
+        # the import package wncs_cli is the tree's cli/ folder (the editable install maps
+        # the after tree's): a link to it ahead on PYTHONPATH
+        (Path(d) / "wncs_cli").symlink_to(tree / "cli")
+        env = dict(os.environ, PYTHONPATH=f"{d}{os.pathsep}{tree}", OPENBLAS_NUM_THREADS="1",
+                   OMP_NUM_THREADS="1")
+        c0 = os.times()
         t = time.perf_counter()
         subprocess.run([sys.executable, "-m", "wncs_cli.main", "certify", str(f)], check=True,
-                       capture_output=True, cwd=ROOT)
-        return time.perf_counter() - t
+                       capture_output=True, cwd=tree, env=env)
+        wall = time.perf_counter() - t
+        c1 = os.times()
+        return wall, (c1.children_user - c0.children_user) + (c1.children_system
+                                                              - c0.children_system)
 
 
 def main() -> None:
@@ -166,9 +183,12 @@ def main() -> None:
                     load = os.getloadavg()[0]
                     print(f"{kind:9s} {label:22s} run {i + 1}: {json.dumps(run(kind, tree))} "
                           f"(load {load:.1f})", flush=True)
-        for i in range(repeat):
-            print(f"wncs certify (command line, after) run {i + 1}: {cli_certify_wall():.2f} s "
-                  f"wall (load {os.getloadavg()[0]:.1f})", flush=True)
+        if "--sdp" not in sys.argv:
+            for label, tree in trees.items():
+                for i in range(repeat):
+                    wall, cpu = cli_certify(tree)
+                    print(f"wncs certify (command line) {label:22s} run {i + 1}: {wall:.2f} s "
+                          f"wall, {cpu:.2f} s CPU (load {os.getloadavg()[0]:.1f})", flush=True)
     finally:
         if tmp is not None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
