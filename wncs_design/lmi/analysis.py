@@ -21,6 +21,9 @@ taken at face value: only the numpy verification decides, and the status is kept
 smaller range): a bisection between the last certified value and the first constant-delay
 unstable delay (a certificate cannot exist past it). The certificate returned is the verified
 one at the reported d_M, whatever monotonicity assumption guided the search.
+``max_certified_dM_all`` runs Jensen (small SDPs) first and starts the other criteria at its
+d_M, bracketed by the constant-delay scan. Measured on the 2-state benchmark (d_m = 2, both
+criteria): 21 SDPs instead of 26, the same 17 and 20.
 """
 
 from __future__ import annotations
@@ -490,6 +493,9 @@ def max_certified_dM(
     only up to the largest D the search needs). ``start``: a d_M hint to test first (e.g. a
     previous result). ``known``: a verified certificate for this very (A, A_d, d_m, criterion)
     at some d_M, from :func:`analyze`: the search starts above it instead of solving it again.
+    From a ``start`` or ``known`` value lo that certifies, the constant delays are scanned to
+    2 lo + 2 and the first test is the midpoint between lo and the first unstable one (or
+    2 lo + 2): a bisection from the start instead of a gallop by 1, 2, 4, ...
     ``from_top``: first scan the constant-delay bound cmax (to d_cap) and gallop down from it
     (cmax, cmax - 1, cmax - 3, cmax - 7, ...) to the first certified value, then bisect: 2-4
     SDPs instead of ~6 when the answer is near the bound (a good gain).
