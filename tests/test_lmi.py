@@ -90,6 +90,29 @@ def test_blocks_are_symmetric_and_linear_in_variables():
             np.testing.assert_allclose(B3[k], 2.0 * B1[k] - 3.0 * B2[k], atol=1e-10)
 
 
+def _numpy_blocks(crit, A, A_d, d_m, d_M):
+    bk = criteria.NumpyBackend()
+    return lambda V: criteria.blocks(crit, A, A_d, d_m, d_M, V, bk)
+
+
+def test_batched_linear_maps_equal_per_basis_evaluation_bit_for_bit():
+    # analysis.linear_maps evaluates every basis matrix in one batched pass (BatchBackend);
+    # the generic linear_maps_of evaluates them one by one with the numpy backend: same bits
+    rng = np.random.default_rng(8)
+    systems = [(EX1_A, EX1_AD)] + [(np.eye(3) + 0.1 * rng.normal(size=(3, 3)),
+                                    0.05 * rng.normal(size=(3, 3))) for _ in range(2)]
+    for A, A_d in systems:
+        for crit in criteria.CRITERIA:
+            for d_m, d_M in ((0, 3), (1, 2), (2, 9), (5, 25)):
+                i1, m1 = analysis.linear_maps(crit, A, A_d, d_m, d_M)
+                specs = criteria.variables(crit, A.shape[0], d_m)
+                i2, m2 = analysis.linear_maps_of(specs, _numpy_blocks(crit, A, A_d, d_m, d_M))
+                assert i1 == i2 and list(m1) == list(m2)
+                for name in m1:
+                    assert m1[name][0] == m2[name][0]
+                    np.testing.assert_array_equal(m1[name][1], m2[name][1])
+
+
 def test_ex1_jensen_below_wirtinger_and_monotone():
     d_m = 2
     rj = analysis.max_certified_dM(EX1_A, EX1_AD, d_m, "jensen", d_cap=40)
@@ -103,6 +126,22 @@ def test_ex1_jensen_below_wirtinger_and_monotone():
     assert rj.certificate.verification.necessary_ok
     # maximality: the value just above was tested and not certified
     assert rj.tried.get(rj.d_M + 1) is False
+
+
+def test_all_criteria_search_with_hint_gives_the_plain_results():
+    # max_certified_dM_all (what `wncs certify` runs): Jensen first, its d_M the Wirtinger
+    # search's start, the answer bracketed by the constant-delay scan; a search order only:
+    # the same maximal d_M as each criterion's plain search (EX1: 17 and 20), with fewer SDPs
+    both = analysis.max_certified_dM_all(EX1_A, EX1_AD, 2, ("wirtinger", "jensen"), d_cap=200)
+    assert list(both) == ["wirtinger", "jensen"]
+    assert both["jensen"].d_M == 17 and both["wirtinger"].d_M == 20
+    plain = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "wirtinger", d_cap=200)
+    assert plain.d_M == 20 and len(both["wirtinger"].tried) < len(plain.tried)
+    assert both["wirtinger"].tried[20] and both["wirtinger"].tried[21] is False
+    assert both["wirtinger"].certificate.certified
+    # a hint above the answer (not certified) costs one SDP and the search goes on below it
+    high = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "jensen", d_cap=200, start=30)
+    assert high.d_M == 17 and high.tried[30] is False
 
 
 def test_scalar_wirtinger_not_below_jensen():
@@ -157,6 +196,31 @@ def test_balancing_is_exact_power_of_two():
     Az, Adz = scaling.to_balanced(A, A_d, s)
     # exact: undoing the scaling gives back the same bits
     np.testing.assert_array_equal(s[:, None] * Az / s[None, :], A)
+
+
+def test_numpy_balancing_matches_lapack_gebal():
+    # scaling.gebal_scales (numpy, so that `wncs certify` does not import scipy.linalg) against
+    # LAPACK's dgebal through scipy, bit for bit: random nonnegative matrices over 24 binades
+    # with zeros (padded by 1e-300 as balancing_scales does), and the paper plant's alpha F0
+    from scipy.linalg import matrix_balance
+
+    from wncs_design.lti.servo import lqr_F0
+    from wncs_design.spec.loader import default_spec_path, load_spec
+
+    rng = np.random.default_rng(21)
+    for _ in range(500):
+        n = int(rng.integers(2, 9))
+        M = (np.abs(rng.normal(size=(n, n))) * np.exp2(rng.integers(-12, 12, (n, n)))
+             * (rng.random((n, n)) < 0.7)) + 1e-300
+        _, (s, _) = matrix_balance(M, permute=False, separate=True)
+        np.testing.assert_array_equal(scaling.gebal_scales(M), s)
+    spec = load_spec(default_spec_path())
+    p = spec.plant.build()
+    F = lqr_F0(p.Ad, p.Bd, spec.design.Q, spec.design.R)
+    for a in np.arange(0.05, 1.3, 0.05):
+        M = np.abs(p.Ad - np.eye(4)) + np.abs(p.Bd @ (a * F)) + 1e-300
+        _, (s, _) = matrix_balance(M, permute=False, separate=True)
+        np.testing.assert_array_equal(scaling.gebal_scales(M), s)
 
 
 def test_solver_claim_without_verification_is_not_certified(monkeypatch):
