@@ -19,6 +19,16 @@ Per tick k the caller passes the packets that arrived during the tick. The contr
        with xhat[k+H] = Ad^H xhat[k] + sum_{j=k-H}^{k-1} Ad^{k-j-1} Bd u[j]  (19);
    (D) beyond the paper: the timestamp-aware estimate (estimator.FusionEstimator) propagated to
        the sample at which this command will act, u = F0 x_T + H0 r + G (F1 x_T + w);
+   (T) beyond the paper (``runtime.lawt``): the command carries its apply tick k + La (the
+       actuator node applies it then, ``lawt.ActuatorBuffer``); the filter (16) fuses exactly the
+       sample k - Ls of every node, xhat+ = xhat[k-Ls+1|k-Ls] with the input u[k-Ls-La-L] the
+       plant had; x_T = (19) from xhat+ over N = Ls + La + L - 1 steps, the state at which u[k]
+       acts; u = F0 x_T + H0 r + G (F1 x_T + w); the integrator
+       w[k+1] = w[k] + r - (C_track (x_T + S_N K nu) + nu_track), nu = y[k-Ls] - C xhat the
+       innovation, S_N = sum_{j<N} Ad^j: in steady state x_T + S_N K nu = xhat, so the integrated
+       error is the measured one r - y_track[k-Ls] (integral action on the measured error); the
+       innovation terms enter the integrator only (in x_T they amplified noise 20x in u). With an
+       exact model the loop separates (``lti.loop.law_t_model``);
 4. stores u for (19); the estimator (16) and integrator updates for k + 1 follow in
    ``prepare_next()`` (after u is sent: off the latency path) or first in the next ``step``;
    the integrator is frozen while the tracked outputs' RTT exceeds ``integrator_max_age``
@@ -40,10 +50,11 @@ import numpy as np
 
 from .estimator import DirectEstimator, FusionEstimator, KalmanEstimator
 from .guards import DEFAULT_OUTPUT_BOUND, SERIAL, Guards, as_tick, unwrap_serial
+from .lawt import DEFAULT_RTT_BOX, SampleBuffer, lags_for_box
 from .monitor import Monitor
 from .predictor import RttPredictor
 
-LAWS = ("A", "B", "C", "D")
+LAWS = ("A", "B", "C", "D", "T")
 
 
 @dataclass(frozen=True)
@@ -77,7 +88,7 @@ class Controller:
         One predictor per node, or one multi-node predictor with ``n_nodes`` (laws B, C; A and
         D ignore them).
     law : str
-        ``"A"``, ``"B"``, ``"C"`` or ``"D"``.
+        ``"A"``, ``"B"``, ``"C"``, ``"D"`` or ``"T"`` (timestamped, fixed lags).
     estimator : str
         ``"kalman"`` (eq. (16)) or ``"direct"`` (full state, xhat = pinv(C) Y).
     node_rows : sequence of sequence of int, optional
@@ -117,6 +128,9 @@ class Controller:
         (``gains.u_min`` ...), else none.
     u_rate : array_like or float, optional
         (m,) or scalar maximum |u[k] - u[k-1]| per tick. Default: the gain file's, else none.
+    lag_actuator, lag_sensor : int, optional
+        Law T's lags La, Ls [samples]. Default: the gain file's ``running_loop/T`` entry, else
+        ``lawt.lags_for_box`` of ``lawt.DEFAULT_RTT_BOX``.
     """
 
     def __init__(
@@ -140,6 +154,8 @@ class Controller:
         u_min: Sequence[float] | float | None = None,
         u_max: Sequence[float] | float | None = None,
         u_rate: Sequence[float] | float | None = None,
+        lag_actuator: int | None = None,
+        lag_sensor: int | None = None,
     ) -> None:
         law = law.upper()
         if law not in LAWS:
@@ -221,11 +237,20 @@ class Controller:
             raise ValueError("estimator must be 'kalman' or 'direct'")
         self.estimator_kind = estimator
         # the runtime monitor of the certified region and the law used outside it
-        self.monitor = Monitor((getattr(gains, "running_loop", None) or {}).get(law)
-                               if region is None else region, self.nnodes, monitor)
+        entry = ((getattr(gains, "running_loop", None) or {}).get(law)
+                 if region is None else region)
+        self.samples: SampleBuffer | None = None
+        self.apply_tick: int | None = None
+        if law == "T":
+            entry = self._init_law_t(entry, lag_actuator, lag_sensor)
+        self.monitor = Monitor(entry, self.nnodes, monitor)
+        if law == "T" and getattr(self, "_t_reason", ""):
+            self.monitor.reason = self._t_reason
         self.law_out = law if monitor_law is None else str(monitor_law).upper()
         if self.law_out not in LAWS or (monitor == "switch" and monitor_law is None):
             raise ValueError(f"monitor 'switch' needs monitor_law, one of {', '.join(LAWS)}")
+        if "T" in (law, self.law_out) and self.law_out != law:
+            raise ValueError("monitor 'switch' to or from law T is not supported")
         if self.law_out in ("B", "C") and npred < (1 if self.law_out == "B" else self.nnodes):
             raise ValueError(f"monitor law {self.law_out} needs predictors")
         self.law_active = law
@@ -248,6 +273,42 @@ class Controller:
                                           self.node_rows, 0, self.nb,
                                           max_lag=self.hmax - self.L - 40)
         self.reset()
+
+    def _init_law_t(self, entry: dict | None, la: int | None, ls: int | None) -> dict | None:
+        """Law T's lags, sample buffer and S_N K; the certified entry only if its lags match."""
+        entry = dict(entry or {})
+        if la is None or ls is None:
+            if "lag_actuator_samples" in entry:
+                dla, dls = int(entry["lag_actuator_samples"]), int(entry["lag_sensor_samples"])
+            else:
+                dla, dls = lags_for_box(DEFAULT_RTT_BOX, DEFAULT_RTT_BOX)
+            la = dla if la is None else la
+            ls = dls if ls is None else ls
+        self.La, self.Ls = int(la), int(ls)
+        if self.La < 0 or self.Ls < 0:
+            raise ValueError("law T: lags must be >= 0")
+        self.NT = self.Ls + self.La + self.L - 1      # prediction steps from xhat[k-Ls+1]
+        if self.NT < 0:
+            raise ValueError("law T: needs Ls + La + L >= 1 (the predictor-form filter)")
+        if self.NT > self.hmax or 2 * (self.Ls + self.La + self.L) >= self.nb:
+            raise ValueError(f"law T: lags {self.La}, {self.Ls} exceed horizon_max/buffer")
+        if self.estimator_kind != "kalman":
+            raise ValueError("law T needs the Kalman estimator (16)")
+        self.samples = SampleBuffer(self.p, self.nb)
+        S = np.zeros((self.n, self.n))
+        for j in range(self.NT):
+            S += self.Apow[j]
+        self.SK = S @ self.K
+        self._nu = np.zeros(self.p)
+        self._t_reason = ""
+        if entry.get("certified") and (
+                int(entry.get("lag_actuator_samples", -1)) != self.La
+                or int(entry.get("lag_sensor_samples", -1)) != self.Ls):
+            self._t_reason = (f"the gain file certifies law T for lags "
+                              f"{entry.get('lag_actuator_samples')}, "
+                              f"{entry.get('lag_sensor_samples')}, not {self.La}, {self.Ls}")
+            entry = {"certified": False}
+        return entry
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -295,6 +356,9 @@ class Controller:
         self.stale = 0
         self._pending: tuple | None = None
         self._u_excess: np.ndarray | None = None
+        if self.samples is not None:
+            self.samples.reset()
+            self._nu = np.zeros(self.p)
         self.monitor.reset()
         self.guards.reset()
         self.est.reset()
@@ -355,6 +419,11 @@ class Controller:
             if sample < ts:
                 self.rejected += 1
                 return
+        if self.samples is not None:         # law T: every sample by its tick, in any order
+            if sample is None:
+                self.rejected += 1
+                return
+            self.samples.record(rows, sample, v, ts, node)
         # eq. (3): only a newer packet replaces the held one (by sample, then by echoed ts)
         ts_old = self.ts_new[node]
         key_new = (sample if sample is not None else ts, ts)
@@ -378,6 +447,21 @@ class Controller:
             self._have_all = bool(self.have.all())
             self._track_all = (self.track_rows is not None
                                and bool(self.have[self.track_rows].all()))
+
+    def _fuse_t(self, k: int) -> tuple[np.ndarray, bool]:
+        """Law T: fuse sample k - Ls in (16), predict to k + La + L; -> (x_T, inside)."""
+        s = k - self.Ls
+        y, have, echo = self.samples.take(s)
+        yv, hv = np.array(y), np.array(have)
+        nu = np.where(hv, yv - self.C @ self.est.x, 0.0)
+        allrows = all(have)
+        self.est.update(yv, hv, self._u_at(s - self.La - self.L), allrows)
+        self.xhat = self.est.x
+        self._nu = nu
+        xl = self._predict19(self.xhat, self.NT, k)
+        # inside: every row of sample s arrived by now and the actuator applied, at s - 1, the
+        # command scheduled for it (node 0's echo)
+        return xl, allrows and echo == s - 1 - self.La
 
     def _predict19(self, x: np.ndarray, H: int, k: int) -> np.ndarray:
         """(19): Ad^H x + sum_{j=k-H}^{k-1} Ad^{k-j-1} Bd u[j]."""
@@ -421,13 +505,24 @@ class Controller:
         # the monitor: a few integer compares (data age per node inside the certified region?);
         # its action applies only where a region is certified
         mon = self.monitor
-        out = not mon.check(k, self.ts_new) and mon.certified
-        xhat = self.est.estimate(self.y, self.have)
-        self.xhat = xhat
-        zeta = self.F1 @ xhat + self.w
-        law = self.law_out if out and mon.action == "switch" else self.law
+        if self.samples is not None:              # law T (module docstring)
+            xl, inside = self._fuse_t(k)
+            out = not mon.check_flag(inside) and mon.certified
+            xhat = self.xhat
+            zeta = self.F1 @ xl + self.w
+            self.H = self.NT
+            self.apply_tick = k + self.La
+            law = "T"
+        else:
+            out = not mon.check(k, self.ts_new) and mon.certified
+            xhat = self.est.estimate(self.y, self.have)
+            self.xhat = xhat
+            zeta = self.F1 @ xhat + self.w
+            law = self.law_out if out and mon.action == "switch" else self.law
         self.law_active = law
-        if law == "A":
+        if law == "T":
+            pass
+        elif law == "A":
             self.H = 0
             xl = xhat
         elif law in ("B", "C"):
@@ -482,15 +577,21 @@ class Controller:
         self._pending = None
         if self.fusion is not None and self.law != "D":  # law D kept current for "switch"
             self.fusion.advance(k, self._u_at)
-        kd = self.est.input_delay
-        if self.kd_auto and self.estimator_kind == "kalman":
-            kd = self.L + int(self.rtt[0]) // 2
-        self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
+        if self.samples is None:          # law T fused its sample in step
+            kd = self.est.input_delay
+            if self.kd_auto and self.estimator_kind == "kalman":
+                kd = self.L + int(self.rtt[0]) // 2
+            self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
         rtt = self.rtt
         if max((rtt[i] for i in self._track_nodes), default=0) > self.guards.integrator_max_age:
             self.guards.counts["integrator_frozen"] += 1   # no wind-up on stale data
             return
-        yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
+        if self.samples is not None:      # law T: predicted output + measured innovation
+            yt = self.C_track @ (self.xlaw + self.SK @ self._nu)
+            if self.track_rows is not None:
+                yt = yt + self._nu[self.track_rows]
+        else:
+            yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
         dw = r - yt
         ex = self._u_excess
         if ex is not None and np.any((self.G @ dw) * ex > 0):
@@ -518,5 +619,11 @@ class Controller:
             "Hhat": np.array(self.Hhat), "rtt": np.array(self.rtt), "zeta": self.zeta.copy(),
             "u": self.u.copy(), "rejected": self.rejected, "stale": self.stale,
             "law_active": self.law_active, **self.monitor.state(),
-            **self.guards.counts,
+            **self.guards.counts, **self._law_t_state(),
         }
+
+    def _law_t_state(self) -> dict:
+        if self.samples is None:
+            return {}
+        return {"lag_actuator": self.La, "lag_sensor": self.Ls,
+                "late_samples": self.samples.late}

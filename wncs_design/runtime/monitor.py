@@ -91,6 +91,12 @@ class Monitor:
                          for t, lo, hi in zip(ts_newest, self.lo, self.hi, strict=True))
         else:
             inside = False
+        return self.check_flag(inside)
+
+    def check_flag(self, inside: bool) -> bool:
+        """Count a tick whose inside/outside the controller decided itself (law T: every
+        node's sample k - Ls present and the command applied on schedule); -> inside."""
+        inside = bool(inside) and self.certified
         self.inside = inside
         if inside:
             if self.excursion:

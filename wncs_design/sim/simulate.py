@@ -1,14 +1,15 @@
 """Closed-loop WNCS simulation of Section V-C/V-D: the plant (35) with its L-sample input delay,
 the Fig. 8 packet exchange over two links with per-packet delays from an RTT trace, and runtime
-controllers (laws A-D) side by side on the same trace and the same noise.
+controllers (laws A-D, and T) side by side on the same trace and the same noise.
 
 Tick k (period h) in this order: (1) the plant node samples theta[k] and sends [TS, theta, k]
 where TS is the command it holds (Sensor1 packet); the Sensor2 node samples alpha[k] + noise and
 sends [TS2, alpha, k] where TS2 is the newest controller poll it received; (2) the controller
 gets the packets that arrived by k and computes u[k], sending [k, u] to the plant and a poll [k]
 to Sensor2; (3) the plant node takes the newest command delivered by k (hold-last, eq. (3)) into
-its L-sample delay line and x[k+1] = Ad x[k] + Bd u_plant[k - L] (35). A hop with delay 0 is
-delivered in the same tick (computation is instantaneous); the loop delay of law (A) is
+its L-sample delay line and x[k+1] = Ad x[k] + Bd u_plant[k - L] (35); for law (T) the plant node
+instead takes the command scheduled for k (``runtime.lawt.ActuatorBuffer``; hold if missing).
+A hop with delay 0 is delivered in the same tick (computation is instantaneous); the loop delay of law (A) is
 d = d_sc1 + d_ca + L (+1 for the predictor-form filter (16)).
 
 Trace -> per-packet delays (``LinkDelays.from_trace``), RTTs quantized by ceil (eq. (2)):
@@ -39,6 +40,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..runtime.controller import LAWS, Arrival, Controller
+from ..runtime.lawt import ActuatorBuffer
 from ..runtime.predictor import RttPredictor
 from .delays import LinkDelays  # noqa: F401 (part of this module's interface)
 from .predictors import (  # noqa: F401 (part of this module's interface)
@@ -73,6 +75,8 @@ class _Loop:
         self.inbox_p: list[list] = [[] for _ in range(n + pad)]  # plant (node 0): (ts, u)
         self.inbox_s: list[list] = [[] for _ in range(n + pad)]  # other nodes: (node, ts)
         self.held_ts, self.held_u = -1, np.zeros(m)
+        # law T: the actuator node applies each command at the tick it carries (runtime.lawt)
+        self.act = ActuatorBuffer() if ctrl.law == "T" else None
         self.poll_ts = [-1] * nn
         self.line: list[np.ndarray] = []  # u_plant[k-L], ..., u_plant[k-1]
         self.alive = True
@@ -166,13 +170,21 @@ def simulate_loops(
             lp.XL[k] = st.xlaw
             lp.INSIDE[k] = st.monitor.inside
             if dk[0] >= 0:
-                lp.inbox_p[k + dk[0]].append((k, u))
+                lp.inbox_p[k + dk[0]].append((k, u) if lp.act is None
+                                             else (k, u, st.apply_tick))
             for i in range(1, nn):
                 if dk[i] >= 0:
                     lp.inbox_s[k + dk[i]].append((i, k))
             # (3) nodes take what arrived by k: newest by ts (eq. (3)); plant delay line
-            for ts, uu in lp.inbox_p[k]:
-                if ts > lp.held_ts:
+            if lp.act is None:
+                for ts, uu in lp.inbox_p[k]:
+                    if ts > lp.held_ts:
+                        lp.held_ts, lp.held_u = ts, uu
+            else:
+                for ts, uu, a in lp.inbox_p[k]:
+                    lp.act.receive(a, ts, uu)
+                ts, uu = lp.act.apply(k)
+                if ts >= 0:
                     lp.held_ts, lp.held_u = ts, uu
             lp.inbox_p[k] = []
             for i, ts in lp.inbox_s[k]:
@@ -388,7 +400,7 @@ def run_simulation(
         if law not in LAWS:
             raise InputError(f"unknown controller {spec!r}; expected one of {', '.join(LAWS)}")
         kind = pk or predictors
-        if law in ("A", "D") and str(opts.get("monitor_law")).upper() not in ("B", "C"):
+        if law in ("A", "D", "T") and str(opts.get("monitor_law")).upper() not in ("B", "C"):
             preds: list = []  # these laws use no RTT prediction (nor the monitor's law)
         else:
             if kind not in shared:
@@ -442,7 +454,7 @@ def simulate(
     trace : str, PathLike or Trace
         An RTT trace file (CSV or HDF5) or a Trace (``wncs_design.network.generate``).
     controllers : sequence of str
-        Law letters ``"A"`` .. ``"D"``, optionally ``"LAW:predictors"`` (e.g. ``"C:oracle"``).
+        Law letters ``"A"`` .. ``"D"``, ``"T"``, optionally ``"LAW:predictors"`` (e.g. ``"C:oracle"``).
     duration_s : float, optional
         Length [s] (default: the whole trace when it is on the gains' clock).
     seed : int
