@@ -11,7 +11,10 @@ end from the necessary constant-delay condition at the box's corners), then for 
 largest R1 with rtt2 <= R2 (the trade-off curve; each of its points numpy-verified when
 computed, or covered by the square box's certificate; only the box's matrices are stored).
 
-Laws: A is modeled as it runs. B and C choose their horizon from the predictors every tick;
+Laws: A is modeled as it runs. T (timestamped, fixed lags, ``runtime.lawt``) makes the running
+loop one LTI system for every delay sequence within its lags; its certificate is a Lyapunov
+matrix (``lmi.law_t``) and its box follows from the lags (``runtime.lawt.box_for_lags``).
+B and C choose their horizon from the predictors every tick;
 the model covers a FIXED horizon only, so their running loop is reported "not certified" (with
 the reason); D's timestamp-fusing estimator has no model here: "not certified".
 
@@ -37,9 +40,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lti import loop
+from ..runtime import lawt as rt_lawt
+from . import law_t
 from . import multidelay as md
 
-LAWS = ("A", "B", "C", "D")
+LAWS = ("A", "B", "C", "D", "T")
 NOT_MODELED = {
     "B": "horizon chosen by the predictor every tick; the running-loop model covers a fixed "
          "horizon only",
@@ -65,6 +70,7 @@ class Region:
     reason: str = ""
     split2: str = "uplink"
     channel_names: list[str] = field(default_factory=list)
+    t_certificate: law_t.LawTCertificate | None = None   # law T only
 
 
 def system_for(gains, law: str, rtt_lo, rtt_hi, split2: str = "uplink"):
@@ -93,11 +99,24 @@ def _bisect(test, lo: int, hi: int) -> int:
     return lo
 
 
+def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "uplink") -> Region:
+    """Law T: the box its lags cover (``runtime.lawt.box_for_lags``), certified by
+    ``lmi.law_t.certify`` (rho(A_T) < 1 and a numpy-verified Lyapunov matrix)."""
+    c = law_t.certify(gains, lags)
+    box = list(rt_lawt.box_for_lags(c.lags[0], c.lags[1], split2))
+    return Region("T", bool(c.ok), [0, 0], box=box if c.ok else None, tradeoff=[(box[1], box[0])],
+                  criterion="lyapunov", reason="" if c.ok else c.message, split2=split2,
+                  t_certificate=c)
+
+
 def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60,
                      criterion: str = md.DEFAULT_CRITERION, tradeoff_points: int = 2,
-                     split2: str = "uplink") -> Region:
-    """Maximal certified square box, then the trade-off curve (module docstring)."""
+                     split2: str = "uplink", lags: tuple[int, int] | None = None) -> Region:
+    """Maximal certified square box, then the trade-off curve (module docstring); law T:
+    ``law_t_region`` for ``lags``."""
     law = law.upper()
+    if law == "T":
+        return law_t_region(gains, lags, split2)
     lo = [int(rtt_min), int(rtt_min)]
     if law not in loop.MODELED_LAWS or law in NOT_MODELED:
         return Region(law, False, lo, criterion=criterion, reason=NOT_MODELED.get(law, "?"),
@@ -151,6 +170,8 @@ def certificate_entry(reg: Region, h: float) -> dict:
     out: dict = {"law": reg.law, "certified": bool(reg.certified), "criterion": reg.criterion,
                  "split2": reg.split2, "model": "lti.loop (runtime Controller, Kalman (16))",
                  "rtt_min_samples": np.asarray(reg.rtt_min, dtype=np.int64)}
+    if reg.t_certificate is not None:
+        return _law_t_entry(out, reg, h)
     if not reg.certified or reg.certificate is None:
         out["rtt_max_samples"] = np.asarray([-1, -1], dtype=np.int64)
         out["reason"] = reg.reason or "not certified"
@@ -174,6 +195,28 @@ def certificate_entry(reg: Region, h: float) -> dict:
     return out
 
 
+def _law_t_entry(out: dict, reg: Region, h: float) -> dict:
+    c = reg.t_certificate
+    out["model"] = "lti.loop.law_t_model (runtime Controller, law T, Kalman (16))"
+    out["lag_actuator_samples"], out["lag_sensor_samples"] = int(c.lags[0]), int(c.lags[1])
+    out["spectral_radius"] = float(c.rho)
+    out["separation_error"] = float(c.separation_error)
+    box = reg.box or [-1, -1]
+    out["rtt_max_samples"] = np.asarray(box, dtype=np.int64)
+    if not reg.certified or c.P is None:
+        out["reason"] = reg.reason or "not certified"
+        return out
+    out["rtt_max_ms"] = [float(b * h * 1000.0) for b in box]
+    out["margin"] = float(c.margin)
+    out["margin_required"] = float(c.required)
+    out["lyapunov_steps"] = int(c.steps)
+    out["tradeoff_rtt2_samples"] = np.asarray([box[1]], dtype=np.int64)
+    out["tradeoff_rtt1_samples"] = np.asarray([box[0]], dtype=np.int64)
+    out["sz"] = np.asarray(c.sz, float)
+    out["matrices"] = {"P": np.asarray(c.P, float)}
+    return out
+
+
 @dataclass
 class EntryCheck:
     law: str
@@ -190,6 +233,8 @@ def verify_entry(gains, law: str, entry: dict) -> EntryCheck:
     if not entry.get("certified"):
         return EntryCheck(law, False, message="stored as not certified: "
                           + str(entry.get("reason", "")))
+    if law == "T":
+        return _verify_t(gains, entry)
     try:
         lo = [int(v) for v in np.asarray(entry["rtt_min_samples"]).ravel()]
         hi = [int(v) for v in np.asarray(entry["rtt_max_samples"]).ravel()]
@@ -206,3 +251,18 @@ def verify_entry(gains, law: str, entry: dict) -> EntryCheck:
     except (KeyError, TypeError, ValueError) as e:
         return EntryCheck(law, False, message=f"incomplete entry ({e})")
     return EntryCheck(law, bool(c.certified), float(c.margin), c.message)
+
+
+def _verify_t(gains, entry: dict) -> EntryCheck:
+    try:
+        lags = (int(entry["lag_actuator_samples"]), int(entry["lag_sensor_samples"]))
+        box = [int(v) for v in np.asarray(entry["rtt_max_samples"]).ravel()]
+        want = list(rt_lawt.box_for_lags(*lags, str(entry.get("split2", "uplink"))))
+        if box != want:
+            return EntryCheck("T", False, message=f"RTT box {box} does not follow from the lags "
+                              f"{lags} (expected {want})")
+        ok, margin, msg = law_t.verify(gains, lags, entry["matrices"]["P"], entry["sz"],
+                                       int(entry["lyapunov_steps"]))
+    except (KeyError, TypeError, ValueError) as e:
+        return EntryCheck("T", False, message=f"incomplete entry ({e})")
+    return EntryCheck("T", ok, margin, msg)

@@ -41,9 +41,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..runtime.controller import Arrival, Controller
+from ..runtime.lawt import ActuatorBuffer
 from ..runtime.predictor import ConstantPredictor
 
-MODELED_LAWS = ("A", "B", "C")
+MODELED_LAWS = ("A", "B", "C", "T")
 
 
 @dataclass(frozen=True)
@@ -110,12 +111,14 @@ class LoopModel:
 
 def loop_model(gains, law: str = "A", *, horizon: int | None = None,
                node_rows: Sequence[Sequence[int]] | None = None,
-               kalman_input_delay: int | str = "auto") -> LoopModel:
+               kalman_input_delay: int | str = "auto",
+               lags: tuple[int, int] | None = None) -> LoopModel:
     """The running loop of ``law`` (A, or B/C at a fixed ``horizon`` H >= 1) for a GainSet.
 
     Built from a runtime ``Controller`` on ``gains`` (the same matrices, products and tracked
     rows the runtime uses; module docstring). Channel bands are left at [0, 0]: set them with
-    ``LoopModel.with_bands`` / ``channel_bands``.
+    ``LoopModel.with_bands`` / ``channel_bands``. Law T (``lags`` = (La, Ls), default the
+    Controller's): ``law_t_model``, an LTI system with no delay channel.
     """
     law = law.upper()
     if law not in MODELED_LAWS:
@@ -126,9 +129,87 @@ def loop_model(gains, law: str = "A", *, horizon: int | None = None,
             raise ValueError(f"law {law} is modeled at a fixed horizon H >= 1")
         nn = len(node_rows) if node_rows is not None else np.atleast_2d(gains.C).shape[0]
         preds = [ConstantPredictor(int(horizon)) for _ in range(nn)]
+    if law == "T":
+        la, ls = (None, None) if lags is None else (int(lags[0]), int(lags[1]))
+        return law_t_model(Controller(gains, (), "T", node_rows=node_rows, lag_actuator=la,
+                                      lag_sensor=ls))
     ctrl = Controller(gains, preds, law, node_rows=node_rows,
                       kalman_input_delay=kalman_input_delay)
     return model_from_controller(ctrl, horizon=int(horizon or 0))
+
+
+def law_t_model(ctrl: Controller) -> LoopModel:
+    """Law T's running loop z[k+1] = A0 z[k] (no delay channel: every delay sequence with
+    command delays <= La and measurement delays <= Ls gives this one system).
+
+    z = [x[k] (n); xhat (n, the filter (16) before tick k's fusion: xhat[k-Ls|k-Ls-1]); w (q);
+    u[k-1], ..., u[k-M] (m M, M = Ls + La + L); y[k-1], ..., y[k-Ls] (p Ls, the samples in
+    flight)]. Per tick (``Controller._fuse_t``): ys = y[k-Ls], nu = ys - C xhat,
+    xhat+ = [Ad - K C | Bd | K] [xhat; u[k-Ls-La-L]; ys] (``KalmanEstimator.fused_matrix``),
+    x_T = Ad^N xhat+ + sum_{i=1}^{N} Ad^{i-1} Bd u[k-i] (19), N = Ls + La + L - 1,
+    u[k] = [F0 | H0 | G] [x_T; 0; F1 x_T + w] (``Controller.law_matrix``, r = 0),
+    w+ = w - C_track (x_T + S_N K nu) - nu_track, x+ = Ad x + Bd u[k-La-L].
+    """
+    if ctrl.law != "T":
+        raise ValueError("law_t_model needs a law-T Controller")
+    n, m, p, q = ctrl.n, ctrl.m, ctrl.p, ctrl.q
+    La, Ls, L, N = ctrl.La, ctrl.Ls, ctrl.L, ctrl.NT
+    D = La + L
+    M = Ls + D
+    nz = 2 * n + q + m * M + p * Ls
+    sx, se, sw = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + q)
+    sb = slice(2 * n + q, 2 * n + q + m * M)
+    sy = slice(sb.stop, nz)
+
+    def sel(start: int, size: int) -> np.ndarray:
+        S = np.zeros((size, nz))
+        S[:, start:start + size] = np.eye(size)
+        return S
+
+    Sx, Se, Sw = sel(0, n), sel(n, n), sel(2 * n, q)
+    Su = [None] + [sel(sb.start + (i - 1) * m, m) for i in range(1, M + 1)]   # u[k-i]
+    Sy = [None] + [sel(sy.start + (j - 1) * p, p) for j in range(1, Ls + 1)]  # y[k-j]
+    ys = ctrl.C @ Sx if Ls == 0 else Sy[Ls]
+    nu = ys - ctrl.C @ Se
+    Mf = ctrl.est.fused_matrix                 # [Ad - K C | Bd | K]  (16)
+    xplus = Mf[:, :n] @ Se + Mf[:, n:n + m] @ Su[M] + Mf[:, n + m:] @ ys
+    xT = ctrl.Apow[N] @ xplus
+    for i in range(1, N + 1):
+        xT = xT + ctrl.ABpow[i - 1] @ Su[i]
+    Lw = ctrl.law_matrix                       # [F0 | H0 | G]
+    F0, G = Lw[:, :n], Lw[:, n + q:]
+    Fu = F0 @ xT + G @ (ctrl.F1 @ xT + Sw)
+    wn = Sw - ctrl.C_track @ (xT + ctrl.SK @ nu)
+    if ctrl.track_rows is not None:
+        wn = wn - nu[ctrl.track_rows]
+    A0 = np.zeros((nz, nz))
+    A0[sx] = ctrl.Ad @ Sx + ctrl.Bd @ (Su[D] if D >= 1 else Fu)
+    A0[se] = xplus
+    A0[sw] = wn
+    A0[sb.start:sb.start + m] = Fu
+    for i in range(1, M):
+        A0[sb.start + i * m:sb.start + (i + 1) * m] = Su[i]
+    if Ls:
+        A0[sy.start:sy.start + p] = ctrl.C @ Sx
+        for j in range(1, Ls):
+            A0[sy.start + j * p:sy.start + (j + 1) * p] = Sy[j]
+    parts = {"x": sx, "xhat": se, "w": sw, "ubuf": sb, "ybuf": sy}
+    return LoopModel("T", A0, [], Fu, parts, N, 0,
+                     {"n": n, "m": m, "p": p, "q": q, "L": L, "La": La, "Ls": Ls,
+                      "node_rows": [list(r) for r in ctrl.node_rows]})
+
+
+def delay_free_loop(ctrl: Controller) -> np.ndarray:
+    """The two-DOF servo loop (12)-(13) with no delay and full state, [x; w] (n + q):
+    x+ = (Ad + Bd (F0 + G F1)) x + Bd G w, w+ = w - C_track x (r = 0)."""
+    n, q = ctrl.n, ctrl.q
+    F0, G = ctrl.F0, ctrl.G
+    A = np.zeros((n + q, n + q))
+    A[:n, :n] = ctrl.Ad + ctrl.Bd @ (F0 + G @ ctrl.F1)
+    A[:n, n:] = ctrl.Bd @ G
+    A[n:, :n] = -ctrl.C_track
+    A[n:, n:] = np.eye(q)
+    return A
 
 
 def model_from_controller(ctrl: Controller, horizon: int = 0) -> LoopModel:
@@ -235,7 +316,8 @@ def run_runtime_loop(ctrl: Controller, Ad: np.ndarray, Bd: np.ndarray, L: int,
     plant at k + ca[k], the poll reaches node i at k + cs[i][k]; (3) the plant takes the
     newest command delivered by k (by timestamp, eq. (3)) into its L-sample delay line.
     Delays are ints >= 0 per send tick (index k); -1 = lost. A node sends nothing before it
-    holds a timestamp. ``cs[0]`` is unused (node 0's timestamp is the command's).
+    holds a timestamp. ``cs[0]`` is unused (node 0's timestamp is the command's). Law T: the
+    plant node is ``runtime.lawt.ActuatorBuffer`` (the command scheduled for k, else hold).
     """
     Ad = np.asarray(Ad, float)
     n = Ad.shape[0]
@@ -246,6 +328,7 @@ def run_runtime_loop(ctrl: Controller, Ad: np.ndarray, Bd: np.ndarray, L: int,
     inbox_p: list[list] = [[] for _ in range(steps + pad)]
     inbox_n: list[list] = [[[] for _ in range(steps + pad)] for _ in range(nn)]
     held_ts, held_u = -1, np.zeros(Bd.shape[1])
+    act = ActuatorBuffer() if ctrl.law == "T" else None   # law T's actuator node
     poll = [-1] * nn
     held_hist = np.full(steps, -1, dtype=np.int64)
     uline: list[np.ndarray] = [np.zeros(Bd.shape[1])] * max(int(L), 0)
@@ -273,12 +356,17 @@ def run_runtime_loop(ctrl: Controller, Ad: np.ndarray, Bd: np.ndarray, L: int,
         taus["u_filter"][k] = (L + int(ctrl.rtt[0]) // 2 if ctrl.kd_auto
                                else int(ctrl.est.input_delay))
         if int(ca[k]) >= 0:
-            inbox_p[k + int(ca[k])].append((k, u))
+            inbox_p[k + int(ca[k])].append((k, u) if act is None else (k, u, ctrl.apply_tick))
         for i in range(1, nn):
             if int(cs[i][k]) >= 0:
                 inbox_n[i][k + int(cs[i][k])].append(k)
-        for ts, uu in inbox_p[k]:
-            if ts > held_ts:
+        if act is None:
+            for ts, uu in inbox_p[k]:
+                if ts > held_ts:
+                    held_ts, held_u = ts, uu
+        else:
+            ts, uu = act.step(k, inbox_p[k])
+            if ts >= 0:
                 held_ts, held_u = ts, uu
         for i in range(1, nn):
             for ts in inbox_n[i][k]:

@@ -82,6 +82,13 @@ class ActuatorBuffer:
             self._tag[i] = a
             self._cmd[i] = (int(ts), u)
 
+    def step(self, t: int, packets) -> tuple:
+        """The node's tick t: receive the (ts, u, apply_tick) packets delivered by t, then
+        ``apply(t)``."""
+        for ts, u, a in packets:
+            self.receive(a, ts, u)
+        return self.apply(t)
+
     def apply(self, t: int):
         """(ts, u) acting from tick t (hold the last applied one if none is scheduled)."""
         self.t = int(t)

@@ -181,9 +181,7 @@ def simulate_loops(
                     if ts > lp.held_ts:
                         lp.held_ts, lp.held_u = ts, uu
             else:
-                for ts, uu, a in lp.inbox_p[k]:
-                    lp.act.receive(a, ts, uu)
-                ts, uu = lp.act.apply(k)
+                ts, uu = lp.act.step(k, lp.inbox_p[k])
                 if ts >= 0:
                     lp.held_ts, lp.held_u = ts, uu
             lp.inbox_p[k] = []
