@@ -162,7 +162,7 @@ def run_candidate(problem: Problem, qq: tuple[np.ndarray, np.ndarray]) -> tuple[
     q1, q2 = qq
     gs = problem.gains
     T = len(q1)
-    preds = [] if problem.law in ("A", "D") else make_predictors(problem.predictors, gs.h)
+    preds = [] if problem.law in ("A", "D", "T") else make_predictors(problem.predictors, gs.h)
     ctrl = Controller(gs, preds, problem.law)
     delays = LinkDelays.from_samples(q1, q2, problem.split2)
     z = np.zeros(T)
