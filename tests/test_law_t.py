@@ -220,3 +220,24 @@ def test_falsifier_inside_and_outside_the_certified_box(certified):
     out = falsify(g2, "T", ((30, 40), (30, 40)), horizon=8 * 82, families=("constant",),
                   max_constant=2, workers=1, progress=False)
     assert out.grows, out.summary()
+
+
+def test_spec_deployment_keys(tmp_path):
+    from wncs_design.errors import SpecError
+    from wncs_design.spec.loader import load_spec
+
+    base = ("plant: {type: state_space, h: 0.01, L: 0, domain: discrete, A: [[0.9]], "
+            "B: [[1.0]], C: [[1.0]]}\n")
+    p = tmp_path / "s.yaml"
+    p.write_text(base + "deployment: {law: T, t_rtt_max: 20}\n")
+    assert load_spec(p).deployment == {"law": "T", "t_rtt_max": 20, "t_lags": (10, 20)}
+    p.write_text(base)
+    assert load_spec(p).deployment["t_lags"] == (25, 50)
+    for bad, field in (("{law: Q}", "deployment.law"), ("{t_rtt_max: -3}", "deployment.t_rtt_max"),
+                       ("{lags: 3}", "deployment")):
+        p.write_text(base + f"deployment: {bad}\n")
+        with pytest.raises(SpecError, match=field):
+            load_spec(p)
+    p.write_text(base + "monitor: {action: switch, law: T}\n")
+    with pytest.raises(SpecError, match="monitor.law"):
+        load_spec(p)

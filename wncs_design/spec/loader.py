@@ -479,6 +479,7 @@ class SystemSpec:
     raw: dict
     lines: dict[str, int]
     monitor: dict = field(default_factory=lambda: {"action": "alarm", "law": None})
+    deployment: dict = field(default_factory=lambda: _parse_deployment(None, None))
 
     def line_of(self, path: str) -> int | None:
         """1-based line of a field path like ``design.lqr.Q`` (or of its nearest parent)."""
@@ -512,14 +513,33 @@ def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
                                           f"got {action!r}")
     law = d.get("law")
     if action == "switch":
-        if law not in CONTROLLER_LAWS:
+        if law not in CONTROLLER_LAWS or law == "T":
             raise ctx.error("monitor.law" if "law" in d else "monitor",
-                            f"action 'switch' needs law: one of {', '.join(CONTROLLER_LAWS)}, "
-                            f"got {law!r}")
+                            f"action 'switch' needs law: one of "
+                            f"{', '.join(x for x in CONTROLLER_LAWS if x != 'T')}, got {law!r}")
     elif law is not None:
         raise ctx.error("monitor.law", f"law is only used with action 'switch' (action is "
                                        f"{action!r})")
     return {"action": action, "law": law}
+
+
+def _parse_deployment(ctx: _Ctx | None, d: Any) -> dict:
+    """``deployment: {law: A..D | T, t_rtt_max: R}`` -> {"law", "t_rtt_max", "t_lags"}: the law
+    the runtime runs and law T's lags (La, Ls) = ``runtime.lawt.lags_for_box(R, R)``."""
+    from ..runtime.controller import LAWS as CONTROLLER_LAWS
+    from ..runtime.lawt import DEFAULT_RTT_BOX, lags_for_box
+
+    d = {} if d is None else d
+    if ctx is not None:
+        _check_keys(ctx, "deployment", d, _schema.keys("deployment"), set())
+    law = d.get("law", "A")
+    if law not in CONTROLLER_LAWS:
+        raise ctx.error("deployment.law", f"expected one of {', '.join(CONTROLLER_LAWS)}, "
+                                          f"got {law!r}")
+    R = d.get("t_rtt_max", DEFAULT_RTT_BOX)
+    if isinstance(R, bool) or not isinstance(R, int) or R < 0:
+        raise ctx.error("deployment.t_rtt_max", f"expected an integer >= 0 [samples], got {R!r}")
+    return {"law": law, "t_rtt_max": R, "t_lags": lags_for_box(R, R)}
 
 
 def read_yaml(path: str | Path) -> tuple[Any, _Ctx, bytes]:
@@ -578,7 +598,8 @@ def load_spec(path: str | Path) -> SystemSpec:
     return SystemSpec(path=p, sha256=hashlib.sha256(data).hexdigest(), plant=plant,
                       design=design, network=network, requirements=requirements, logs=logs,
                       simulation=simulation, raw=value, lines=ctx.lines,
-                      monitor=_parse_monitor(ctx, value.get("monitor")))
+                      monitor=_parse_monitor(ctx, value.get("monitor")),
+                      deployment=_parse_deployment(ctx, value.get("deployment")))
 
 
 def default_spec_path() -> Path:

@@ -41,6 +41,7 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("logs", "list of paths", "I/O logs for `wncs identify` (relative to the spec)"),
         Field("simulation", "mapping", "options of `wncs simulate` / the simulate stage"),
         Field("monitor", "mapping", "runtime monitor of the certified RTT region"),
+        Field("deployment", "mapping", "the law the runtime runs and law T's lags"),
         Field("provenance", "mapping", "where the spec came from (free)"),
         NOTE)),
     "plant": ("plant", (
@@ -164,10 +165,17 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("law", "string", "law switched to (only with action: switch)",
               allowed=("A", "B", "C", "D")),
         NOTE)),
+    "deployment": ("deployment", (
+        Field("law", "string", "the law the deployed runtime controller runs", "A",
+              allowed=("A", "B", "C", "D", "T")),
+        Field("t_rtt_max", "integer >= 0", "law T: the round trip R on both links its lags "
+              "cover, La = floor(R / 2), Ls = R (the simulator's split; every delay sequence "
+              "inside is one LTI loop)", "50", unit="samples"),
+        NOTE)),
     "simulation": ("simulation", (
         Field("duration", "number > 0", "seconds simulated by `wncs run`", "60", unit="s"),
         Field("controllers", "list of laws", "laws run side by side", "[A, B, C]",
-              allowed=("A", "B", "C", "D")),
+              allowed=("A", "B", "C", "D", "T")),
         Field("seed", "integer", "seed of trace and noise"),
         Field("predictors", "string", "RTT predictors (persistence, oracle, const:N, gru, "
               "a file)", "gru if shipped, else persistence"),
