@@ -187,8 +187,11 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
 @click.argument("source", type=click.Path(dir_okay=False))
 @criterion_option("Criteria of the idealised model (14) (default: all).", multiple=True,
                   dest="criteria_")
-@click.option("--law", "laws", multiple=True, type=click.Choice(["A", "B", "C", "D"]),
+@click.option("--law", "laws", multiple=True, type=click.Choice(["A", "B", "C", "D", "T"]),
               help="Gain file: laws whose running loop to certify (default: all).")
+@click.option("--t-rtt-max", type=int, default=None,
+              help="Gain file: law T's box R [samples] on both links (lags La = floor(R/2), "
+                   "Ls = R by the simulator's split; default: the file's law-T lags, else 50).")
 @click.option("--loop-criterion", type=click.Choice(LOOP_CRITERIA), default="wirtinger",
               show_default=True, help="Gain file: criterion of the running-loop certificate.")
 @click.option("--rtt-min", type=int, default=1, show_default=True,
@@ -198,8 +201,9 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
 @output_option("Gain file: write it (may be SOURCE) with the running_loop group filled.",
                required=False)
 @json_option()
-def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop_criterion: str,
-            rtt_min: int, tradeoff_points: int, output: str | None, as_json: bool) -> None:
+def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rtt_max: int | None,
+            loop_criterion: str, rtt_min: int, tradeoff_points: int, output: str | None,
+            as_json: bool) -> None:
     """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
     certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
     of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
@@ -225,21 +229,26 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop
             click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = "
                        f"{r.get('margin', float('nan')):.3g}  ({_constant_delay_note(r)})")
         return
-    _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D"), loop_criterion,
-                   rtt_min, tradeoff_points, output, as_json)
+    if t_rtt_max is not None and t_rtt_max < 0:
+        raise click.BadParameter(f"expected R >= 0 samples, got {t_rtt_max}",
+                                 param_hint="--t-rtt-max")
+    _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D", "T"), loop_criterion,
+                   rtt_min, tradeoff_points, output, as_json, t_rtt_max)
 
 
 def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
-                   output, as_json) -> None:
+                   output, as_json, t_rtt_max=None) -> None:
     from wncs_design.formats.gainfile import read_gains, write_gains
     from wncs_design.lmi import running_loop as rl
+    from wncs_design.runtime.lawt import lags_for_box
 
     gs = read_gains(source)
     h_ms = 1000.0 * gs.h
     entries, out = {}, []
+    t_lags = None if t_rtt_max is None else lags_for_box(t_rtt_max, t_rtt_max)
     for law in laws:
         reg = rl.certified_region(gs, law, rtt_min=rtt_min, criterion=loop_criterion,
-                                  tradeoff_points=tradeoff_points)
+                                  tradeoff_points=tradeoff_points, lags=t_lags)
         entries[law] = rl.certificate_entry(reg, gs.h)
         box = reg.box or [None, None]
         out.append({
@@ -253,6 +262,12 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
             "corner_stability_limit_samples": reg.necessary_limit,
             "reason": reg.reason,
         })
+        tc = reg.t_certificate
+        if tc is not None:       # law T: lags, rho(A_T), the K-step Lyapunov certificate
+            out[-1].update({"lag_actuator_samples": tc.lags[0], "lag_sensor_samples": tc.lags[1],
+                            "spectral_radius": tc.rho, "separation_error": tc.separation_error,
+                            "lyapunov_steps": tc.steps, "margin": tc.margin if tc.ok else None,
+                            "margin_required": tc.required})
     if output:
         rl_group = dict(gs.running_loop)
         rl_group.update(entries)
@@ -265,7 +280,14 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
     click.echo(f"{source}: running loop (runtime Controller, Kalman (16), per-link round trip "
                f"q_i in [{rtt_min}, R_i] samples of {h_ms:g} ms, no loss)")
     for r in out:
-        if r["certified"]:
+        if r["certified"] and r["law"] == "T":
+            click.echo(f"  law T (timestamped, lags La={r['lag_actuator_samples']}, "
+                       f"Ls={r['lag_sensor_samples']}): certified rtt1 <= {r['rtt1_max_samples']} "
+                       f"({r['rtt1_max_ms']:g} ms), rtt2 <= {r['rtt2_max_samples']} "
+                       f"({r['rtt2_max_ms']:g} ms), any delay sequence inside, by rho(A_T) = "
+                       f"{r['spectral_radius']:.6f} and a {r['lyapunov_steps']}-step Lyapunov "
+                       f"matrix (margin {r['margin']:.3g})")
+        elif r["certified"]:
             curve = ", ".join(f"R2={a['rtt2_max_samples']}: R1<={a['rtt1_max_samples']}"
                               for a in r["tradeoff"])
             click.echo(f"  law {r['law']}: certified rtt1 <= {r['rtt1_max_samples']} "

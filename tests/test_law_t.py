@@ -241,3 +241,29 @@ def test_spec_deployment_keys(tmp_path):
     p.write_text(base + "monitor: {action: switch, law: T}\n")
     with pytest.raises(SpecError, match="monitor.law"):
         load_spec(p)
+
+
+def test_cli_certify_law_t_and_verify(tmp_path):
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    g = tmp_path / "g.h5"
+    shutil.copy(BASE, g)
+    wncs = [sys.executable, "-m", "wncs_cli.main"]
+    r = subprocess.run([*wncs, "certify", str(g), "--law", "T", "--t-rtt-max", "10", "--criterion",
+                        "jensen", "--json", "-o", str(g)], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    (t,) = json.loads(r.stdout)["laws"]
+    assert t["law"] == "T" and t["certified"]
+    assert (t["lag_actuator_samples"], t["lag_sensor_samples"]) == (5, 10)
+    assert (t["rtt1_max_samples"], t["rtt2_max_samples"]) == (11, 10)
+    assert t["rtt2_max_ms"] == pytest.approx(50.0) and t["spectral_radius"] < 1
+    r = subprocess.run([*wncs, "verify", str(g)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "law T: certified rtt1 <= 11, rtt2 <= 10 samples, re-verified in numpy" in r.stdout
+    # the Controller built on that file runs law T at the certified lags, its monitor certified
+    ctrl = Controller(read_gains(g), (), "T")
+    assert (ctrl.La, ctrl.Ls) == (5, 10) and ctrl.monitor.certified
