@@ -9,7 +9,7 @@ from .options import echo_json, json_option, scheduler_option, seed_option, work
 
 @click.command("falsify")
 @click.argument("gains", type=click.Path(dir_okay=False))
-@click.option("--law", default="A", show_default=True, help="Controller law (A, B, C, D).")
+@click.option("--law", default="A", show_default=True, help="Controller law (A, B, C, D, T).")
 @click.option("--rtt1", default=None,
               help="Link-1 round-trip band LO:HI [samples] (default: the gain file's certified "
                    "running-loop box of the law, else its d_m:d_M, idealised (14)).")

@@ -28,7 +28,7 @@ def _split(s: str) -> list[str]:
 @click.option("--trace", "trace", type=click.Path(dir_okay=False), default=None,
               help="RTT trace (CSV or HDF5, wncs-trace/1): rtt1 = Sensor1 link, rtt2 = Sensor2.")
 @click.option("--controllers", default=",".join(DEFAULT_CONTROLLERS), show_default=True,
-              help="Laws to run side by side (A, B, C, D; 'C:oracle' overrides predictors).")
+              help="Laws to run side by side (A, B, C, D, T; 'C:oracle' overrides predictors).")
 @duration_option("Seconds to simulate (default: the trace's length; Monte Carlo: 8 s).")
 @seed_option()
 @click.option("--runs", type=int, default=0,

@@ -16,6 +16,11 @@ Without a certified region (no ``running_loop`` entry for the law, ``certified``
 box for another number of nodes) every tick counts as outside and ``certified`` says why:
 the monitor never reports a tick as inside a region nobody certified.
 
+Law T (``runtime.lawt``) decides inside/outside itself and passes it to ``check_flag``: a tick is
+inside when every node's sample k - Ls has arrived and node 0's echo says the actuator applied
+the command scheduled for the sample before it (its region entry also holds the lags; a
+Controller with other lags than the certified ones gets no certified region).
+
 Actions while outside (chosen in the spec, ``monitor.action``): "alarm" (flag and count
 only, the default), "hold" (send the last command again), "switch" (compute u by another law,
 ``monitor.law``, until the ages are back inside); without a certified region the action is
