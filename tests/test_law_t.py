@@ -46,11 +46,13 @@ def certified(gs):
 
 
 def _delays(rng, steps, La, Ls, over=None):
-    """Random per-packet delays inside the lags (any order of arrival); ``over`` = (which,
+    """Random per-packet delays inside the lags (any order of arrival, 20 % of the polls to
+    node 1 lost); ``over`` = (which,
     tick): one packet later than its lag ("ca": the command, "sc1": node 1's sample)."""
     ca = rng.integers(0, La + 1, steps)
     sc = [rng.integers(0, Ls + 1, steps), rng.integers(0, Ls + 1, steps)]
     cs = [np.zeros(steps, dtype=int), rng.integers(0, 5, steps)]
+    cs[1][rng.random(steps) < 0.2] = -1     # lost polls: law T does not use node 1's echo
     if over is not None:
         which, k = over
         if which == "ca":

@@ -422,10 +422,15 @@ class Pipeline:
         kind = (self.opts.predictors or sim.get("predictors")
                 or default_predictor_kind(gs.h, len(setup.node_rows)))
         mon = getattr(spec, "monitor", None) or {"action": "alarm", "law": None}
+        dep = getattr(spec, "deployment", None) or {"law": "A", "t_lags": None}
+        if dep["law"] not in ctrls:          # the deployed law is always simulated
+            ctrls = (*ctrls, dep["law"])
+        lags = dep.get("t_lags") or (None, None)
         res = simulate(str(gp), str(self.path("trace.h5")), ctrls, duration_s=duration,
                        seed=int(sim.get("seed", _stages.DEFAULT_SEED) if seed is None else seed),
                        predictors=kind,
-                       controller_options={"monitor": mon["action"], "monitor_law": mon["law"]},
+                       controller_options={"monitor": mon["action"], "monitor_law": mon["law"],
+                                           "lag_actuator": lags[0], "lag_sensor": lags[1]},
                        setup=setup)
         write_run(self.path("run.h5"), res)
         return {"duration_s": duration, "predictors": kind, "controllers": list(ctrls),
