@@ -269,3 +269,21 @@ def test_cli_certify_law_t_and_verify(tmp_path):
     # the Controller built on that file runs law T at the certified lags, its monitor certified
     ctrl = Controller(read_gains(g), (), "T")
     assert (ctrl.La, ctrl.Ls) == (5, 10) and ctrl.monitor.certified
+
+
+def test_actuator_limits_apply_to_law_t(gs):
+    """The limited u is what law T sends and what its prediction (19) uses; a non-finite
+    sample is rejected before it reaches the sample buffer."""
+    ctrl = Controller(gs, (), "T", lag_actuator=2, lag_sensor=3, u_max=0.01, u_min=-0.01)
+    from wncs_design.runtime.controller import Arrival
+
+    us = []
+    for k in range(60):
+        arr = [Arrival(0, k - 3, 0.3, k - 1), Arrival(1, k - 1, 0.5, k - 1)] if k > 3 else []
+        us.append(ctrl.step(k, arr, 0.0)[0])
+        ctrl.prepare_next()
+    assert max(abs(u) for u in us) == pytest.approx(0.01) and ctrl.state["u_limited"] > 0
+    assert np.array_equal(ctrl._u_at(59), np.array([us[59]]))
+    rej = ctrl.rejected
+    ctrl.step(60, [Arrival(1, 59, float("nan"), 59)], 0.0)
+    assert ctrl.rejected == rej + 1 and ctrl.samples.take(59)[1][1] is False
