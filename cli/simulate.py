@@ -79,8 +79,10 @@ def simulate_cmd(gains, trace, controllers, duration, seed, runs, severities, pr
     if trace is None and runs <= 0:
         raise InputError("give --trace TRACE for a single run, or --runs N for Monte Carlo")
     if trace is not None:
-        from wncs_design.runtime.controller import LAWS
+        from wncs_design.runtime.controller import LAWS as ALL_LAWS
         from wncs_design.runtime.monitor import ACTIONS
+
+        LAWS = tuple(x for x in ALL_LAWS if x != "T")   # law T is not a switch target
 
         action, _, mlaw = monitor.partition(":")
         if action not in ACTIONS or (action == "switch") != bool(mlaw) \

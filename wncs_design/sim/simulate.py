@@ -398,6 +398,8 @@ def run_simulation(
         if law not in LAWS:
             raise InputError(f"unknown controller {spec!r}; expected one of {', '.join(LAWS)}")
         kind = pk or predictors
+        if law == "T" and opts.get("monitor") == "switch":
+            raise InputError("law T: monitor action 'switch' is not supported (alarm or hold)")
         if law in ("A", "D", "T") and str(opts.get("monitor_law")).upper() not in ("B", "C"):
             preds: list = []  # these laws use no RTT prediction (nor the monitor's law)
         else:
