@@ -287,3 +287,29 @@ def test_actuator_limits_apply_to_law_t(gs):
     rej = ctrl.rejected
     ctrl.step(60, [Arrival(1, 59, float("nan"), 59)], 0.0)
     assert ctrl.rejected == rej + 1 and ctrl.samples.take(59)[1][1] is False
+
+
+def test_wncs_run_with_deployment_law_t(tmp_path):
+    """A spec deploying law T: the kalman stage certifies law T's running loop for the final
+    gains at the spec's lags, the simulate stage runs T beside A-C, the report states the box."""
+    from wncs_design.pipeline.run import Options, run_pipeline
+    from wncs_design.spec.loader import default_spec_path
+
+    gp = tmp_path / "start.h5"
+    write_gains(gp, read_gains(BASE))
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(default_spec_path().read_text() + "\ndeployment: {law: T, t_rtt_max: 20}\n")
+    opts = Options(gains=str(gp), delays="0:20", duration_s=2.0, predictors="persistence",
+                   solvers=("CLARABEL",), workers=1, progress=False)
+    res = run_pipeline(spec, tmp_path / "out", options=opts)
+    assert res.ok
+    st = res.manifest["stages"]
+    sim = (next(x for x in st if x["name"] == "simulate") if isinstance(st, list)
+           else st["simulate"])["facts"]
+    assert sim["controllers"][-1] == "T" and sim["summary"]["T"]["stable"]
+    g = read_gains(tmp_path / "out" / "gains.h5")
+    e = g.running_loop["T"]
+    assert e["certified"] and list(e["rtt_max_samples"]) == [21, 20]
+    assert rl.verify_entry(g, "T", e).ok
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert "max [21, 20] samples" in html

@@ -84,16 +84,18 @@ STAGES: tuple[Stage, ...] = (
           {"gains": "gains_lmi.h5"}, {},
           ("wncs_design.design.tune", "wncs_design.lti.spectra"),
           ("gains_tuned.h5",), "wncs_design.pipeline.stages:tune", "wncs tune-g"),
-    Stage("kalman", "steady-state Kalman gain K of (16) from the spec", ("plant", "design"),
+    Stage("kalman", "steady-state Kalman gain K of (16) from the spec", ("plant", "design",
+                                                                          "deployment"),
           {"gains": "gains_tuned.h5"}, {},
-          ("wncs_design.lti.kalman",),
+          ("wncs_design.lti.kalman", "wncs_design.lmi.law_t", "wncs_design.lmi.running_loop",
+           "wncs_design.lti.loop", "wncs_design.runtime"),
           ("gains.h5",), "wncs_design.pipeline.stages:kalman", "wncs synth"),
     Stage("analyze", "(d, H) sweep of rho(Phi) (15) and rho(Phi') (41)", (),
           {"gains": "gains.h5"}, {"delays": DEFAULT_DELAYS, "horizons": None},
           ("wncs_design.analysis.sweep", "wncs_design.lti.spectra"),
           ("sweep.h5",), "wncs_design.pipeline.stages:analyze", "wncs analyze"),
     Stage("simulate", "controllers on a trace of the spec's network",
-          ("network", "simulation", "monitor"),
+          ("network", "simulation", "monitor", "deployment"),
           {"trace": "traces", "gains": "gains.h5"},
           {"duration_s": None, "controllers": None, "predictors": None, "seed": None},
           ("wncs_design.sim.simulate", "wncs_design.formats.run", "wncs_design.runtime",
@@ -179,7 +181,8 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     """The kalman stage: the steady-state Kalman gain K of (16) for the spec's noise weights
     (:func:`wncs_design.lti.kalman.steady_state_kalman`). Returns (GainSet with K replaced,
     max |K_new - K_old| or NaN when the shapes differ). A running-loop certificate was for the
-    old K: it is dropped."""
+    old K: it is dropped; when the spec deploys law T (``deployment.law``), law T's running loop
+    is certified for the final gains at the spec's lags (``lmi.running_loop.law_t_region``)."""
     import numpy as np
 
     from ..formats.gainfile import provenance
@@ -189,7 +192,14 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     prov = dict(gs.provenance or {})
     prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state")
     change = float(np.max(np.abs(K - gs.K))) if gs.K.shape == K.shape else float("nan")
-    return gs.replace(K=K, provenance=prov, running_loop={}), change
+    gs = gs.replace(K=K, provenance=prov, running_loop={})
+    dep = getattr(spec, "deployment", None) or {}
+    if dep.get("law") == "T":
+        from ..lmi import running_loop as rl
+
+        reg = rl.law_t_region(gs, tuple(dep["t_lags"]))
+        gs = gs.replace(running_loop={"T": rl.certificate_entry(reg, gs.h)})
+    return gs, change
 
 
 def analyze(gs: Any, gains_file: str, *, delays: str = DEFAULT_DELAYS,
