@@ -66,6 +66,11 @@ requirements:
   min_d_M: 17                     # the paper's certified d_M
   max_rho: 1.0                    # rho(Phi(d_M)) must stay inside the unit circle
 
+deployment:
+  law: T                          # timestamped commands at a fixed lag (beyond the paper): its
+  t_rtt_max: 50                   # running loop is certified for rtt1 <= 51, rtt2 <= 50 samples
+                                  # (250 ms, the paper's congestion peaks); A-C stay simulated
+
 simulation:
   duration: 60.0
   controllers: [A, B, C]
