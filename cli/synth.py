@@ -191,7 +191,7 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
               help="Gain file: laws whose running loop to certify (default: all).")
 @click.option("--t-rtt-max", type=int, default=None,
               help="Gain file: law T's box R [samples] on both links (lags La = floor(R/2), "
-                   "Ls = R by the simulator's split; default: the file's law-T lags, else 50).")
+                   "Ls = R by the simulator's split; default: the file's law-T lags, else 20).")
 @click.option("--loop-criterion", type=click.Choice(LOOP_CRITERIA), default="wirtinger",
               show_default=True, help="Gain file: criterion of the running-loop certificate.")
 @click.option("--rtt-min", type=int, default=1, show_default=True,

@@ -68,8 +68,8 @@ requirements:
 
 deployment:
   law: T                          # timestamped commands at a fixed lag (beyond the paper): its
-  t_rtt_max: 50                   # running loop is certified for rtt1 <= 51, rtt2 <= 50 samples
-                                  # (250 ms, the paper's congestion peaks); A-C stay simulated
+  t_rtt_max: 20                   # running loop is certified for rtt1 <= 21, rtt2 <= 20 samples
+                                  # (100 ms; 50 also certifies, less robust: runtime/lawt.py)
 
 simulation:
   duration: 60.0

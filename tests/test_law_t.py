@@ -234,7 +234,7 @@ def test_spec_deployment_keys(tmp_path):
     p.write_text(base + "deployment: {law: T, t_rtt_max: 20}\n")
     assert load_spec(p).deployment == {"law": "T", "t_rtt_max": 20, "t_lags": (10, 20)}
     p.write_text(base)
-    assert load_spec(p).deployment["t_lags"] == (25, 50)
+    assert load_spec(p).deployment["t_lags"] == (10, 20)
     for bad, field in (("{law: Q}", "deployment.law"), ("{t_rtt_max: -3}", "deployment.t_rtt_max"),
                        ("{lags: 3}", "deployment")):
         p.write_text(base + f"deployment: {bad}\n")

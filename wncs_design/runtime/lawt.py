@@ -23,10 +23,13 @@ import math
 import struct
 
 SPLITS = ("uplink", "half")
-#: default certified box of law T [samples per link]: 50 samples = 250 ms at h = 5 ms, the
-#: paper's congestion peaks (issue 14's stretch goal); with the simulator's split this is
-#: La = 25, Ls = 50
-DEFAULT_RTT_BOX = 50
+#: default box of law T [samples per link]: 20 samples = 100 ms at h = 5 ms (issue 14's goal;
+#: La = 10, Ls = 20 by the simulator's split). Larger lags are certified as easily (50: the
+#: paper's congestion peaks) but the prediction over Ls + La + L - 1 steps of the unstable
+#: plant makes the loop less robust to model error (simulated, default gains, constant RTT R:
+#: input gain x0.9..x1.2 holds at R = 20, only x0.95..x1.05 at R = 50) and noisier (rms
+#: tracking 2.3 deg at R = 20, 5.1 deg at R = 50 with 1 deg noise on alpha)
+DEFAULT_RTT_BOX = 20
 
 
 def lags_for_box(R1: int, R2: int, split2: str = "uplink") -> tuple[int, int]:

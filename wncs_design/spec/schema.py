@@ -170,7 +170,7 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
               allowed=("A", "B", "C", "D", "T")),
         Field("t_rtt_max", "integer >= 0", "law T: the round trip R on both links its lags "
               "cover, La = floor(R / 2), Ls = R (the simulator's split; every delay sequence "
-              "inside is one LTI loop)", "50", unit="samples"),
+              "inside is one LTI loop)", "20", unit="samples"),
         NOTE)),
     "simulation": ("simulation", (
         Field("duration", "number > 0", "seconds simulated by `wncs run`", "60", unit="s"),
