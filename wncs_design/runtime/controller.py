@@ -48,9 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import lawt
 from .estimator import DirectEstimator, FusionEstimator, KalmanEstimator
 from .guards import DEFAULT_OUTPUT_BOUND, SERIAL, Guards, as_tick, unwrap_serial
-from .lawt import DEFAULT_RTT_BOX, SampleBuffer, lags_for_box
 from .monitor import Monitor
 from .predictor import RttPredictor
 
@@ -239,10 +239,10 @@ class Controller:
         # the runtime monitor of the certified region and the law used outside it
         entry = ((getattr(gains, "running_loop", None) or {}).get(law)
                  if region is None else region)
-        self.samples: SampleBuffer | None = None
+        self.samples: lawt.SampleBuffer | None = None
         self.apply_tick: int | None = None
         if law == "T":
-            entry = self._init_law_t(entry, lag_actuator, lag_sensor)
+            entry = lawt.setup(self, entry, lag_actuator, lag_sensor)
         self.monitor = Monitor(entry, self.nnodes, monitor)
         if law == "T" and getattr(self, "_t_reason", ""):
             self.monitor.reason = self._t_reason
@@ -273,42 +273,6 @@ class Controller:
                                           self.node_rows, 0, self.nb,
                                           max_lag=self.hmax - self.L - 40)
         self.reset()
-
-    def _init_law_t(self, entry: dict | None, la: int | None, ls: int | None) -> dict | None:
-        """Law T's lags, sample buffer and S_N K; the certified entry only if its lags match."""
-        entry = dict(entry or {})
-        if la is None or ls is None:
-            if "lag_actuator_samples" in entry:
-                dla, dls = int(entry["lag_actuator_samples"]), int(entry["lag_sensor_samples"])
-            else:
-                dla, dls = lags_for_box(DEFAULT_RTT_BOX, DEFAULT_RTT_BOX)
-            la = dla if la is None else la
-            ls = dls if ls is None else ls
-        self.La, self.Ls = int(la), int(ls)
-        if self.La < 0 or self.Ls < 0:
-            raise ValueError("law T: lags must be >= 0")
-        self.NT = self.Ls + self.La + self.L - 1      # prediction steps from xhat[k-Ls+1]
-        if self.NT < 0:
-            raise ValueError("law T: needs Ls + La + L >= 1 (the predictor-form filter)")
-        if self.NT > self.hmax or 2 * (self.Ls + self.La + self.L) >= self.nb:
-            raise ValueError(f"law T: lags {self.La}, {self.Ls} exceed horizon_max/buffer")
-        if self.estimator_kind != "kalman":
-            raise ValueError("law T needs the Kalman estimator (16)")
-        self.samples = SampleBuffer(self.p, self.nb)
-        S = np.zeros((self.n, self.n))
-        for j in range(self.NT):
-            S += self.Apow[j]
-        self.SK = S @ self.K
-        self._nu = np.zeros(self.p)
-        self._t_reason = ""
-        if entry.get("certified") and (
-                int(entry.get("lag_actuator_samples", -1)) != self.La
-                or int(entry.get("lag_sensor_samples", -1)) != self.Ls):
-            self._t_reason = (f"the gain file certifies law T for lags "
-                              f"{entry.get('lag_actuator_samples')}, "
-                              f"{entry.get('lag_sensor_samples')}, not {self.La}, {self.Ls}")
-            entry = {"certified": False}
-        return entry
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -448,21 +412,6 @@ class Controller:
             self._track_all = (self.track_rows is not None
                                and bool(self.have[self.track_rows].all()))
 
-    def _fuse_t(self, k: int) -> tuple[np.ndarray, bool]:
-        """Law T: fuse sample k - Ls in (16), predict to k + La + L; -> (x_T, inside)."""
-        s = k - self.Ls
-        y, have, echo = self.samples.take(s)
-        yv, hv = np.array(y), np.array(have)
-        nu = np.where(hv, yv - self.C @ self.est.x, 0.0)
-        allrows = all(have)
-        self.est.update(yv, hv, self._u_at(s - self.La - self.L), allrows)
-        self.xhat = self.est.x
-        self._nu = nu
-        xl = self._predict19(self.xhat, self.NT, k)
-        # inside: every row of sample s arrived by now and the actuator applied, at s - 1, the
-        # command scheduled for it (node 0's echo)
-        return xl, allrows and echo == s - 1 - self.La
-
     def _predict19(self, x: np.ndarray, H: int, k: int) -> np.ndarray:
         """(19): Ad^H x + sum_{j=k-H}^{k-1} Ad^{k-j-1} Bd u[j]."""
         if H <= 0:
@@ -506,7 +455,7 @@ class Controller:
         # its action applies only where a region is certified
         mon = self.monitor
         if self.samples is not None:              # law T (module docstring)
-            xl, inside = self._fuse_t(k)
+            xl, inside = lawt.fuse(self, k)
             out = not mon.check_flag(inside) and mon.certified
             xhat = self.xhat
             zeta = self.F1 @ xl + self.w

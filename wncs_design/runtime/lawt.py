@@ -14,13 +14,15 @@ Lags from an RTT box under the simulator's split rules (``sim.delays``: link 1 d
 floor(q1/2) down, d_sc1 = q1 - d_ca up; link 2 "uplink" d_sc2 = q2, "half" q2 - floor(q2/2)):
 ``lags_for_box`` gives the smallest (La, Ls) covering rtt1 <= R1, rtt2 <= R2 and
 ``box_for_lags`` the largest box a pair of lags covers. La = Ls = R covers any split of
-round trips <= R. stdlib only.
+round trips <= R. ``setup`` and ``fuse`` are the Controller's law-T parts (numpy).
 """
 
 from __future__ import annotations
 
 import math
 import struct
+
+import numpy as np
 
 SPLITS = ("uplink", "half")
 #: default box of law T [samples per link]: 20 samples = 100 ms at h = 5 ms (issue 14's goal;
@@ -149,6 +151,63 @@ class SampleBuffer:
         if s < 0 or self._tag[i] != s:
             return [0.0] * self.p, [False] * self.p, -1
         return self._y[i], self._have[i], self._echo[i]
+
+
+# ----------------------------------------------------------------------------- the Controller's parts
+
+def setup(ctrl, entry: dict | None, la: int | None, ls: int | None) -> dict | None:
+    """Law T's part of ``Controller.__init__`` (``ctrl``: the Controller): lags, sample buffer
+    and S_N K; returns the region entry, certified only if its lags match the Controller's."""
+    entry = dict(entry or {})
+    if la is None or ls is None:
+        if "lag_actuator_samples" in entry:
+            dla, dls = int(entry["lag_actuator_samples"]), int(entry["lag_sensor_samples"])
+        else:
+            dla, dls = lags_for_box(DEFAULT_RTT_BOX, DEFAULT_RTT_BOX)
+        la = dla if la is None else la
+        ls = dls if ls is None else ls
+    ctrl.La, ctrl.Ls = int(la), int(ls)
+    if ctrl.La < 0 or ctrl.Ls < 0:
+        raise ValueError("law T: lags must be >= 0")
+    ctrl.NT = ctrl.Ls + ctrl.La + ctrl.L - 1      # prediction steps from xhat[k-Ls+1]
+    if ctrl.NT < 0:
+        raise ValueError("law T: needs Ls + La + L >= 1 (the predictor-form filter)")
+    if ctrl.NT > ctrl.hmax or 2 * (ctrl.Ls + ctrl.La + ctrl.L) >= ctrl.nb:
+        raise ValueError(f"law T: lags {ctrl.La}, {ctrl.Ls} exceed horizon_max/buffer")
+    if ctrl.estimator_kind != "kalman":
+        raise ValueError("law T needs the Kalman estimator (16)")
+    ctrl.samples = SampleBuffer(ctrl.p, ctrl.nb)
+    S = np.zeros((ctrl.n, ctrl.n))
+    for j in range(ctrl.NT):
+        S += ctrl.Apow[j]
+    ctrl.SK = S @ ctrl.K
+    ctrl._nu = np.zeros(ctrl.p)
+    ctrl._t_reason = ""
+    if entry.get("certified") and (
+            int(entry.get("lag_actuator_samples", -1)) != ctrl.La
+            or int(entry.get("lag_sensor_samples", -1)) != ctrl.Ls):
+        ctrl._t_reason = (f"the gain file certifies law T for lags "
+                          f"{entry.get('lag_actuator_samples')}, "
+                          f"{entry.get('lag_sensor_samples')}, not {ctrl.La}, {ctrl.Ls}")
+        entry = {"certified": False}
+    return entry
+
+
+def fuse(ctrl, k: int) -> tuple[np.ndarray, bool]:
+    """Law T's tick (``ctrl``: the Controller): fuse sample k - Ls in (16), predict to k + La + L
+    by (19); -> (x_T, inside)."""
+    s = k - ctrl.Ls
+    y, have, echo = ctrl.samples.take(s)
+    yv, hv = np.array(y), np.array(have)
+    nu = np.where(hv, yv - ctrl.C @ ctrl.est.x, 0.0)
+    allrows = all(have)
+    ctrl.est.update(yv, hv, ctrl._u_at(s - ctrl.La - ctrl.L), allrows)
+    ctrl.xhat = ctrl.est.x
+    ctrl._nu = nu
+    xl = ctrl._predict19(ctrl.xhat, ctrl.NT, k)
+    # inside: every row of sample s arrived by now and the actuator applied, at s - 1, the
+    # command scheduled for it (node 0's echo)
+    return xl, allrows and echo == s - 1 - ctrl.La
 
 
 # ----------------------------------------------------------------------------- the wire

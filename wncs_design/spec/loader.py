@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import SpecError
 from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
 from . import schema as _schema
+from .deployment import parse_deployment as _parse_deployment
 from .values import (  # noqa: F401 (re-exported: importer and netspec use them)
     _FLOAT_RE,
     FIELD_HINTS,
@@ -521,25 +522,6 @@ def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
         raise ctx.error("monitor.law", f"law is only used with action 'switch' (action is "
                                        f"{action!r})")
     return {"action": action, "law": law}
-
-
-def _parse_deployment(ctx: _Ctx | None, d: Any) -> dict:
-    """``deployment: {law: A..D | T, t_rtt_max: R}`` -> {"law", "t_rtt_max", "t_lags"}: the law
-    the runtime runs and law T's lags (La, Ls) = ``runtime.lawt.lags_for_box(R, R)``."""
-    from ..runtime.controller import LAWS as CONTROLLER_LAWS
-    from ..runtime.lawt import DEFAULT_RTT_BOX, lags_for_box
-
-    d = {} if d is None else d
-    if ctx is not None:
-        _check_keys(ctx, "deployment", d, _schema.keys("deployment"), set())
-    law = d.get("law", "A")
-    if law not in CONTROLLER_LAWS:
-        raise ctx.error("deployment.law", f"expected one of {', '.join(CONTROLLER_LAWS)}, "
-                                          f"got {law!r}")
-    R = d.get("t_rtt_max", DEFAULT_RTT_BOX)
-    if isinstance(R, bool) or not isinstance(R, int) or R < 0:
-        raise ctx.error("deployment.t_rtt_max", f"expected an integer >= 0 [samples], got {R!r}")
-    return {"law": law, "t_rtt_max": R, "t_lags": lags_for_box(R, R)}
 
 
 def read_yaml(path: str | Path) -> tuple[Any, _Ctx, bytes]:
