@@ -290,7 +290,7 @@ def test_actuator_limits_apply_to_law_t(gs):
 
 
 def test_wncs_run_with_deployment_law_t(tmp_path):
-    """A spec deploying law T: the kalman stage certifies law T's running loop for the final
+    """The default spec (it deploys law T): the kalman stage certifies law T's running loop for the final
     gains at the spec's lags, the simulate stage runs T beside A-C, the report states the box."""
     from wncs_design.pipeline.run import Options, run_pipeline
     from wncs_design.spec.loader import default_spec_path
@@ -298,7 +298,9 @@ def test_wncs_run_with_deployment_law_t(tmp_path):
     gp = tmp_path / "start.h5"
     write_gains(gp, read_gains(BASE))
     spec = tmp_path / "spec.yaml"
-    spec.write_text(default_spec_path().read_text() + "\ndeployment: {law: T, t_rtt_max: 20}\n")
+    text = default_spec_path().read_text()   # the default spec deploys T, t_rtt_max 20
+    assert "law: T" in text and "t_rtt_max: 20" in text
+    spec.write_text(text)
     opts = Options(gains=str(gp), delays="0:20", duration_s=2.0, predictors="persistence",
                    solvers=("CLARABEL",), workers=1, progress=False)
     res = run_pipeline(spec, tmp_path / "out", options=opts)
