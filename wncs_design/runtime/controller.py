@@ -19,6 +19,16 @@ Per tick k the caller passes the packets that arrived during the tick. The contr
        with xhat[k+H] = Ad^H xhat[k] + sum_{j=k-H}^{k-1} Ad^{k-j-1} Bd u[j]  (19);
    (D) beyond the paper: the timestamp-aware estimate (estimator.FusionEstimator) propagated to
        the sample at which this command will act, u = F0 x_T + H0 r + G (F1 x_T + w);
+   (T) beyond the paper (``runtime.lawt``): the command carries its apply tick k + La (the
+       actuator node applies it then, ``lawt.ActuatorBuffer``); the filter (16) fuses exactly the
+       sample k - Ls of every node, xhat+ = xhat[k-Ls+1|k-Ls] with the input u[k-Ls-La-L] the
+       plant had; x_T = (19) from xhat+ over N = Ls + La + L - 1 steps, the state at which u[k]
+       acts; u = F0 x_T + H0 r + G (F1 x_T + w); the integrator
+       w[k+1] = w[k] + r - (C_track (x_T + S_N K nu) + nu_track), nu = y[k-Ls] - C xhat the
+       innovation, S_N = sum_{j<N} Ad^j: in steady state x_T + S_N K nu = xhat, so the integrated
+       error is the measured one r - y_track[k-Ls] (integral action on the measured error); the
+       innovation terms enter the integrator only (in x_T they amplified noise 20x in u). With an
+       exact model the loop separates (``lti.loop.law_t_model``);
 4. stores u for (19); the estimator (16) and integrator updates for k + 1 follow in
    ``prepare_next()`` (after u is sent: off the latency path) or first in the next ``step``;
    the integrator is frozen while the tracked outputs' RTT exceeds ``integrator_max_age``
@@ -38,12 +48,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import lawt
 from .estimator import DirectEstimator, FusionEstimator, KalmanEstimator
 from .guards import DEFAULT_OUTPUT_BOUND, SERIAL, Guards, as_tick, unwrap_serial
 from .monitor import Monitor
 from .predictor import RttPredictor
 
-LAWS = ("A", "B", "C", "D")
+LAWS = ("A", "B", "C", "D", "T")
 
 
 @dataclass(frozen=True)
@@ -77,7 +88,7 @@ class Controller:
         One predictor per node, or one multi-node predictor with ``n_nodes`` (laws B, C; A and
         D ignore them).
     law : str
-        ``"A"``, ``"B"``, ``"C"`` or ``"D"``.
+        ``"A"``, ``"B"``, ``"C"``, ``"D"`` or ``"T"`` (timestamped, fixed lags).
     estimator : str
         ``"kalman"`` (eq. (16)) or ``"direct"`` (full state, xhat = pinv(C) Y).
     node_rows : sequence of sequence of int, optional
@@ -118,6 +129,9 @@ class Controller:
         (``gains.u_min`` ...), else none.
     u_rate : array_like or float, optional
         (m,) or scalar maximum |u[k] - u[k-1]| per tick. Default: the gain file's, else none.
+    lag_actuator, lag_sensor : int, optional
+        Law T's lags La, Ls [samples]. Default: the gain file's ``running_loop/T`` entry, else
+        ``lawt.lags_for_box`` of ``lawt.DEFAULT_RTT_BOX``.
     """
 
     def __init__(
@@ -141,6 +155,8 @@ class Controller:
         u_min: Sequence[float] | float | None = None,
         u_max: Sequence[float] | float | None = None,
         u_rate: Sequence[float] | float | None = None,
+        lag_actuator: int | None = None,
+        lag_sensor: int | None = None,
     ) -> None:
         law = law.upper()
         if law not in LAWS:
@@ -223,11 +239,20 @@ class Controller:
             raise ValueError("estimator must be 'kalman' or 'direct'")
         self.estimator_kind = estimator
         # the runtime monitor of the certified region and the law used outside it
-        self.monitor = Monitor((getattr(gains, "running_loop", None) or {}).get(law)
-                               if region is None else region, self.nnodes, monitor)
+        entry = ((getattr(gains, "running_loop", None) or {}).get(law)
+                 if region is None else region)
+        self.samples: lawt.SampleBuffer | None = None
+        self.apply_tick: int | None = None
+        if law == "T":
+            entry = lawt.setup(self, entry, lag_actuator, lag_sensor)
+        self.monitor = Monitor(entry, self.nnodes, monitor)
+        if law == "T" and getattr(self, "_t_reason", ""):
+            self.monitor.reason = self._t_reason
         self.law_out = law if monitor_law is None else str(monitor_law).upper()
         if self.law_out not in LAWS or (monitor == "switch" and monitor_law is None):
             raise ValueError(f"monitor 'switch' needs monitor_law, one of {', '.join(LAWS)}")
+        if "T" in (law, self.law_out) and self.law_out != law:
+            raise ValueError("monitor 'switch' to or from law T is not supported")
         if self.law_out in ("B", "C") and npred < (1 if self.law_out == "B" else self.nnodes):
             raise ValueError(f"monitor law {self.law_out} needs predictors")
         self.law_active = law
@@ -297,6 +322,9 @@ class Controller:
         self.stale = 0
         self._pending: tuple | None = None
         self._u_excess: np.ndarray | None = None
+        if self.samples is not None:
+            self.samples.reset()
+            self._nu = np.zeros(self.p)
         self.monitor.reset()
         self.guards.reset()
         self.est.reset()
@@ -357,6 +385,11 @@ class Controller:
             if sample < ts:
                 self.rejected += 1
                 return
+        if self.samples is not None:         # law T: every sample by its tick, in any order
+            if sample is None:
+                self.rejected += 1
+                return
+            self.samples.record(rows, sample, v, ts, node)
         # eq. (3): only a newer packet replaces the held one (by sample, then by echoed ts)
         ts_old = self.ts_new[node]
         key_new = (sample if sample is not None else ts, ts)
@@ -423,13 +456,24 @@ class Controller:
         # the monitor: a few integer compares (data age per node inside the certified region?);
         # its action applies only where a region is certified
         mon = self.monitor
-        out = not mon.check(k, self.ts_new) and mon.certified
-        xhat = self.est.estimate(self.y, self.have)
-        self.xhat = xhat
-        zeta = self.F1 @ xhat + self.w
-        law = self.law_out if out and mon.action == "switch" else self.law
+        if self.samples is not None:              # law T (module docstring)
+            xl, inside = lawt.fuse(self, k)
+            out = not mon.check_flag(inside) and mon.certified
+            xhat = self.xhat
+            zeta = self.F1 @ xl + self.w
+            self.H = self.NT
+            self.apply_tick = k + self.La
+            law = "T"
+        else:
+            out = not mon.check(k, self.ts_new) and mon.certified
+            xhat = self.est.estimate(self.y, self.have)
+            self.xhat = xhat
+            zeta = self.F1 @ xhat + self.w
+            law = self.law_out if out and mon.action == "switch" else self.law
         self.law_active = law
-        if law == "A":
+        if law == "T":
+            pass
+        elif law == "A":
             self.H = 0
             xl = xhat
         elif law in ("B", "C"):
@@ -484,15 +528,21 @@ class Controller:
         self._pending = None
         if self.fusion is not None and self.law != "D":  # law D kept current for "switch"
             self.fusion.advance(k, self._u_at)
-        kd = self.est.input_delay
-        if self.kd_auto and self.estimator_kind == "kalman":
-            kd = self.L + int(self.rtt[0]) // 2
-        self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
+        if self.samples is None:          # law T fused its sample in step
+            kd = self.est.input_delay
+            if self.kd_auto and self.estimator_kind == "kalman":
+                kd = self.L + int(self.rtt[0]) // 2
+            self.est.update(self.y, self.have, self._u_at(k - kd), self._have_all)
         rtt = self.rtt
         if max((rtt[i] for i in self._track_nodes), default=0) > self.guards.integrator_max_age:
             self.guards.counts["integrator_frozen"] += 1   # no wind-up on stale data
             return
-        yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
+        if self.samples is not None:      # law T: predicted output + measured innovation
+            yt = self.C_track @ (self.xlaw + self.SK @ self._nu)
+            if self.track_rows is not None:
+                yt = yt + self._nu[self.track_rows]
+        else:
+            yt = self.y[self.track_rows] if self._track_all else self.C_track @ xhat
         dw = r - yt
         ex = self._u_excess
         if ex is not None and np.any((self.G @ dw) * ex > 0):
@@ -520,5 +570,11 @@ class Controller:
             "Hhat": np.array(self.Hhat), "rtt": np.array(self.rtt), "zeta": self.zeta.copy(),
             "u": self.u.copy(), "rejected": self.rejected, "stale": self.stale,
             "law_active": self.law_active, **self.monitor.state(),
-            **self.guards.counts,
+            **self.guards.counts, **self._law_t_state(),
         }
+
+    def _law_t_state(self) -> dict:
+        if self.samples is None:
+            return {}
+        return {"lag_actuator": self.La, "lag_sensor": self.Ls,
+                "late_samples": self.samples.late}

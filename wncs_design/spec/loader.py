@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import SpecError
 from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
 from . import schema as _schema
+from .deployment import parse_deployment as _parse_deployment
 from .values import (  # noqa: F401 (re-exported: importer and netspec use them)
     _FLOAT_RE,
     FIELD_HINTS,
@@ -479,6 +480,7 @@ class SystemSpec:
     raw: dict
     lines: dict[str, int]
     monitor: dict = field(default_factory=lambda: {"action": "alarm", "law": None})
+    deployment: dict = field(default_factory=lambda: _parse_deployment(None, None))
 
     def line_of(self, path: str) -> int | None:
         """1-based line of a field path like ``design.lqr.Q`` (or of its nearest parent)."""
@@ -512,10 +514,10 @@ def _parse_monitor(ctx: _Ctx, d: Any) -> dict:
                                           f"got {action!r}")
     law = d.get("law")
     if action == "switch":
-        if law not in CONTROLLER_LAWS:
+        if law not in CONTROLLER_LAWS or law == "T":
             raise ctx.error("monitor.law" if "law" in d else "monitor",
-                            f"action 'switch' needs law: one of {', '.join(CONTROLLER_LAWS)}, "
-                            f"got {law!r}")
+                            f"action 'switch' needs law: one of "
+                            f"{', '.join(x for x in CONTROLLER_LAWS if x != 'T')}, got {law!r}")
     elif law is not None:
         raise ctx.error("monitor.law", f"law is only used with action 'switch' (action is "
                                        f"{action!r})")
@@ -578,7 +580,8 @@ def load_spec(path: str | Path) -> SystemSpec:
     return SystemSpec(path=p, sha256=hashlib.sha256(data).hexdigest(), plant=plant,
                       design=design, network=network, requirements=requirements, logs=logs,
                       simulation=simulation, raw=value, lines=ctx.lines,
-                      monitor=_parse_monitor(ctx, value.get("monitor")))
+                      monitor=_parse_monitor(ctx, value.get("monitor")),
+                      deployment=_parse_deployment(ctx, value.get("deployment")))
 
 
 def default_spec_path() -> Path:
