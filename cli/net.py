@@ -175,8 +175,17 @@ def fit_cmd(trace: str, h: float | None, threshold_ms: float, merge_s: float | N
 @h_option(help="Control period [s].")
 @click.option("--threshold-ms", type=float, default=50.0, show_default=True)
 @click.option("--plot", "plot", default=None, help="Save a figure (PNG/PDF) here.")
-def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None) -> None:
-    """Quantiles, congestion episodes, protuberances and eq. (3) delays of TRACE (JSON)."""
+@click.option("--gains", default=None, type=click.Path(dir_okay=False),
+              help="Gain file: the share of TRACE inside each law's certified running-loop "
+                   "RTT box (re-verified in numpy first) and the longest excursion outside.")
+@click.option("--law", "laws", multiple=True, type=click.Choice(["A", "B", "C", "D"]),
+              help="With --gains: only these laws (default: every law stored in the file).")
+@json_option("With --gains: print everything as JSON (without --gains the output is JSON "
+             "anyway).")
+def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None,
+              gains: str | None, laws: tuple[str, ...], as_json: bool) -> None:
+    """Quantiles, congestion episodes, protuberances and eq. (3) delays of TRACE (JSON); with
+    --gains, the part of TRACE inside the gain file's certified region (text, or --json)."""
     from wncs_design.network.stats import plot_trace, summary
 
     tr = _load(trace, h)
@@ -184,7 +193,58 @@ def stats_cmd(trace: str, h: float | None, threshold_ms: float, plot: str | None
     if plot:
         plot_trace(tr, plot, h)
         s["plot"] = plot
-    echo_json(s)
+    if gains is None:
+        echo_json(s)
+        return
+    s["certified_region"] = rows = _region_rows(tr, s["h"], gains, laws)
+    if as_json:
+        echo_json(s)
+        return
+    click.echo(f"{trace}: {tr.n} ticks of {1000 * s['h']:g} ms; certified running-loop region "
+               f"of {gains} (a tick is inside when every link's eq. (3) age lies in its band)")
+    for r in rows:
+        if r["inside_fraction"] is None:
+            click.echo(f"  law {r['law']}: no certified region ({r['message']})")
+            continue
+        band = ", ".join(f"{p['column']} in [{p['rtt_min_samples']}, {p['rtt_max_samples']}]"
+                         for p in r["per_link"])
+        ex = r["longest_excursion"]
+        tail = ("never outside" if ex is None else
+                f"longest excursion {ex['samples']} samples ({ex['ms']:g} ms) from t = "
+                f"{ex['start_s']:.3f} s (tick {ex['start_tick']}), ages up to "
+                f"{ex['max_age_samples']}")
+        click.echo(f"  law {r['law']} ({band} samples): {100 * r['inside_fraction']:.2f} % of "
+                   f"ticks inside, {r['outside_ticks']} outside in {r['excursions']} "
+                   f"excursions; {tail}")
+
+
+def _region_rows(tr, h: float, gains: str, laws: tuple[str, ...]) -> list[dict]:
+    """Per law: ``network.stats.region_stats`` of the re-verified certified box, or why none."""
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.lmi import running_loop as rl
+    from wncs_design.network.stats import region_stats
+
+    gs = read_gains(gains)
+    stored = {k: v for k, v in gs.running_loop.items() if isinstance(v, dict)}
+    rows = []
+    for law in laws or sorted(stored):
+        entry = stored.get(law)
+        if entry is None:
+            rows.append({"law": law, "inside_fraction": None,
+                         "message": f"no running_loop/{law} entry (wncs certify {gains} -o "
+                                    f"{gains})"})
+            continue
+        chk = rl.verify_entry(gs, law, entry)
+        if not chk.ok:
+            rows.append({"law": law, "inside_fraction": None, "message": chk.message})
+            continue
+        r = region_stats(tr, entry["rtt_min_samples"], entry["rtt_max_samples"], h)
+        rows.append({"law": law, "margin": chk.margin, **r})
+    if not rows:
+        rows.append({"law": None, "inside_fraction": None,
+                     "message": f"no running-loop certificate stored (wncs certify {gains} -o "
+                                f"{gains})"})
+    return rows
 
 
 @net.command("relay")

@@ -160,3 +160,50 @@ def plot_trace(trace: Trace, path: str | os.PathLike, h: float | None = None,
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
+
+
+def region_stats(trace: Trace, box_lo: Any, box_hi: Any, h: float | None = None
+                 ) -> dict[str, Any]:
+    """How much of ``trace`` lies inside a certified running-loop box (``wncs net stats --gains``).
+
+    Link i (trace column i; a one-column trace is taken for link 1 only, the other links
+    then count as inside) is inside at tick k when the eq. (3) age the controller sees,
+    dbar_i[k] = ``to_samples`` (the round trip of the newest packet held, ceil of (2), growing by
+    one per tick while no fresher packet arrives, so a loss shows as a ramp), lies in
+    [box_lo[i], box_hi[i]] samples: the per-link round-trip band of the certificate
+    (``lmi.running_loop``). A tick is inside when every link is.
+    Returns the fraction of ticks inside, the number outside, and the longest excursion
+    (consecutive ticks outside): its length [samples, ms], first tick and time [s], and the
+    largest age seen per link during it.
+    """
+    h = float(h if h is not None else (trace.h or 0.0))
+    if h <= 0:
+        from ..errors import DataError
+
+        raise DataError("trace has no control period; pass --h", field="h")
+    dbar = to_samples(trace, h)
+    lo = [int(v) for v in np.atleast_1d(box_lo)]
+    hi = [int(v) for v in np.atleast_1d(box_hi)]
+    n = dbar.shape[0]
+    links = min(dbar.shape[1], len(hi))
+    per_link = []
+    inside = np.ones(n, dtype=bool)
+    for i in range(links):
+        a, b = lo[min(i, len(lo) - 1)], hi[i]
+        ok = (dbar[:, i] >= a) & (dbar[:, i] <= b)
+        inside &= ok
+        per_link.append({"column": trace.names[i], "rtt_min_samples": a, "rtt_max_samples": b,
+                         "inside_fraction": float(ok.mean()) if n else float("nan")})
+    out_runs = runs(~inside)
+    longest: dict[str, Any] | None = None
+    if out_runs:
+        a, b = max(out_runs, key=lambda r: (r[1] - r[0], -r[0]))
+        longest = {"samples": int(b - a), "ms": float((b - a) * h * 1000.0), "start_tick": int(a),
+                   "start_s": float(trace.t[a]),
+                   "max_age_samples": [int(dbar[a:b, i].max()) for i in range(links)]}
+    return {"h": h, "ticks": int(n), "links_checked": links,
+            "inside_fraction": float(inside.mean()) if n else float("nan"),
+            "outside_ticks": int((~inside).sum()), "excursions": len(out_runs),
+            "longest_excursion": longest, "per_link": per_link,
+            "rule": "tick inside when every link's eq. (3) age (samples) lies in its "
+                    "certified round-trip band"}
