@@ -195,11 +195,15 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
               help="Gain file: smallest round trip of each link [samples] in the region.")
 @click.option("--tradeoff-points", type=int, default=2, show_default=True,
               help="Gain file: points of the R1-against-R2 trade-off curve below the box.")
+@click.option("--falsify/--no-falsify", "falsify_uncertified", default=True, show_default=True,
+              help="Gain file: for each law not certified, the falsifier's worst case on a small "
+                   "fixed budget (sim.falsify.worst_case) in the band of `wncs falsify`'s default.")
 @output_option("Gain file: write it (may be SOURCE) with the running_loop group filled.",
                required=False)
 @json_option()
 def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop_criterion: str,
-            rtt_min: int, tradeoff_points: int, output: str | None, as_json: bool) -> None:
+            rtt_min: int, tradeoff_points: int, falsify_uncertified: bool, output: str | None,
+            as_json: bool) -> None:
     """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
     certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
     of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
@@ -226,11 +230,27 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop
                        f"{r.get('margin', float('nan')):.3g}  ({_constant_delay_note(r)})")
         return
     _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D"), loop_criterion,
-                   rtt_min, tradeoff_points, output, as_json)
+                   rtt_min, tradeoff_points, output, as_json, falsify_uncertified)
+
+
+def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
+    """JSON fields of an uncertified law: the falsifier's worst case on its small fixed budget
+    (``sim.falsify.worst_case``), also noted in the gain file's entry."""
+    import numpy as np
+
+    from wncs_design.sim.falsify import worst_case
+
+    wc = worst_case(gs, law)
+    entry["falsify_rtt1_samples"] = np.asarray(wc["rtt1"], dtype=np.int64)
+    entry["falsify_rtt2_samples"] = np.asarray(wc["rtt2"], dtype=np.int64)
+    entry["falsify_worst_rate"] = float(wc["worst_growth"])
+    entry["falsify_worst_sequence"] = f"{wc['worst_sequence']['family']}: {wc['worst_sequence']['desc']}"
+    return {"worst_growth": wc["worst_growth"], "worst_growth_per_s": wc["worst_growth_per_s"],
+            "worst_sequence": wc["worst_sequence"], "falsifier": wc}
 
 
 def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
-                   output, as_json) -> None:
+                   output, as_json, falsify_uncertified=True) -> None:
     from wncs_design.formats.gainfile import read_gains, write_gains
     from wncs_design.lmi import running_loop as rl
 
@@ -253,6 +273,8 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
             "corner_stability_limit_samples": reg.necessary_limit,
             "reason": reg.reason,
         })
+        if not reg.certified and falsify_uncertified:
+            out[-1].update(_falsifier_worst_case(gs, law, entries[law]))
     if output:
         rl_group = dict(gs.running_loop)
         rl_group.update(entries)
@@ -274,6 +296,16 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
                        f"{r['margin']:.3g}); trade-off {curve}")
         else:
             click.echo(f"  law {r['law']}: not certified ({r['reason']})")
+            if "falsifier" in r:
+                f = r["falsifier"]
+                verdict = ("GROWS: not stable for this sequence" if f["grows"]
+                           else "no growth found (evidence, not a certificate)")
+                click.echo(f"    falsifier (runtime Controller, rtt1 {f['rtt1'][0]}:{f['rtt1'][1]}, "
+                           f"rtt2 {f['rtt2'][0]}:{f['rtt2'][1]} samples, {f['band_source']}; "
+                           f"{f['evaluated']} sequences of {f['horizon']} ticks): worst growth "
+                           f"{f['worst_growth']:+.3g}/sample ({f['worst_growth_per_s']:+.3g}/s), "
+                           f"{verdict} [{f['worst_sequence']['family']}: "
+                           f"{f['worst_sequence']['desc']}]")
     for r in rows:
         dm = r["d_M"] if r["d_M"] is not None else "none"
         click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "

@@ -18,7 +18,10 @@ estimate), the log of the max-envelope of ||z|| over windows of W ticks
 (W = max(25, 2 max(hi) + 2), longer than the loop's delay) on the last half of the horizon,
 fitted by least squares against time: ``rate`` [1/sample] is its slope (> 0: the state norm
 grows exponentially; the loop is not stable for that sequence), ``rate_per_s = rate / h``.
-A run that overflows (non-finite state) counts with the rate up to its last finite window.
+A run stops early once some output |y_i| = |C_i x| exceeds ``STOP_GROWTH`` ||C_i|| (x0 has unit
+norm: a growth by that factor is divergence beyond doubt, and stopping there saves most of the
+horizon's ticks on clearly unstable sequences); its rate is then the same fit over the last half
+of the ticks it ran (over all of them when that half holds fewer than two windows).
 
 Search families (deterministic given ``seed``; budgets in candidates and iterations):
 constant per link (every pair, or an even grid with the extremes when there are more than
@@ -50,8 +53,8 @@ FAMILIES = ("constant", "switching", "sawtooth", "random_walk", "optimizer")
 Band = tuple[tuple[int, int], tuple[int, int]]
 """((lo1, hi1), (lo2, hi2)): per-link round trips in samples, inclusive."""
 
-# an |alpha| beyond which a run stops: far beyond any scale of the linear loop but finite
-_OVERFLOW_RAD = 1e150
+#: a run stops when an output exceeds this factor times its largest value from a unit state
+STOP_GROWTH = 1e6
 
 
 @dataclass(frozen=True)
@@ -138,13 +141,13 @@ def _window(band: Band) -> int:
 
 
 def growth_rate(norms: np.ndarray, window: int) -> tuple[float, float]:
-    """(rate [1/sample], ratio) of a norm trajectory (N,) (NaN after an overflow): the
+    """(rate [1/sample], ratio) of a norm trajectory (N,) (NaN after an overflow or an early stop): the
     least-squares slope of log max||z|| per window over the last half, and the last window's
     max over the first window's max of that half."""
     ok = np.isfinite(norms)
     n = int(np.argmin(ok)) if not ok.all() else len(norms)
     z = np.maximum(norms[:n], 1e-300)
-    start = n // 2 if n == len(norms) else 0
+    start = n // 2 if n == len(norms) or (n - n // 2) // window >= 2 else 0
     tail = z[start:]
     nw = len(tail) // window
     if nw < 2:
@@ -166,8 +169,10 @@ def run_candidate(problem: Problem, qq: tuple[np.ndarray, np.ndarray]) -> tuple[
     ctrl = Controller(gs, preds, problem.law)
     delays = LinkDelays.from_samples(q1, q2, problem.split2)
     z = np.zeros(T)
-    lp = simulate_loops({"c": ctrl}, gs.Ad, gs.Bd, gs.C, gs.L, delays, np.zeros(T), z,
-                        diverge_deg=_OVERFLOW_RAD * 180 / math.pi, x0=problem.x0())["c"]
+    C = np.atleast_2d(np.asarray(gs.C, float))
+    lim = STOP_GROWTH * np.maximum(np.linalg.norm(C, axis=1), 1e-300)
+    lp = simulate_loops({"c": ctrl}, gs.Ad, gs.Bd, C, gs.L, delays, np.zeros(T), z,
+                        diverge=lim, x0=problem.x0())["c"]
     norms = np.sqrt(np.sum(lp.X**2, axis=1) + np.sum(lp.XH**2, axis=1))
     return growth_rate(norms, problem.window)
 
@@ -327,6 +332,7 @@ def falsify(
     max_constant: int = 36,
     random_walks: int = 8,
     families: Sequence[str] = FAMILIES,
+    periods: Sequence[int] = (2, 6, 20, 60, 160),
     split2: str = "uplink",
     predictors: str = "persistence",
     scheduler: str | None = None,
@@ -339,7 +345,8 @@ def falsify(
     ``default_band``. horizon : ticks per candidate. iterations x batch : the greedy search's
     budget (candidates), over sequences piecewise constant on ``segment`` ticks.
     predictors : for laws B, C ("persistence", "oracle" is not available here: no trace).
-    families : a subset of FAMILIES. Identical sequences run once.
+    families : a subset of FAMILIES. periods : of the switching family [ticks]. Identical
+    sequences run once.
     Returns the worst candidate (largest growth rate) and the worst rate of each family.
     """
     law = law.upper()
@@ -360,7 +367,7 @@ def falsify(
     prob = Problem(gains, law, T, seed, split2, predictors, _window(band))
     fn = functools.partial(run_candidate, prob)
     make = {"constant": lambda: constant_family(band, T, max_constant),
-            "switching": lambda: switching_family(band, T),
+            "switching": lambda: switching_family(band, T, periods),
             "sawtooth": lambda: sawtooth_family(band, T),
             "random_walk": lambda: random_walk_family(band, T, seed, random_walks)}
     cands = [c for f in families if f in make for c in make[f]()]
@@ -412,3 +419,35 @@ def falsify(
     if cur.rate > best.rate:
         best = cur
     return FalsifyResult(law, band, source, float(gains.h), T, seed, evaluated, best, by_family)
+
+
+#: the small deterministic budget of ``worst_case`` (``wncs certify`` for uncertified laws)
+QUICK = {"families": ("constant", "switching"), "max_constant": 9, "periods": (6, 60)}
+
+
+def worst_case(gains: Any, law: str, band: Band | None = None, *, seed: int = 0,
+               workers: int | None = None, scheduler: str | None = None) -> dict[str, Any]:
+    """The falsifier's worst case for a law with no certificate, on a small fixed budget
+    (``QUICK``: 3 x 3 constant pairs and square waves of periods 6 and 60 ticks between the
+    band's extremes, the shortest horizon the band allows, at least 600 ticks).
+
+    band : as ``falsify`` (None: ``default_band``, the law's certified box or the gain file's
+    d_m..d_M, idealised (14)). Returns the band [samples] and its source, the sequences run,
+    the worst growth rate [1/sample and 1/s] of the real Controller's state norm (> 0: it grows
+    for that sequence), and the worst sequence (family, description, first runs
+    [q1, q2, ticks]). Evidence of instability where it grows; no growth found is no proof.
+    """
+    if band is None:
+        band, source = default_band(gains, law.upper())
+    else:
+        source = "given"
+    T = max(600, 8 * _window(band))
+    res = falsify(gains, law, band, horizon=T, seed=seed, iterations=0, random_walks=0,
+                  workers=workers, scheduler=scheduler, progress=False, **QUICK)
+    s = res.summary()
+    w = s["worst"]
+    return {"rtt1": s["rtt1"], "rtt2": s["rtt2"], "band_source": source,
+            "evaluated": res.evaluated, "horizon": T, "seed": seed, "grows": res.grows,
+            "worst_growth": w["rate"], "worst_growth_per_s": w["rate_per_s"],
+            "worst_sequence": {"family": w["family"], "desc": w["desc"], "n_runs": w["n_runs"],
+                               "runs": w["runs"][:12]}}
