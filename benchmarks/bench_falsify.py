@@ -3,6 +3,11 @@ sequences) on the default run's gains (tests/data/baseline_default.h5), law A, o
 process pool. Target < 60 s.
 
     .venv/bin/python benchmarks/bench_falsify.py [--rtt1 LO:HI --rtt2 LO:HI] [--repeat N]
+        [--compare]
+
+--compare also runs the search with the early stop off (sim.falsify.STOP_GROWTH = inf: every
+candidate runs its whole horizon, as before the early stop), alternating with the default, so
+both are timed under the same load.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from wncs_design.formats.gainfile import read_gains  # noqa: E402
+from wncs_design.sim import falsify as fmod  # noqa: E402
 from wncs_design.sim.falsify import falsify, parse_band  # noqa: E402
 
 GAINS = Path(__file__).resolve().parent.parent / "tests" / "data" / "baseline_default.h5"
@@ -29,30 +35,39 @@ def main() -> None:
     ap.add_argument("--rtt1", default=None)
     ap.add_argument("--rtt2", default=None)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--compare", action="store_true")
     a = ap.parse_args()
     gs = read_gains(GAINS)
     band = None
     if a.rtt1:
         b1 = parse_band(a.rtt1, "--rtt1")
         band = (b1, parse_band(a.rtt2, "--rtt2") if a.rtt2 else b1)
-    times, cpus = [], []
     cpu = lambda: sum(resource.getrusage(w).ru_utime + resource.getrusage(w).ru_stime  # noqa: E731
                       for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    stops = {"early stop (default)": fmod.STOP_GROWTH}
+    if a.compare:
+        stops["no early stop"] = float("inf")
+    times: dict[str, list[float]] = {k: [] for k in stops}
+    cpus: dict[str, list[float]] = {k: [] for k in stops}
+    res = {}
     for _ in range(a.repeat):
-        t0, c0 = time.perf_counter(), cpu()
-        res = falsify(gs, a.law, band, progress=False)
-        times.append(time.perf_counter() - t0)
-        cpus.append(cpu() - c0)
-    s = res.summary()
-    dt = max(times)
-    print(f"falsify law {a.law}, rtt1 {s['rtt1']}, rtt2 {s['rtt2']} ({s['band_source']}): "
-          f"{s['evaluated']} sequences x {s['horizon']} ticks, wall "
-          f"{', '.join(f'{t:.1f}' for t in times)} s ({'met' if dt < 60 else 'NOT met'}: "
-          f"target < 60 s); worst rate {s['worst_rate']:+.3g}/sample "
-          f"[{s['worst']['family']}: {s['worst']['desc']}]")
-    print(f"CPU time (this process and the pool's workers): {', '.join(f'{c:.1f}' for c in cpus)} s"
-          f" on {os.cpu_count()} CPUs; the wall time depends on the machine's load")
-    print(f"load average at end: {os.getloadavg()}")
+        for name, stop in stops.items():
+            fmod.STOP_GROWTH = stop
+            t0, c0 = time.perf_counter(), cpu()
+            res[name] = falsify(gs, a.law, band, progress=False)
+            times[name].append(time.perf_counter() - t0)
+            cpus[name].append(cpu() - c0)
+    for name in stops:
+        s = res[name].summary()
+        dt = max(times[name])
+        print(f"[{name}] falsify law {a.law}, rtt1 {s['rtt1']}, rtt2 {s['rtt2']} "
+              f"({s['band_source']}): {s['evaluated']} sequences x {s['horizon']} ticks, wall "
+              f"{', '.join(f'{t:.1f}' for t in times[name])} s "
+              f"({'met' if dt < 60 else 'NOT met'}: target < 60 s); CPU (this process and the "
+              f"pool's workers) {', '.join(f'{c:.1f}' for c in cpus[name])} s; worst rate "
+              f"{s['worst_rate']:+.3g}/sample [{s['worst']['family']}: {s['worst']['desc']}]")
+    print(f"{os.cpu_count()} CPUs; the wall time depends on the machine's load; load average at "
+          f"end: {os.getloadavg()}")
 
 
 if __name__ == "__main__":

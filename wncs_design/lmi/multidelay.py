@@ -196,6 +196,23 @@ def vertices(sys: MultiDelaySystem) -> list[tuple[int, ...]]:
 def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
     """Named blocks that must all be positive definite: LKF matrices, one reciprocally convex
     block per varying delay, and -Phi at every vertex of the delay box ("-Phi(tau=...)")."""
+    out, Psi, HD, Gm, _ = _pieces(criterion, sys, V, bk)
+    P = V["P"]
+    if not _flags(criterion)[1]:  # Jensen + reciprocally convex: Phi does not depend on tau
+        cross = Gm(vertices(sys)[0]).T @ P @ HD
+        out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
+        return out
+    for tau in vertices(sys):
+        cross = Gm(tau).T @ P @ HD
+        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
+    return out
+
+
+def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
+    """(LKF and reciprocally convex blocks, Psi, HD, Gm(tau), ranges): Phi(tau) = Psi +
+    sym(Gm(tau)' P HD); ``ranges`` lists, per varying delay j (Wirtinger on the ranges), (j,
+    xi row offset of its range mean, c_j = (N1_j - N2_j) / 2), dGm/dtau_j = 2 c_j / d12_j in
+    those rows."""
     for d in sys.delays:
         if not 0 <= d.lo <= d.hi:
             raise ValueError(f"need 0 <= lo <= hi, got [{d.lo}, {d.hi}] for delay {d.name!r}")
@@ -261,13 +278,49 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
         return np.vstack(rows)
 
     assert HD.shape[0] == P.shape[0] and N >= nz
-    if not wr:  # Jensen + reciprocally convex on the ranges: Phi does not depend on tau
-        cross = Gm(vertices(sys)[0]).T @ P @ HD
-        out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
-        return out
-    for tau in vertices(sys):
-        cross = Gm(tau).T @ P @ HD
-        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
+    ranges, off = [], nz
+    for j, (d, s) in enumerate(zip(sys.delays, segs, strict=True)):
+        if wf and d.lo > 0:
+            off += d.r
+        if wr and d.hi > d.lo:
+            ranges.append((j, off, 0.5 * (s.N1 - s.N2)))
+            off += d.r
+    return out, Psi, HD, Gm, ranges
+
+
+def robust_variables(criterion: str, sys: MultiDelaySystem) -> list[criteria.VarSpec]:
+    """``variables`` plus one scalar lam_j per varying delay (``robust_blocks``)."""
+    return variables(criterion, sys) + [criteria.VarSpec(f"lam_{j}", (1, 1))
+                                        for j, d in enumerate(sys.delays) if d.hi > d.lo]
+
+
+def robust_blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
+    """One LMI that implies -Phi(tau) > 0 on the whole box ("wirtinger"; numpy backend).
+
+    Phi is affine in tau: with tau_j = mid_j + delta_j d12_j / 2, |delta_j| <= 1,
+    Phi(tau) = Phi(mid) + sum_j delta_j sym(a_j b_j'), a_j = c_j' (N, r_j) constant and
+    b_j = HD' P E_j (N, r_j) (E_j: the xi rows of delay j's range mean; ``_pieces``). Since
+    -delta sym(a b') <= lam a a' + b b' / lam for |delta| <= 1, lam > 0 (Young; for one delay
+    this is Petersen's lemma, no loss), the block
+        [[-Phi(mid) - sum_j lam_j a_j a_j', B], [B', diag(lam_j I)]] > 0,  B = [b_1 ...],
+    (a Schur complement) implies every vertex block of ``blocks``: one block of size N + sum r_j
+    instead of 2^J of size N. The vertex blocks stay what is verified."""
+    out, Psi, HD, Gm, ranges = _pieces(criterion, sys, V, bk)
+    if not ranges:
+        return blocks(criterion, sys, V, bk)
+    P = V["P"]
+    mid = tuple(0.5 * (d.lo + d.hi) for d in sys.delays)
+    cross = Gm(mid).T @ P @ HD
+    X = -(Psi + cross + cross.T)
+    Bs, lams = [], []
+    for j, off, c in ranges:
+        r = c.shape[0]
+        lam = V[f"lam_{j}"][0, 0]
+        X = X - lam * (c.T @ c)
+        Bs.append(HD.T @ P[:, off:off + r])
+        lams += [lam] * r
+    B = np.hstack(Bs)
+    out["-Phi(robust)"] = bk.sym(bk.bmat([[X, B], [B.T, np.diag(lams)]]))
     return out
 
 
@@ -304,14 +357,14 @@ def _jacobi(Bl: dict) -> dict[str, np.ndarray]:
     return out
 
 
-def _solve(criterion, sys, maps, block_scales, solver="CLARABEL"):
+def _solve(criterion, sys, maps, block_scales, solver="CLARABEL", specs=None):
     import warnings
 
     import cvxpy as cp
     import scipy.sparse as sp
 
     index, bmaps = maps
-    specs = variables(criterion, sys)
+    specs = specs or variables(criterion, sys)
     positive = {f"{k}>0" for k in positive_vars(criterion, sys)}
     Cm = {}
     for name, (N, C) in bmaps.items():
@@ -463,12 +516,21 @@ def balancing(sys: MultiDelaySystem) -> tuple[np.ndarray, list[np.ndarray]]:
     return sz, sv
 
 
+#: ``analyze``'s modes: "exact" the vertex SDP (2^J blocks) only; "robust" the one-block SDP
+#: (``robust_blocks``) only; "robust+exact" the robust SDP first, the vertex SDP where its
+#: solution does not verify (the same verdict as "exact", faster where the robust one verifies)
+MODES = ("exact", "robust", "robust+exact")
+
+
 def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
             solver: str = "CLARABEL", passes: int = 3,
-            check_necessary: bool = True) -> MultiCertificate:
+            check_necessary: bool = True, mode: str = "robust+exact") -> MultiCertificate:
     """Certify ``sys`` for every delay sequence in its bands: solve the equilibrated SDP
     (re-equilibrating at the solution up to ``passes`` times while the margin is small) and
-    re-verify in numpy; certified only if the numpy verification passes."""
+    re-verify in numpy; certified only if the numpy verification passes (of the vertex blocks,
+    whichever SDP of ``MODES`` found the matrices)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
     bands = [(d.lo, d.hi) for d in sys.delays]
     if check_necessary:
         rho = vertex_radius(sys)
@@ -479,26 +541,51 @@ def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
                                     message=f"constant-delay vertex radius {rho:.6f} >= 1")
     sz, sv = balancing(sys)
     ss = sys.scaled(sz, sv)
-    maps = linear_maps(criterion, ss)
+    robust = (mode != "exact" and _flags(criterion)[1]
+              and sum(d.hi > d.lo for d in sys.delays) >= 2)
+    best = None
+    if robust:
+        best = _passes(criterion, sys, ss, sz, sv, solver, passes, robust=True)
+        if not best.certified and mode == "robust+exact":
+            best = None
+    if best is None:
+        best = _passes(criterion, sys, ss, sz, sv, solver, passes, robust=False)
+    if best.certified and check_necessary:
+        best.vertex_max_radius = vertex_radius(sys)
+        best.necessary_ok = best.vertex_max_radius < 1.0
+    return best
+
+
+def _passes(criterion, sys, ss, sz, sv, solver, passes, robust) -> MultiCertificate:
+    """The SDP (vertex blocks, or with ``robust`` the one-block form) solved up to ``passes``
+    times, re-equilibrated at each solution; the best numpy verification of the vertex blocks
+    (their Jacobi scales at the solution, when the robust form found it)."""
+    bands = [(d.lo, d.hi) for d in sys.delays]
+    bk = criteria.NumpyBackend()
+    if robust:
+        specs = robust_variables(criterion, sys)
+        maps = linear_maps_of(specs, lambda V: robust_blocks(criterion, ss, V, bk))
+    else:
+        specs = variables(criterion, sys)
+        maps = linear_maps(criterion, ss)
     scales: dict = {}
     best: MultiCertificate | None = None
     for _ in range(max(1, passes)):
-        status, t, vals = _solve(criterion, ss, maps, scales, solver)
+        status, t, vals = _solve(criterion, ss, maps, scales, solver, specs)
         if not vals:
             if best is None:
                 best = MultiCertificate(criterion, bands, False, float("nan"), float("nan"),
                                         t, status, message="solver returned no point")
             break
-        c = verify_multidelay(criterion, sys, vals, scales, sz, sv, check_necessary=False)
-        c.t, c.status = t, status
+        lkf = {k: v for k, v in vals.items() if not k.startswith("lam_")}
+        vscales = _jacobi(blocks(criterion, ss, lkf, bk)) if robust else scales
+        c = verify_multidelay(criterion, sys, lkf, vscales, sz, sv, check_necessary=False)
+        c.t, c.status = t, status + (" (robust form)" if robust else "")
         if best is None or (c.certified, c.margin) > (best.certified, best.margin):
             best = c
         if status == "optimal" and (t < -1e-6 or (c.certified and c.margin >= 1e-7)):
             break
         if t < -1e-3:
             break
-        scales = _jacobi(blocks(criterion, ss, vals, criteria.NumpyBackend()))
-    if best.certified and check_necessary:
-        best.vertex_max_radius = vertex_radius(sys)
-        best.necessary_ok = best.vertex_max_radius < 1.0
+        scales = _jacobi((robust_blocks if robust else blocks)(criterion, ss, vals, bk))
     return best

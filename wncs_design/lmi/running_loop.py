@@ -75,10 +75,11 @@ def system_for(gains, law: str, rtt_lo, rtt_hi, split2: str = "uplink"):
 
 
 def certify_box(gains, law: str, rtt_lo, rtt_hi, criterion: str = md.DEFAULT_CRITERION,
-                split2: str = "uplink") -> md.MultiCertificate:
-    """Certificate (numpy-verified or not) for round trips in the box [rtt_lo, rtt_hi]."""
+                split2: str = "uplink", mode: str = "robust+exact") -> md.MultiCertificate:
+    """Certificate (numpy-verified or not) for round trips in the box [rtt_lo, rtt_hi]
+    (``mode``: which SDP finds the matrices, ``multidelay.MODES``)."""
     _, sys = system_for(gains, law, rtt_lo, rtt_hi, split2)
-    return md.analyze(sys, criterion)
+    return md.analyze(sys, criterion, mode=mode)
 
 
 def _bisect(test, lo: int, hi: int) -> int:
@@ -95,8 +96,13 @@ def _bisect(test, lo: int, hi: int) -> int:
 
 def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60,
                      criterion: str = md.DEFAULT_CRITERION, tradeoff_points: int = 2,
-                     split2: str = "uplink") -> Region:
-    """Maximal certified square box, then the trade-off curve (module docstring)."""
+                     split2: str = "uplink", mode: str = "robust",
+                     exact_edge: bool = False) -> Region:
+    """Maximal certified square box, then the trade-off curve (module docstring).
+
+    mode : the SDP of each box tried (``multidelay.MODES``; "robust": one block per box, the
+    fast default). exact_edge : then also the vertex SDP (2^J blocks, slow) at the next square
+    box(es) while it certifies them (the robust form can only certify less)."""
     law = law.upper()
     lo = [int(rtt_min), int(rtt_min)]
     if law not in loop.MODELED_LAWS or law in NOT_MODELED:
@@ -111,7 +117,7 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
     def test(R1: int, R2: int) -> bool:
         if (R1, R2) in certs:
             return certs[(R1, R2)].certified
-        c = certify_box(gains, law, lo, [R1, R2], criterion, split2)
+        c = certify_box(gains, law, lo, [R1, R2], criterion, split2, mode)
         certs[(R1, R2)] = c
         reg.tried[f"{R1},{R2}"] = bool(c.certified)
         return c.certified
@@ -124,6 +130,13 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
             break
     reg.necessary_limit = nec - 1
     R = _bisect(lambda r: test(r, r), rtt_min - 1, nec)
+    while exact_edge and mode != "exact" and R + 1 < nec:
+        c = certify_box(gains, law, lo, [R + 1, R + 1], criterion, split2, "exact")
+        reg.tried[f"{R + 1},{R + 1} (exact)"] = bool(c.certified)
+        if not c.certified:
+            break
+        R += 1
+        certs[(R, R)] = c
     if R < rtt_min:
         reg.reason = "no box certified"
         return reg
