@@ -47,24 +47,34 @@ def single_delay() -> None:
               f"{dM + 1}: {ok[1]}  ({time.perf_counter() - t:.1f} s for 2 SDPs)")
 
 
-def loop_region(boxes: list[int] | None) -> None:
+def _cpu() -> float:
+    import resource
+
+    return sum(resource.getrusage(w).ru_utime + resource.getrusage(w).ru_stime
+               for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+
+
+def loop_region(boxes: list[int] | None, tradeoff_points: int, mode: str) -> None:
     gs = read_gains(ROOT / "tests" / "data" / "baseline_default.h5")
     h_ms = 1000.0 * gs.h
-    t0 = time.perf_counter()
     if boxes:
         for R in boxes:
-            t = time.perf_counter()
-            c = rl.certify_box(gs, "A", [1, 1], [R, R])
-            print(f"law A, rtt1, rtt2 in [1, {R}]: certified {c.certified}, margin "
-                  f"{c.margin:.3g}, solver t {c.t:.3g} ({c.status}), corner radius "
-                  f"{c.vertex_max_radius:.6f}; {time.perf_counter() - t:.1f} s")
+            t, c0 = time.perf_counter(), _cpu()
+            c = rl.certify_box(gs, "A", [1, 1], [R, R], mode=mode)
+            print(f"law A, rtt1, rtt2 in [1, {R}], {mode} SDP: certified {c.certified}, margin "
+                  f"{c.margin:.3g}, solver t {c.t:.3g} ({c.status}); wall "
+                  f"{time.perf_counter() - t:.1f} s, CPU {_cpu() - c0:.1f} s", flush=True)
         return
-    reg = rl.certified_region(gs, "A", tradeoff_points=0)
-    wall = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), _cpu()
+    reg = rl.certified_region(gs, "A", tradeoff_points=tradeoff_points, mode=mode)
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
     box = reg.box or [0, 0]
-    print(f"law A running loop: certified {reg.certified}, rtt1, rtt2 <= {box[0]} samples "
-          f"({box[0] * h_ms:g} ms); corners stable up to {reg.necessary_limit}; tried "
-          f"{reg.tried}; {wall:.1f} s")
+    print(f"law A running loop ({mode} SDP per box): certified {reg.certified}, rtt1, rtt2 <= "
+          f"{box[0]} samples ({box[0] * h_ms:g} ms), margin "
+          f"{reg.certificate.margin if reg.certificate else float('nan'):.3g}; trade-off "
+          f"(R2, R1) {reg.tradeoff}; corners stable up to {reg.necessary_limit}; {len(reg.tried)} "
+          f"boxes tried {reg.tried}; wall {wall:.1f} s, CPU {cpu:.1f} s "
+          f"({'met' if wall < 10 else 'NOT met'}: target < 10 s)", flush=True)
     if reg.certified:
         e = rl.certificate_entry(reg, gs.h)
         t = time.perf_counter()
@@ -78,10 +88,13 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()}")
     single_delay()
     if "--quick" not in sys.argv:
-        boxes = None
-        if "--boxes" in sys.argv:
-            boxes = [int(b) for b in sys.argv[sys.argv.index("--boxes") + 1].split(",")]
-        loop_region(boxes)
+        arg = lambda k, d: sys.argv[sys.argv.index(k) + 1] if k in sys.argv else d  # noqa: E731
+        boxes = [int(b) for b in arg("--boxes", "").split(",") if b]
+        loop_region(boxes or None, int(arg("--tradeoff-points", "2")), arg("--mode", "robust"))
+        if "--compare" in sys.argv:  # the vertex SDP (2^J blocks) on the edge boxes, same load
+            box = [int(b) for b in arg("--compare", "4,5").split(",")]
+            loop_region(box, 0, "exact")
+            loop_region(box, 0, "robust")
     print(f"load average at end: {os.getloadavg()}")
 
 

@@ -195,6 +195,9 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
               help="Gain file: smallest round trip of each link [samples] in the region.")
 @click.option("--tradeoff-points", type=int, default=2, show_default=True,
               help="Gain file: points of the R1-against-R2 trade-off curve below the box.")
+@click.option("--exact-edge", is_flag=True,
+              help="Gain file: after the box search (one robust LMI block per box), try the "
+                   "vertex LMIs (2^J blocks, much slower) on the next square box(es) too.")
 @click.option("--falsify/--no-falsify", "falsify_uncertified", default=True, show_default=True,
               help="Gain file: for each law not certified, the falsifier's worst case on a small "
                    "fixed budget (sim.falsify.worst_case) in the band of `wncs falsify`'s default.")
@@ -202,8 +205,8 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
                required=False)
 @json_option()
 def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop_criterion: str,
-            rtt_min: int, tradeoff_points: int, falsify_uncertified: bool, output: str | None,
-            as_json: bool) -> None:
+            rtt_min: int, tradeoff_points: int, exact_edge: bool, falsify_uncertified: bool,
+            output: str | None, as_json: bool) -> None:
     """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
     certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
     of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
@@ -230,7 +233,7 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], loop
                        f"{r.get('margin', float('nan')):.3g}  ({_constant_delay_note(r)})")
         return
     _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D"), loop_criterion,
-                   rtt_min, tradeoff_points, output, as_json, falsify_uncertified)
+                   rtt_min, tradeoff_points, output, as_json, falsify_uncertified, exact_edge)
 
 
 def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
@@ -250,7 +253,7 @@ def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
 
 
 def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
-                   output, as_json, falsify_uncertified=True) -> None:
+                   output, as_json, falsify_uncertified=True, exact_edge=False) -> None:
     from wncs_design.formats.gainfile import read_gains, write_gains
     from wncs_design.lmi import running_loop as rl
 
@@ -259,7 +262,7 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
     entries, out = {}, []
     for law in laws:
         reg = rl.certified_region(gs, law, rtt_min=rtt_min, criterion=loop_criterion,
-                                  tradeoff_points=tradeoff_points)
+                                  tradeoff_points=tradeoff_points, exact_edge=exact_edge)
         entries[law] = rl.certificate_entry(reg, gs.h)
         box = reg.box or [None, None]
         out.append({

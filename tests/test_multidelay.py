@@ -79,3 +79,53 @@ def test_unstable_corner_is_never_certified():
                                                              np.array([[1.0]]), 0, 12),))
     c = md.analyze(sys, "jensen")
     assert not c.certified and not c.necessary_ok
+
+
+def _two_delays():
+    A = np.array([[0.9, 0.1], [0.0, 0.8]])
+    d1 = md.Delay(np.array([[0.0], [-0.05]]), np.array([[1.0, 0.0]]), 1, 4, "a")
+    d2 = md.Delay(np.array([[-0.05], [0.0]]), np.array([[0.0, 1.0]]), 2, 6, "b")
+    d3 = md.Delay(np.array([[0.02], [0.01]]), np.array([[0.5, 0.5]]), 0, 3, "c")
+    return md.MultiDelaySystem(A, (d1, d2, d3))
+
+
+def test_robust_block_bounds_every_vertex_block():
+    # Young's inequality, as robust_blocks uses it: with the robust block [[Xr, B], [B', Lam]],
+    # every vertex block -Phi(tau) >= Xr - B Lam^-1 B' for ANY matrices and lam > 0 (this
+    # fails if the affine decomposition of Phi(tau) about the box's middle is wrong)
+    sys = _two_delays()
+    bk = criteria.NumpyBackend()
+    rng = np.random.default_rng(7)
+    specs = md.robust_variables("wirtinger", sys)
+    for _ in range(3):
+        V = {v.name: rng.normal(size=v.shape) for v in specs}
+        V = {k: (M + M.T if v.symmetric else M) for (k, M), v in zip(V.items(), specs, strict=True)}
+        for k in V:
+            if k.startswith("lam_"):
+                V[k] = np.abs(V[k]) + 0.1
+        Rb = md.robust_blocks("wirtinger", sys, V, bk)["-Phi(robust)"]
+        N = Rb.shape[0] - 3
+        S = Rb[:N, :N] - Rb[:N, N:] @ np.linalg.solve(Rb[N:, N:], Rb[N:, :N])
+        vb = md.blocks("wirtinger", sys, {k: v for k, v in V.items() if not k.startswith("lam")},
+                       bk)
+        phis = [M for k, M in vb.items() if k.startswith("-Phi(tau=")]
+        assert len(phis) == 8
+        for M in phis:
+            gap = np.linalg.eigvalsh(M - S).min()
+            assert gap >= -1e-9 * np.abs(M).max(), gap
+            # exactly: -Phi(tau) - S = sum_j (sqrt(lam_j) a_j - delta_j b_j / sqrt(lam_j))(..)',
+            # of rank <= 3 (one per varying delay)
+            ev = np.linalg.eigvalsh(M - S)
+            assert (ev > 1e-9 * np.abs(ev).max()).sum() <= 3
+
+
+@pytest.mark.parametrize("mode", ["robust", "exact"])
+def test_robust_and_exact_modes_certify_and_verify_the_vertices(mode):
+    sys = _two_delays()
+    c = md.analyze(sys, "wirtinger", mode=mode)
+    assert c.certified and c.margin > 0 and ("robust" in c.status) == (mode == "robust")
+    # what is stored re-checks on the vertex blocks, with no solver
+    again = md.verify_multidelay("wirtinger", sys, c.values, c.block_scales, c.sz, c.sv)
+    assert again.certified and not any(k.startswith("lam_") for k in c.values)
+    with pytest.raises(ValueError, match="mode"):
+        md.analyze(sys, "wirtinger", mode="fast")
