@@ -166,6 +166,17 @@ def _segments(sys: MultiDelaySystem, criterion: str) -> tuple[int, np.ndarray, l
     return N, E0, segs
 
 
+_LAST_SEGMENTS: list = [None, None, None]
+
+
+def _segments_of(sys: MultiDelaySystem, criterion: str):
+    """``_segments`` of the last system asked again (the linear maps evaluate the blocks once
+    per decision variable on one system: the selection matrices need building once)."""
+    if _LAST_SEGMENTS[0] is not sys or _LAST_SEGMENTS[1] != criterion:
+        _LAST_SEGMENTS[:] = [sys, criterion, _segments(sys, criterion)]
+    return _LAST_SEGMENTS[2]
+
+
 def variables(criterion: str, sys: MultiDelaySystem) -> list[criteria.VarSpec]:
     """Decision variables: P, then per delay j S1_j, R1_j (lo_j > 0), S2_j, R2_j, X_j
     (hi_j > lo_j)."""
@@ -218,7 +229,7 @@ def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
             raise ValueError(f"need 0 <= lo <= hi, got [{d.lo}, {d.hi}] for delay {d.name!r}")
     if sum(d.hi > d.lo for d in sys.delays) > MAX_VARYING:
         raise ValueError(f"more than {MAX_VARYING} varying delays (2^J vertices)")
-    N, E0, segs = _segments(sys, criterion)
+    N, E0, segs = _segments_of(sys, criterion)
     nz = sys.nz
     wf, wr = _flags(criterion)
     P = V["P"]
@@ -532,6 +543,7 @@ def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
     bands = [(d.lo, d.hi) for d in sys.delays]
+    rho = float("nan")
     if check_necessary:
         rho = vertex_radius(sys)
         if rho >= 1.0:
@@ -551,8 +563,8 @@ def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
     if best is None:
         best = _passes(criterion, sys, ss, sz, sv, solver, passes, robust=False)
     if best.certified and check_necessary:
-        best.vertex_max_radius = vertex_radius(sys)
-        best.necessary_ok = best.vertex_max_radius < 1.0
+        best.vertex_max_radius = rho
+        best.necessary_ok = rho < 1.0
     return best
 
 

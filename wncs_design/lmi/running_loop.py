@@ -146,11 +146,15 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
     pts = sorted({max(rtt_min, R - k * max(1, (R - rtt_min) // max(tradeoff_points, 1)))
                   for k in range(1, tradeoff_points + 1)} - {R})
     reg.tradeoff.append((R, R))
+    prev = None  # R1 of the previous (smaller) R2: a bound, as its box holds this one's
     for R2 in pts:
         top = nec
-        while top <= r_cap and corners_ok(top, R2):
+        while top <= r_cap and corners_ok(top, R2) and (prev is None or top <= prev):
             top += 1
+        if prev is not None:
+            top = min(top, prev + 1)
         R1 = _bisect(lambda r, R2=R2: test(r, R2), R, top)
+        prev = R1
         reg.tradeoff.append((R2, int(R1)))
     reg.tradeoff.sort()
     return reg
