@@ -5,6 +5,11 @@ process pool. Target < 60 s.
     .venv/bin/python benchmarks/bench_falsify.py [--rtt1 LO:HI --rtt2 LO:HI] [--repeat N]
         [--compare]
 
+Measured (2-core VM, load average 12-15 from other jobs), band [5, 36] on both links (the
+gain file's d_m..d_M, idealised (14)): early stop (default) 105-110 sequences, 98.7-99.6 s
+wall, 22.5-26.1 s CPU; without it 113-143 s wall, 26.0-28.1 s CPU: the < 60 s wall target is
+NOT met under that load (the CPU, about 12-13 s per core, would meet it on an idle machine).
+
 --compare also runs the search with the early stop off (sim.falsify.STOP_GROWTH = inf: every
 candidate runs its whole horizon, as before the early stop), alternating with the default, so
 both are timed under the same load.

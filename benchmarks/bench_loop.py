@@ -2,21 +2,26 @@
 single-delay reduction of lmi.multidelay.
 
 Prints, for tests/data/baseline_default.h5 (the default run's gains) and law A: the certified
-square box rtt1, rtt2 <= R [samples, ms] (Wirtinger per delay, numpy-verified), the corner
-(necessary) limit, every box tried, the SDP wall time per box and in all, and the time of the
-numpy-only re-check (`wncs verify`); then the single-delay figures on the 2-state benchmark
-(d_m = 2: Jensen 17, Wirtinger 20, as lmi.criteria). Target: < 10 s per gain file.
-Plain script: `.venv/bin/python benchmarks/bench_loop.py [--quick] [--boxes 4,5]`
-(--quick: only the single-delay part; --boxes: certify these square boxes only, no search).
+square box rtt1, rtt2 <= R [samples, ms] and the trade-off curve (Wirtinger per delay, each box's
+LKF matrices found by the one-block robust SDP of lmi.multidelay, numpy-verified on the 2^J
+vertex blocks), the corner (necessary) limit, every box tried, wall and CPU seconds, and the time
+of the numpy-only re-check (`wncs verify`); then the single-delay figures on the 2-state
+benchmark (d_m = 2: Jensen 17, Wirtinger 20, as lmi.criteria). Target: < 10 s per gain file.
+Plain script: `.venv/bin/python benchmarks/bench_loop.py [--quick] [--boxes 4,5] [--mode M]
+[--tradeoff-points N] [--compare 4,5]` (--quick: only the single-delay part; --boxes: these
+square boxes only, no search; --mode: multidelay.MODES; --compare: the vertex SDP ("exact") and
+the robust SDP on these boxes after the search, under the same load).
 Timings on a shared 2-core machine are noisy; the load average is printed with them.
 
-Measured (2-core VM shared with other jobs): law A's square box rtt1, rtt2 <= 4 samples (20 ms)
-certified by "wirtinger" (margin 2.4e-6), 5 not (solver t = -4.9e-7); corners (necessary,
-independent channels) stable up to 9; trade-off rtt2 <= 1: rtt1 <= 12. One Wirtinger SDP of
-this loop (4 channels, 16 corner blocks of size 31) took 73 s (R = 4) and 102 s (R = 5) at load
-~3; the whole `wncs certify baseline_default.h5 --tradeoff-points 1` 1319 s at load ~12: the
-< 10 s target is NOT met (Clarabel's work grows like the cube of each PSD cone's svec size).
-The numpy re-check (`wncs verify`) takes 0.9 s. Single delay: 0.8-1.4 s for 2 SDPs.
+Measured (2-core VM, load average 12-17 from other jobs): the search certifies rtt1, rtt2 <= 4
+samples (20 ms, margin 2.8e-6), trade-off R2 = 2: R1 <= 9, R2 = 3: R1 <= 6, corners stable up
+to 9, in 11 boxes: 51 s CPU (363 s wall at load 15-17); before the robust form one vertex SDP
+of a box (16 blocks of size 31) took 63 s wall / 40 s CPU per pass (the first R = 4 analysis,
+2 passes, 133 s wall / 79 s CPU), the robust form 2.2-3.6 s CPU per box (R = 2, 4: certified,
+R = 5 not, t = -3.2e-7 against the vertex SDP's -4.9e-7: the same verdicts). The < 10 s target
+is NOT met: per box about 1.5 s CPU is Clarabel, the rest building the linear maps (one block
+evaluation per decision variable) and the corner eigenvalues. The numpy re-check takes
+0.2-0.4 s. Single delay: 2.7-9.9 s for 2 SDPs under that load.
 """
 
 from __future__ import annotations

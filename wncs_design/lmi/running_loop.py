@@ -10,10 +10,15 @@ loss). The region reported: the largest square box rtt1, rtt2 in [rtt_min, R] (b
 end from the necessary constant-delay condition at the box's corners), then for a few R2 the
 largest R1 with rtt2 <= R2 (the trade-off curve; each of its points numpy-verified when
 computed, or covered by the square box's certificate; only the box's matrices are stored).
+Each box's matrices come from the one-block robust SDP (``multidelay.robust_blocks``; with
+``exact_edge`` the vertex SDP is also tried on the next square box) and are verified on the
+2^J vertex blocks, as stored.
 
 Laws: A is modeled as it runs. B and C choose their horizon from the predictors every tick;
 the model covers a FIXED horizon only, so their running loop is reported "not certified" (with
-the reason); D's timestamp-fusing estimator has no model here: "not certified".
+the reason); D's timestamp-fusing estimator has no model here: "not certified". ``wncs
+certify`` adds, for each law not certified, the falsifier's worst case in a stated band
+(``sim.falsify.worst_case``).
 
 What the numbers mean at run time: ``rtt_min_samples`` / ``rtt_max_samples`` bound the round
 trip q_i of every packet pair on link i (eq. (2), the trace's and the simulator's quantity).
