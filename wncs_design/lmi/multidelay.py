@@ -371,9 +371,6 @@ def _jacobi(Bl: dict) -> dict[str, np.ndarray]:
 def _solve(criterion, sys, maps, block_scales, solver="CLARABEL", specs=None):
     import warnings
 
-    import cvxpy as cp
-    import scipy.sparse as sp
-
     index, bmaps = maps
     specs = specs or variables(criterion, sys)
     positive = {f"{k}>0" for k in positive_vars(criterion, sys)}
@@ -383,6 +380,24 @@ def _solve(criterion, sys, maps, block_scales, solver="CLARABEL", specs=None):
         Cm[name] = (N, C * np.kron(D, D)[:, None])
     norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cm.values()))
     col = np.exp2(np.round(-np.log2(np.where(norms > 0, norms, 1.0))))
+    if solver == "CLARABEL":  # the same problem handed to Clarabel directly (no cvxpy compile)
+        from .sdp import solve_direct
+
+        blks, trs = [], []
+        for name, (N, C) in Cm.items():
+            C = C * col[None, :]
+            tol = 1e-15 * float(np.abs(C).max()) if C.size else 0.0
+            C = np.where(np.abs(C) > tol, C, 0.0)
+            blks.append((name, N, C, True, False))
+            if name in positive:
+                trs.append((C[np.arange(N) * (N + 1)].sum(axis=0), N))
+        status, t, x, _ = solve_direct(blks, trs, len(index))
+        if x is None:
+            return status, float("nan"), {}
+        return status, t, _unpack(index, col * x, specs)
+    import cvxpy as cp
+    import scipy.sparse as sp
+
     v = cp.Variable(len(index))
     t = cp.Variable()
     cons, traces = [], []
