@@ -214,9 +214,15 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
         out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
         return out
     for tau in vertices(sys):
-        cross = Gm(tau).T @ P @ HD
+        cross = Gm(tau).T @ P @ HD if _nonzero(P) else 0.0 * Psi
         out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
     return out
+
+
+def _nonzero(M) -> bool:
+    """False only for an all-zero numpy value (its terms are skipped: the linear maps evaluate
+    the blocks at one basis variable at a time, every other variable zero)."""
+    return not isinstance(M, np.ndarray | float | int) or bool(np.any(M))
 
 
 def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
@@ -239,7 +245,7 @@ def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
     Hy = Hp - E0
     out = {k: V[k] for k in positive_vars(criterion, sys)}
     out = {f"{k}>0": M for k, M in out.items()}
-    Psi = 0.0 * (E0.T @ E0)
+    Psi = np.zeros((N, N))
     HD_rows = [Hy]
     for j, (d, s) in enumerate(zip(sys.delays, segs, strict=True)):
         dv = d.C @ Hy
@@ -249,15 +255,20 @@ def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
             S1, R1 = V[f"S1_{j}"], V[f"R1_{j}"]
             W = W + lo**2 * R1
             T0 = s.Cz - s.E1
-            Psi = Psi + s.Cz.T @ S1 @ s.Cz - s.E1.T @ S1 @ s.E1 - T0.T @ R1 @ T0
+            if _nonzero(S1):
+                Psi = Psi + s.Cz.T @ S1 @ s.Cz - s.E1.T @ S1 @ s.E1
+            if _nonzero(R1):
+                Psi = Psi - T0.T @ R1 @ T0
             if wf:
-                T1 = s.Cz + s.E1 - 2 * s.N0
-                Psi = Psi - criteria.wirtinger_factor(lo) * (T1.T @ R1 @ T1)
+                if _nonzero(R1):
+                    T1 = s.Cz + s.E1 - 2 * s.N0
+                    Psi = Psi - criteria.wirtinger_factor(lo) * (T1.T @ R1 @ T1)
                 HD_rows.append((1.0 / lo) * (s.Cz - s.E1))
         if d12 > 0:
             S2, R2, X = V[f"S2_{j}"], V[f"R2_{j}"], V[f"X_{j}"]
             W = W + d12**2 * R2
-            Psi = Psi + s.E1.T @ S2 @ s.E1 - s.E2.T @ S2 @ s.E2
+            if _nonzero(S2):
+                Psi = Psi + s.E1.T @ S2 @ s.E1 - s.E2.T @ S2 @ s.E2
             if wr:
                 Om = np.vstack([s.E1 - s.Ed, s.E1 + s.Ed - 2 * s.N1, s.Ed - s.E2,
                                 s.Ed + s.E2 - 2 * s.N2])
@@ -269,11 +280,13 @@ def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
                 Rt = R2
             RCC = bk.bmat([[Rt, X], [X.T, Rt]])
             out[f"RCC_{j}>=0"] = bk.sym(RCC)
-            Psi = Psi - Om.T @ RCC @ Om
-        if lo > 0 or d12 > 0:
+            if _nonzero(R2) or _nonzero(X):
+                Psi = Psi - Om.T @ RCC @ Om
+        if (lo > 0 or d12 > 0) and _nonzero(W):
             Psi = Psi + dv.T @ W @ dv
     HD = np.vstack(HD_rows)
-    Psi = Psi + HD.T @ P @ HD
+    if _nonzero(P):
+        Psi = Psi + HD.T @ P @ HD
 
     def Gm(tau) -> np.ndarray:
         rows = [E0]
@@ -321,8 +334,10 @@ def robust_blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
         return blocks(criterion, sys, V, bk)
     P = V["P"]
     mid = tuple(0.5 * (d.lo + d.hi) for d in sys.delays)
-    cross = Gm(mid).T @ P @ HD
-    X = -(Psi + cross + cross.T)
+    X = -Psi
+    if _nonzero(P):
+        cross = Gm(mid).T @ P @ HD
+        X = X - (cross + cross.T)
     Bs, lams = [], []
     for j, off, c in ranges:
         r = c.shape[0]
@@ -461,10 +476,24 @@ def lifted_matrix(sys: MultiDelaySystem, taus: tuple[int, ...]) -> np.ndarray:
     return M
 
 
+_RADIUS: dict = {}
+
+
+def corner_radius(sys: MultiDelaySystem, taus: tuple[int, ...]) -> float:
+    """Spectral radius of ``lifted_matrix(sys, taus)``, memoized on the system's matrices and
+    the delays (the region search asks the same corners of one loop again and again)."""
+    key = (sys.A0.tobytes(), tuple(d.B.tobytes() + d.C.tobytes() for d in sys.delays),
+           tuple(int(t) for t in taus))
+    if key not in _RADIUS:
+        if len(_RADIUS) > 4096:
+            _RADIUS.clear()
+        _RADIUS[key] = float(np.abs(np.linalg.eigvals(lifted_matrix(sys, taus))).max())
+    return _RADIUS[key]
+
+
 def vertex_radius(sys: MultiDelaySystem) -> float:
     """max spectral radius over the constant delays at the box's corners (necessary: < 1)."""
-    return max(float(np.abs(np.linalg.eigvals(lifted_matrix(sys, t))).max())
-               for t in vertices(sys))
+    return max(corner_radius(sys, t) for t in vertices(sys))
 
 
 def verify_multidelay(criterion: str, sys: MultiDelaySystem, values: dict,
