@@ -13,15 +13,16 @@ square boxes only, no search; --mode: multidelay.MODES; --compare: the vertex SD
 the robust SDP on these boxes after the search, under the same load).
 Timings on a shared 2-core machine are noisy; the load average is printed with them.
 
-Measured (2-core VM, load average 12-17 from other jobs): the search certifies rtt1, rtt2 <= 4
-samples (20 ms, margin 2.8e-6), trade-off R2 = 2: R1 <= 9, R2 = 3: R1 <= 6, corners stable up
-to 9, in 11 boxes: 51 s CPU (363 s wall at load 15-17); before the robust form one vertex SDP
-of a box (16 blocks of size 31) took 63 s wall / 40 s CPU per pass (the first R = 4 analysis,
-2 passes, 133 s wall / 79 s CPU), the robust form 2.2-3.6 s CPU per box (R = 2, 4: certified,
-R = 5 not, t = -3.2e-7 against the vertex SDP's -4.9e-7: the same verdicts). The < 10 s target
-is NOT met: per box about 1.5 s CPU is Clarabel, the rest building the linear maps (one block
-evaluation per decision variable) and the corner eigenvalues. The numpy re-check takes
-0.2-0.4 s. Single delay: 2.7-9.9 s for 2 SDPs under that load.
+Measured (2-core VM shared with other jobs): the search certifies rtt1, rtt2 <= 4 samples
+(20 ms, margin 2.8e-6), trade-off R2 = 2: R1 <= 9, R2 = 3: R1 <= 6, corners stable up to 9,
+in 11 boxes (20 SDP solves): 49.1 s CPU, 89.9 s wall at load 6-9 (before the direct Clarabel
+call, the skipped zero terms and the memoized corners: 51-54 s CPU, 252-363 s wall at load
+11-17; with cvxpy and the vertex SDP one R = 4 analysis took 79 s CPU, 133 s wall, 2 passes of
+16 blocks of size 31). The robust form gives the vertex SDP's verdicts on the edge boxes
+(R = 4 certified, margin 2.8e-6 against 2.4e-6; R = 5 not, t = -3.2e-7 against -4.9e-7). The
+< 10 s target is NOT met: about 1.8 s CPU per Clarabel solve (single thread) is 2/3 of it,
+the rest the linear maps (one block evaluation per decision variable). The numpy re-check
+takes 0.05-0.4 s. Single delay: 0.1-3.3 s for 2 SDPs.
 """
 
 from __future__ import annotations
