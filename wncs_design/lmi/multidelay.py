@@ -37,6 +37,7 @@ import numpy as np
 
 from . import criteria, verify
 from .analysis import linear_maps_of
+from .multidelay_sdp import jacobi, solve
 
 #: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
 #: Jensen + reciprocally convex on the ranges: Phi then does not depend on tau (one -Phi block
@@ -360,84 +361,6 @@ def linear_maps(criterion: str, sys: MultiDelaySystem):
     return linear_maps_of(variables(criterion, sys), lambda V: blocks(criterion, sys, V, bk))
 
 
-def _unpack(index, v, specs) -> dict[str, np.ndarray]:
-    out = {s.name: np.zeros(s.shape) for s in specs}
-    sym = {s.name: s.symmetric for s in specs}
-    for (name, i, j), x in zip(index, v, strict=True):
-        out[name][i, j] = x
-        if sym[name]:
-            out[name][j, i] = x
-    return out
-
-
-def _jacobi(Bl: dict) -> dict[str, np.ndarray]:
-    """Power-of-two Jacobi scales of each block (cf. ``analysis.equilibration``)."""
-    out = {}
-    for name, M in Bl.items():
-        dg = np.abs(np.diag(np.asarray(M, float)))
-        top = float(dg.max()) if dg.size else 0.0
-        if not np.isfinite(top) or top <= 0:
-            out[name] = np.ones(dg.size)
-            continue
-        out[name] = np.exp2(np.round(-0.5 * np.log2(np.maximum(dg, 1e-4 * top))))
-    return out
-
-
-def _solve(criterion, sys, maps, block_scales, solver="CLARABEL", specs=None):
-    import warnings
-
-    index, bmaps = maps
-    specs = specs or variables(criterion, sys)
-    positive = {f"{k}>0" for k in positive_vars(criterion, sys)}
-    Cm = {}
-    for name, (N, C) in bmaps.items():
-        D = block_scales.get(name, np.ones(N))
-        Cm[name] = (N, C * np.kron(D, D)[:, None])
-    norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cm.values()))
-    col = np.exp2(np.round(-np.log2(np.where(norms > 0, norms, 1.0))))
-    if solver == "CLARABEL":  # the same problem handed to Clarabel directly (no cvxpy compile)
-        from .sdp import solve_direct
-
-        blks, trs = [], []
-        for name, (N, C) in Cm.items():
-            C = C * col[None, :]
-            tol = 1e-15 * float(np.abs(C).max()) if C.size else 0.0
-            C = np.where(np.abs(C) > tol, C, 0.0)
-            blks.append((name, N, C, True, False))
-            if name in positive:
-                trs.append((C[np.arange(N) * (N + 1)].sum(axis=0), N))
-        status, t, x, _ = solve_direct(blks, trs, len(index))
-        if x is None:
-            return status, float("nan"), {}
-        return status, t, _unpack(index, col * x, specs)
-    import cvxpy as cp
-    import scipy.sparse as sp
-
-    v = cp.Variable(len(index))
-    t = cp.Variable()
-    cons, traces = [], []
-    for name, (N, C) in Cm.items():
-        C = C * col[None, :]
-        tol = 1e-15 * float(np.abs(C).max()) if C.size else 0.0
-        M = cp.reshape(sp.csr_matrix(np.where(np.abs(C) > tol, C, 0.0)) @ v, (N, N), order="C")
-        M = 0.5 * (M + M.T)
-        cons.append(M - t * np.eye(N) >> 0)
-        if name in positive:
-            traces.append((cp.trace(M), N))
-    cons.append(sum(tr for tr, _ in traces) == float(sum(N for _, N in traces)))
-    cons.append(t <= 1.0)
-    prob = cp.Problem(cp.Maximize(t), cons)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver)
-    except cp.error.SolverError as e:
-        return f"solver_error: {e}".splitlines()[0][:200], float("nan"), {}
-    if v.value is None or t.value is None:
-        return str(prob.status), float("nan"), {}
-    return str(prob.status), float(t.value), _unpack(index, col * np.asarray(v.value), specs)
-
-
 # ----------------------------------------------------------------------------- verification
 
 
@@ -627,14 +550,15 @@ def _passes(criterion, sys, ss, sz, sv, solver, passes, robust) -> MultiCertific
     scales: dict = {}
     best: MultiCertificate | None = None
     for _ in range(max(1, passes)):
-        status, t, vals = _solve(criterion, ss, maps, scales, solver, specs)
+        status, t, vals = solve(maps, scales, specs,
+                                [f"{k}>0" for k in positive_vars(criterion, sys)], solver)
         if not vals:
             if best is None:
                 best = MultiCertificate(criterion, bands, False, float("nan"), float("nan"),
                                         t, status, message="solver returned no point")
             break
         lkf = {k: v for k, v in vals.items() if not k.startswith("lam_")}
-        vscales = _jacobi(blocks(criterion, ss, lkf, bk)) if robust else scales
+        vscales = jacobi(blocks(criterion, ss, lkf, bk)) if robust else scales
         c = verify_multidelay(criterion, sys, lkf, vscales, sz, sv, check_necessary=False)
         c.t, c.status = t, status + (" (robust form)" if robust else "")
         if best is None or (c.certified, c.margin) > (best.certified, best.margin):
@@ -643,5 +567,5 @@ def _passes(criterion, sys, ss, sz, sv, solver, passes, robust) -> MultiCertific
             break
         if t < -1e-3:
             break
-        scales = _jacobi((robust_blocks if robust else blocks)(criterion, ss, vals, bk))
+        scales = jacobi((robust_blocks if robust else blocks)(criterion, ss, vals, bk))
     return best
