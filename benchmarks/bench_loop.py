@@ -2,21 +2,27 @@
 single-delay reduction of lmi.multidelay.
 
 Prints, for tests/data/baseline_default.h5 (the default run's gains) and law A: the certified
-square box rtt1, rtt2 <= R [samples, ms] (Wirtinger per delay, numpy-verified), the corner
-(necessary) limit, every box tried, the SDP wall time per box and in all, and the time of the
-numpy-only re-check (`wncs verify`); then the single-delay figures on the 2-state benchmark
-(d_m = 2: Jensen 17, Wirtinger 20, as lmi.criteria). Target: < 10 s per gain file.
-Plain script: `.venv/bin/python benchmarks/bench_loop.py [--quick] [--boxes 4,5]`
-(--quick: only the single-delay part; --boxes: certify these square boxes only, no search).
+square box rtt1, rtt2 <= R [samples, ms] and the trade-off curve (Wirtinger per delay, each box's
+LKF matrices found by the one-block robust SDP of lmi.multidelay, numpy-verified on the 2^J
+vertex blocks), the corner (necessary) limit, every box tried, wall and CPU seconds, and the time
+of the numpy-only re-check (`wncs verify`); then the single-delay figures on the 2-state
+benchmark (d_m = 2: Jensen 17, Wirtinger 20, as lmi.criteria). Target: < 10 s per gain file.
+Plain script: `.venv/bin/python benchmarks/bench_loop.py [--quick] [--boxes 4,5] [--mode M]
+[--tradeoff-points N] [--compare 4,5]` (--quick: only the single-delay part; --boxes: these
+square boxes only, no search; --mode: multidelay.MODES; --compare: the vertex SDP ("exact") and
+the robust SDP on these boxes after the search, under the same load).
 Timings on a shared 2-core machine are noisy; the load average is printed with them.
 
-Measured (2-core VM shared with other jobs): law A's square box rtt1, rtt2 <= 4 samples (20 ms)
-certified by "wirtinger" (margin 2.4e-6), 5 not (solver t = -4.9e-7); corners (necessary,
-independent channels) stable up to 9; trade-off rtt2 <= 1: rtt1 <= 12. One Wirtinger SDP of
-this loop (4 channels, 16 corner blocks of size 31) took 73 s (R = 4) and 102 s (R = 5) at load
-~3; the whole `wncs certify baseline_default.h5 --tradeoff-points 1` 1319 s at load ~12: the
-< 10 s target is NOT met (Clarabel's work grows like the cube of each PSD cone's svec size).
-The numpy re-check (`wncs verify`) takes 0.9 s. Single delay: 0.8-1.4 s for 2 SDPs.
+Measured (2-core VM shared with other jobs): the search certifies rtt1, rtt2 <= 4 samples
+(20 ms, margin 2.8e-6), trade-off R2 = 2: R1 <= 9, R2 = 3: R1 <= 6, corners stable up to 9,
+in 11 boxes (20 SDP solves): 49.1 s CPU, 89.9 s wall at load 6-9 (before the direct Clarabel
+call, the skipped zero terms and the memoized corners: 51-54 s CPU, 252-363 s wall at load
+11-17; with cvxpy and the vertex SDP one R = 4 analysis took 79 s CPU, 133 s wall, 2 passes of
+16 blocks of size 31). The robust form gives the vertex SDP's verdicts on the edge boxes
+(R = 4 certified, margin 2.8e-6 against 2.4e-6; R = 5 not, t = -3.2e-7 against -4.9e-7). The
+< 10 s target is NOT met: about 1.8 s CPU per Clarabel solve (single thread) is 2/3 of it,
+the rest the linear maps (one block evaluation per decision variable). The numpy re-check
+takes 0.05-0.4 s. Single delay: 0.1-3.3 s for 2 SDPs.
 """
 
 from __future__ import annotations
@@ -47,24 +53,34 @@ def single_delay() -> None:
               f"{dM + 1}: {ok[1]}  ({time.perf_counter() - t:.1f} s for 2 SDPs)")
 
 
-def loop_region(boxes: list[int] | None) -> None:
+def _cpu() -> float:
+    import resource
+
+    return sum(resource.getrusage(w).ru_utime + resource.getrusage(w).ru_stime
+               for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+
+
+def loop_region(boxes: list[int] | None, tradeoff_points: int, mode: str) -> None:
     gs = read_gains(ROOT / "tests" / "data" / "baseline_default.h5")
     h_ms = 1000.0 * gs.h
-    t0 = time.perf_counter()
     if boxes:
         for R in boxes:
-            t = time.perf_counter()
-            c = rl.certify_box(gs, "A", [1, 1], [R, R])
-            print(f"law A, rtt1, rtt2 in [1, {R}]: certified {c.certified}, margin "
-                  f"{c.margin:.3g}, solver t {c.t:.3g} ({c.status}), corner radius "
-                  f"{c.vertex_max_radius:.6f}; {time.perf_counter() - t:.1f} s")
+            t, c0 = time.perf_counter(), _cpu()
+            c = rl.certify_box(gs, "A", [1, 1], [R, R], mode=mode)
+            print(f"law A, rtt1, rtt2 in [1, {R}], {mode} SDP: certified {c.certified}, margin "
+                  f"{c.margin:.3g}, solver t {c.t:.3g} ({c.status}); wall "
+                  f"{time.perf_counter() - t:.1f} s, CPU {_cpu() - c0:.1f} s", flush=True)
         return
-    reg = rl.certified_region(gs, "A", tradeoff_points=0)
-    wall = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), _cpu()
+    reg = rl.certified_region(gs, "A", tradeoff_points=tradeoff_points, mode=mode)
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
     box = reg.box or [0, 0]
-    print(f"law A running loop: certified {reg.certified}, rtt1, rtt2 <= {box[0]} samples "
-          f"({box[0] * h_ms:g} ms); corners stable up to {reg.necessary_limit}; tried "
-          f"{reg.tried}; {wall:.1f} s")
+    print(f"law A running loop ({mode} SDP per box): certified {reg.certified}, rtt1, rtt2 <= "
+          f"{box[0]} samples ({box[0] * h_ms:g} ms), margin "
+          f"{reg.certificate.margin if reg.certificate else float('nan'):.3g}; trade-off "
+          f"(R2, R1) {reg.tradeoff}; corners stable up to {reg.necessary_limit}; {len(reg.tried)} "
+          f"boxes tried {reg.tried}; wall {wall:.1f} s, CPU {cpu:.1f} s "
+          f"({'met' if wall < 10 else 'NOT met'}: target < 10 s)", flush=True)
     if reg.certified:
         e = rl.certificate_entry(reg, gs.h)
         t = time.perf_counter()
@@ -78,10 +94,13 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()}")
     single_delay()
     if "--quick" not in sys.argv:
-        boxes = None
-        if "--boxes" in sys.argv:
-            boxes = [int(b) for b in sys.argv[sys.argv.index("--boxes") + 1].split(",")]
-        loop_region(boxes)
+        arg = lambda k, d: sys.argv[sys.argv.index(k) + 1] if k in sys.argv else d  # noqa: E731
+        boxes = [int(b) for b in arg("--boxes", "").split(",") if b]
+        loop_region(boxes or None, int(arg("--tradeoff-points", "2")), arg("--mode", "robust"))
+        if "--compare" in sys.argv:  # the vertex SDP (2^J blocks) on the edge boxes, same load
+            box = [int(b) for b in arg("--compare", "4,5").split(",")]
+            loop_region(box, 0, "exact")
+            loop_region(box, 0, "robust")
     print(f"load average at end: {os.getloadavg()}")
 
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from . import criteria, verify
 from .analysis import linear_maps_of
+from .multidelay_sdp import jacobi, solve
 
 #: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
 #: Jensen + reciprocally convex on the ranges: Phi then does not depend on tau (one -Phi block
@@ -166,6 +167,17 @@ def _segments(sys: MultiDelaySystem, criterion: str) -> tuple[int, np.ndarray, l
     return N, E0, segs
 
 
+_LAST_SEGMENTS: list = [None, None, None]
+
+
+def _segments_of(sys: MultiDelaySystem, criterion: str):
+    """``_segments`` of the last system asked again (the linear maps evaluate the blocks once
+    per decision variable on one system: the selection matrices need building once)."""
+    if _LAST_SEGMENTS[0] is not sys or _LAST_SEGMENTS[1] != criterion:
+        _LAST_SEGMENTS[:] = [sys, criterion, _segments(sys, criterion)]
+    return _LAST_SEGMENTS[2]
+
+
 def variables(criterion: str, sys: MultiDelaySystem) -> list[criteria.VarSpec]:
     """Decision variables: P, then per delay j S1_j, R1_j (lo_j > 0), S2_j, R2_j, X_j
     (hi_j > lo_j)."""
@@ -196,12 +208,35 @@ def vertices(sys: MultiDelaySystem) -> list[tuple[int, ...]]:
 def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
     """Named blocks that must all be positive definite: LKF matrices, one reciprocally convex
     block per varying delay, and -Phi at every vertex of the delay box ("-Phi(tau=...)")."""
+    out, Psi, HD, Gm, _ = _pieces(criterion, sys, V, bk)
+    P = V["P"]
+    if not _flags(criterion)[1]:  # Jensen + reciprocally convex: Phi does not depend on tau
+        cross = Gm(vertices(sys)[0]).T @ P @ HD
+        out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
+        return out
+    for tau in vertices(sys):
+        cross = Gm(tau).T @ P @ HD if _nonzero(P) else 0.0 * Psi
+        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
+    return out
+
+
+def _nonzero(M) -> bool:
+    """False only for an all-zero numpy value (its terms are skipped: the linear maps evaluate
+    the blocks at one basis variable at a time, every other variable zero)."""
+    return not isinstance(M, np.ndarray | float | int) or bool(np.any(M))
+
+
+def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
+    """(LKF and reciprocally convex blocks, Psi, HD, Gm(tau), ranges): Phi(tau) = Psi +
+    sym(Gm(tau)' P HD); ``ranges`` lists, per varying delay j (Wirtinger on the ranges), (j,
+    xi row offset of its range mean, c_j = (N1_j - N2_j) / 2), dGm/dtau_j = 2 c_j / d12_j in
+    those rows."""
     for d in sys.delays:
         if not 0 <= d.lo <= d.hi:
             raise ValueError(f"need 0 <= lo <= hi, got [{d.lo}, {d.hi}] for delay {d.name!r}")
     if sum(d.hi > d.lo for d in sys.delays) > MAX_VARYING:
         raise ValueError(f"more than {MAX_VARYING} varying delays (2^J vertices)")
-    N, E0, segs = _segments(sys, criterion)
+    N, E0, segs = _segments_of(sys, criterion)
     nz = sys.nz
     wf, wr = _flags(criterion)
     P = V["P"]
@@ -211,7 +246,7 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
     Hy = Hp - E0
     out = {k: V[k] for k in positive_vars(criterion, sys)}
     out = {f"{k}>0": M for k, M in out.items()}
-    Psi = 0.0 * (E0.T @ E0)
+    Psi = np.zeros((N, N))
     HD_rows = [Hy]
     for j, (d, s) in enumerate(zip(sys.delays, segs, strict=True)):
         dv = d.C @ Hy
@@ -221,15 +256,20 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
             S1, R1 = V[f"S1_{j}"], V[f"R1_{j}"]
             W = W + lo**2 * R1
             T0 = s.Cz - s.E1
-            Psi = Psi + s.Cz.T @ S1 @ s.Cz - s.E1.T @ S1 @ s.E1 - T0.T @ R1 @ T0
+            if _nonzero(S1):
+                Psi = Psi + s.Cz.T @ S1 @ s.Cz - s.E1.T @ S1 @ s.E1
+            if _nonzero(R1):
+                Psi = Psi - T0.T @ R1 @ T0
             if wf:
-                T1 = s.Cz + s.E1 - 2 * s.N0
-                Psi = Psi - criteria.wirtinger_factor(lo) * (T1.T @ R1 @ T1)
+                if _nonzero(R1):
+                    T1 = s.Cz + s.E1 - 2 * s.N0
+                    Psi = Psi - criteria.wirtinger_factor(lo) * (T1.T @ R1 @ T1)
                 HD_rows.append((1.0 / lo) * (s.Cz - s.E1))
         if d12 > 0:
             S2, R2, X = V[f"S2_{j}"], V[f"R2_{j}"], V[f"X_{j}"]
             W = W + d12**2 * R2
-            Psi = Psi + s.E1.T @ S2 @ s.E1 - s.E2.T @ S2 @ s.E2
+            if _nonzero(S2):
+                Psi = Psi + s.E1.T @ S2 @ s.E1 - s.E2.T @ S2 @ s.E2
             if wr:
                 Om = np.vstack([s.E1 - s.Ed, s.E1 + s.Ed - 2 * s.N1, s.Ed - s.E2,
                                 s.Ed + s.E2 - 2 * s.N2])
@@ -241,11 +281,13 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
                 Rt = R2
             RCC = bk.bmat([[Rt, X], [X.T, Rt]])
             out[f"RCC_{j}>=0"] = bk.sym(RCC)
-            Psi = Psi - Om.T @ RCC @ Om
-        if lo > 0 or d12 > 0:
+            if _nonzero(R2) or _nonzero(X):
+                Psi = Psi - Om.T @ RCC @ Om
+        if (lo > 0 or d12 > 0) and _nonzero(W):
             Psi = Psi + dv.T @ W @ dv
     HD = np.vstack(HD_rows)
-    Psi = Psi + HD.T @ P @ HD
+    if _nonzero(P):
+        Psi = Psi + HD.T @ P @ HD
 
     def Gm(tau) -> np.ndarray:
         rows = [E0]
@@ -261,13 +303,51 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
         return np.vstack(rows)
 
     assert HD.shape[0] == P.shape[0] and N >= nz
-    if not wr:  # Jensen + reciprocally convex on the ranges: Phi does not depend on tau
-        cross = Gm(vertices(sys)[0]).T @ P @ HD
-        out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
-        return out
-    for tau in vertices(sys):
-        cross = Gm(tau).T @ P @ HD
-        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
+    ranges, off = [], nz
+    for j, (d, s) in enumerate(zip(sys.delays, segs, strict=True)):
+        if wf and d.lo > 0:
+            off += d.r
+        if wr and d.hi > d.lo:
+            ranges.append((j, off, 0.5 * (s.N1 - s.N2)))
+            off += d.r
+    return out, Psi, HD, Gm, ranges
+
+
+def robust_variables(criterion: str, sys: MultiDelaySystem) -> list[criteria.VarSpec]:
+    """``variables`` plus one scalar lam_j per varying delay (``robust_blocks``)."""
+    return variables(criterion, sys) + [criteria.VarSpec(f"lam_{j}", (1, 1))
+                                        for j, d in enumerate(sys.delays) if d.hi > d.lo]
+
+
+def robust_blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
+    """One LMI that implies -Phi(tau) > 0 on the whole box ("wirtinger"; numpy backend).
+
+    Phi is affine in tau: with tau_j = mid_j + delta_j d12_j / 2, |delta_j| <= 1,
+    Phi(tau) = Phi(mid) + sum_j delta_j sym(a_j b_j'), a_j = c_j' (N, r_j) constant and
+    b_j = HD' P E_j (N, r_j) (E_j: the xi rows of delay j's range mean; ``_pieces``). Since
+    -delta sym(a b') <= lam a a' + b b' / lam for |delta| <= 1, lam > 0 (Young; for one delay
+    this is Petersen's lemma, no loss), the block
+        [[-Phi(mid) - sum_j lam_j a_j a_j', B], [B', diag(lam_j I)]] > 0,  B = [b_1 ...],
+    (a Schur complement) implies every vertex block of ``blocks``: one block of size N + sum r_j
+    instead of 2^J of size N. The vertex blocks stay what is verified."""
+    out, Psi, HD, Gm, ranges = _pieces(criterion, sys, V, bk)
+    if not ranges:
+        return blocks(criterion, sys, V, bk)
+    P = V["P"]
+    mid = tuple(0.5 * (d.lo + d.hi) for d in sys.delays)
+    X = -Psi
+    if _nonzero(P):
+        cross = Gm(mid).T @ P @ HD
+        X = X - (cross + cross.T)
+    Bs, lams = [], []
+    for j, off, c in ranges:
+        r = c.shape[0]
+        lam = V[f"lam_{j}"][0, 0]
+        X = X - lam * (c.T @ c)
+        Bs.append(HD.T @ P[:, off:off + r])
+        lams += [lam] * r
+    B = np.hstack(Bs)
+    out["-Phi(robust)"] = bk.sym(bk.bmat([[X, B], [B.T, np.diag(lams)]]))
     return out
 
 
@@ -279,69 +359,6 @@ def linear_maps(criterion: str, sys: MultiDelaySystem):
     (index [(name, i, j)], {block: (N_b, C_b (N_b^2, nv))})."""
     bk = criteria.NumpyBackend()
     return linear_maps_of(variables(criterion, sys), lambda V: blocks(criterion, sys, V, bk))
-
-
-def _unpack(index, v, specs) -> dict[str, np.ndarray]:
-    out = {s.name: np.zeros(s.shape) for s in specs}
-    sym = {s.name: s.symmetric for s in specs}
-    for (name, i, j), x in zip(index, v, strict=True):
-        out[name][i, j] = x
-        if sym[name]:
-            out[name][j, i] = x
-    return out
-
-
-def _jacobi(Bl: dict) -> dict[str, np.ndarray]:
-    """Power-of-two Jacobi scales of each block (cf. ``analysis.equilibration``)."""
-    out = {}
-    for name, M in Bl.items():
-        dg = np.abs(np.diag(np.asarray(M, float)))
-        top = float(dg.max()) if dg.size else 0.0
-        if not np.isfinite(top) or top <= 0:
-            out[name] = np.ones(dg.size)
-            continue
-        out[name] = np.exp2(np.round(-0.5 * np.log2(np.maximum(dg, 1e-4 * top))))
-    return out
-
-
-def _solve(criterion, sys, maps, block_scales, solver="CLARABEL"):
-    import warnings
-
-    import cvxpy as cp
-    import scipy.sparse as sp
-
-    index, bmaps = maps
-    specs = variables(criterion, sys)
-    positive = {f"{k}>0" for k in positive_vars(criterion, sys)}
-    Cm = {}
-    for name, (N, C) in bmaps.items():
-        D = block_scales.get(name, np.ones(N))
-        Cm[name] = (N, C * np.kron(D, D)[:, None])
-    norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cm.values()))
-    col = np.exp2(np.round(-np.log2(np.where(norms > 0, norms, 1.0))))
-    v = cp.Variable(len(index))
-    t = cp.Variable()
-    cons, traces = [], []
-    for name, (N, C) in Cm.items():
-        C = C * col[None, :]
-        tol = 1e-15 * float(np.abs(C).max()) if C.size else 0.0
-        M = cp.reshape(sp.csr_matrix(np.where(np.abs(C) > tol, C, 0.0)) @ v, (N, N), order="C")
-        M = 0.5 * (M + M.T)
-        cons.append(M - t * np.eye(N) >> 0)
-        if name in positive:
-            traces.append((cp.trace(M), N))
-    cons.append(sum(tr for tr, _ in traces) == float(sum(N for _, N in traces)))
-    cons.append(t <= 1.0)
-    prob = cp.Problem(cp.Maximize(t), cons)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver)
-    except cp.error.SolverError as e:
-        return f"solver_error: {e}".splitlines()[0][:200], float("nan"), {}
-    if v.value is None or t.value is None:
-        return str(prob.status), float("nan"), {}
-    return str(prob.status), float(t.value), _unpack(index, col * np.asarray(v.value), specs)
 
 
 # ----------------------------------------------------------------------------- verification
@@ -382,10 +399,24 @@ def lifted_matrix(sys: MultiDelaySystem, taus: tuple[int, ...]) -> np.ndarray:
     return M
 
 
+_RADIUS: dict = {}
+
+
+def corner_radius(sys: MultiDelaySystem, taus: tuple[int, ...]) -> float:
+    """Spectral radius of ``lifted_matrix(sys, taus)``, memoized on the system's matrices and
+    the delays (the region search asks the same corners of one loop again and again)."""
+    key = (sys.A0.tobytes(), tuple(d.B.tobytes() + d.C.tobytes() for d in sys.delays),
+           tuple(int(t) for t in taus))
+    if key not in _RADIUS:
+        if len(_RADIUS) > 4096:
+            _RADIUS.clear()
+        _RADIUS[key] = float(np.abs(np.linalg.eigvals(lifted_matrix(sys, taus))).max())
+    return _RADIUS[key]
+
+
 def vertex_radius(sys: MultiDelaySystem) -> float:
     """max spectral radius over the constant delays at the box's corners (necessary: < 1)."""
-    return max(float(np.abs(np.linalg.eigvals(lifted_matrix(sys, t))).max())
-               for t in vertices(sys))
+    return max(corner_radius(sys, t) for t in vertices(sys))
 
 
 def verify_multidelay(criterion: str, sys: MultiDelaySystem, values: dict,
@@ -463,13 +494,23 @@ def balancing(sys: MultiDelaySystem) -> tuple[np.ndarray, list[np.ndarray]]:
     return sz, sv
 
 
+#: ``analyze``'s modes: "exact" the vertex SDP (2^J blocks) only; "robust" the one-block SDP
+#: (``robust_blocks``) only; "robust+exact" the robust SDP first, the vertex SDP where its
+#: solution does not verify (the same verdict as "exact", faster where the robust one verifies)
+MODES = ("exact", "robust", "robust+exact")
+
+
 def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
             solver: str = "CLARABEL", passes: int = 3,
-            check_necessary: bool = True) -> MultiCertificate:
+            check_necessary: bool = True, mode: str = "robust+exact") -> MultiCertificate:
     """Certify ``sys`` for every delay sequence in its bands: solve the equilibrated SDP
     (re-equilibrating at the solution up to ``passes`` times while the margin is small) and
-    re-verify in numpy; certified only if the numpy verification passes."""
+    re-verify in numpy; certified only if the numpy verification passes (of the vertex blocks,
+    whichever SDP of ``MODES`` found the matrices)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
     bands = [(d.lo, d.hi) for d in sys.delays]
+    rho = float("nan")
     if check_necessary:
         rho = vertex_radius(sys)
         if rho >= 1.0:
@@ -479,26 +520,52 @@ def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
                                     message=f"constant-delay vertex radius {rho:.6f} >= 1")
     sz, sv = balancing(sys)
     ss = sys.scaled(sz, sv)
-    maps = linear_maps(criterion, ss)
+    robust = (mode != "exact" and _flags(criterion)[1]
+              and sum(d.hi > d.lo for d in sys.delays) >= 2)
+    best = None
+    if robust:
+        best = _passes(criterion, sys, ss, sz, sv, solver, passes, robust=True)
+        if not best.certified and mode == "robust+exact":
+            best = None
+    if best is None:
+        best = _passes(criterion, sys, ss, sz, sv, solver, passes, robust=False)
+    if best.certified and check_necessary:
+        best.vertex_max_radius = rho
+        best.necessary_ok = rho < 1.0
+    return best
+
+
+def _passes(criterion, sys, ss, sz, sv, solver, passes, robust) -> MultiCertificate:
+    """The SDP (vertex blocks, or with ``robust`` the one-block form) solved up to ``passes``
+    times, re-equilibrated at each solution; the best numpy verification of the vertex blocks
+    (their Jacobi scales at the solution, when the robust form found it)."""
+    bands = [(d.lo, d.hi) for d in sys.delays]
+    bk = criteria.NumpyBackend()
+    if robust:
+        specs = robust_variables(criterion, sys)
+        maps = linear_maps_of(specs, lambda V: robust_blocks(criterion, ss, V, bk))
+    else:
+        specs = variables(criterion, sys)
+        maps = linear_maps(criterion, ss)
     scales: dict = {}
     best: MultiCertificate | None = None
     for _ in range(max(1, passes)):
-        status, t, vals = _solve(criterion, ss, maps, scales, solver)
+        status, t, vals = solve(maps, scales, specs,
+                                [f"{k}>0" for k in positive_vars(criterion, sys)], solver)
         if not vals:
             if best is None:
                 best = MultiCertificate(criterion, bands, False, float("nan"), float("nan"),
                                         t, status, message="solver returned no point")
             break
-        c = verify_multidelay(criterion, sys, vals, scales, sz, sv, check_necessary=False)
-        c.t, c.status = t, status
+        lkf = {k: v for k, v in vals.items() if not k.startswith("lam_")}
+        vscales = jacobi(blocks(criterion, ss, lkf, bk)) if robust else scales
+        c = verify_multidelay(criterion, sys, lkf, vscales, sz, sv, check_necessary=False)
+        c.t, c.status = t, status + (" (robust form)" if robust else "")
         if best is None or (c.certified, c.margin) > (best.certified, best.margin):
             best = c
         if status == "optimal" and (t < -1e-6 or (c.certified and c.margin >= 1e-7)):
             break
         if t < -1e-3:
             break
-        scales = _jacobi(blocks(criterion, ss, vals, criteria.NumpyBackend()))
-    if best.certified and check_necessary:
-        best.vertex_max_radius = vertex_radius(sys)
-        best.necessary_ok = best.vertex_max_radius < 1.0
+        scales = jacobi((robust_blocks if robust else blocks)(criterion, ss, vals, bk))
     return best

@@ -10,13 +10,18 @@ loss). The region reported: the largest square box rtt1, rtt2 in [rtt_min, R] (b
 end from the necessary constant-delay condition at the box's corners), then for a few R2 the
 largest R1 with rtt2 <= R2 (the trade-off curve; each of its points numpy-verified when
 computed, or covered by the square box's certificate; only the box's matrices are stored).
+Each box's matrices come from the one-block robust SDP (``multidelay.robust_blocks``; with
+``exact_edge`` the vertex SDP is also tried on the next square box) and are verified on the
+2^J vertex blocks, as stored.
 
 Laws: A is modeled as it runs. T (timestamped, fixed lags, ``runtime.lawt``) makes the running
 loop one LTI system for every delay sequence within its lags; its certificate is a Lyapunov
 matrix (``lmi.law_t``) and its box follows from the lags (``runtime.lawt.box_for_lags``).
 B and C choose their horizon from the predictors every tick;
 the model covers a FIXED horizon only, so their running loop is reported "not certified" (with
-the reason); D's timestamp-fusing estimator has no model here: "not certified".
+the reason); D's timestamp-fusing estimator has no model here: "not certified". ``wncs
+certify`` adds, for each law not certified, the falsifier's worst case in a stated band
+(``sim.falsify.worst_case``).
 
 What the numbers mean at run time: ``rtt_min_samples`` / ``rtt_max_samples`` bound the round
 trip q_i of every packet pair on link i (eq. (2), the trace's and the simulator's quantity).
@@ -81,10 +86,11 @@ def system_for(gains, law: str, rtt_lo, rtt_hi, split2: str = "uplink"):
 
 
 def certify_box(gains, law: str, rtt_lo, rtt_hi, criterion: str = md.DEFAULT_CRITERION,
-                split2: str = "uplink") -> md.MultiCertificate:
-    """Certificate (numpy-verified or not) for round trips in the box [rtt_lo, rtt_hi]."""
+                split2: str = "uplink", mode: str = "robust+exact") -> md.MultiCertificate:
+    """Certificate (numpy-verified or not) for round trips in the box [rtt_lo, rtt_hi]
+    (``mode``: which SDP finds the matrices, ``multidelay.MODES``)."""
     _, sys = system_for(gains, law, rtt_lo, rtt_hi, split2)
-    return md.analyze(sys, criterion)
+    return md.analyze(sys, criterion, mode=mode)
 
 
 def _bisect(test, lo: int, hi: int) -> int:
@@ -111,9 +117,14 @@ def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "upli
 
 def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60,
                      criterion: str = md.DEFAULT_CRITERION, tradeoff_points: int = 2,
-                     split2: str = "uplink", lags: tuple[int, int] | None = None) -> Region:
+                     split2: str = "uplink", lags: tuple[int, int] | None = None,
+                     mode: str = "robust", exact_edge: bool = False) -> Region:
     """Maximal certified square box, then the trade-off curve (module docstring); law T:
-    ``law_t_region`` for ``lags``."""
+    ``law_t_region`` for ``lags``.
+
+    mode : the SDP of each box tried (``multidelay.MODES``; "robust": one block per box, the
+    fast default). exact_edge : then also the vertex SDP (2^J blocks, slow) at the next square
+    box(es) while it certifies them (the robust form can only certify less)."""
     law = law.upper()
     if law == "T":
         return law_t_region(gains, lags, split2)
@@ -130,7 +141,7 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
     def test(R1: int, R2: int) -> bool:
         if (R1, R2) in certs:
             return certs[(R1, R2)].certified
-        c = certify_box(gains, law, lo, [R1, R2], criterion, split2)
+        c = certify_box(gains, law, lo, [R1, R2], criterion, split2, mode)
         certs[(R1, R2)] = c
         reg.tried[f"{R1},{R2}"] = bool(c.certified)
         return c.certified
@@ -143,6 +154,13 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
             break
     reg.necessary_limit = nec - 1
     R = _bisect(lambda r: test(r, r), rtt_min - 1, nec)
+    while exact_edge and mode != "exact" and R + 1 < nec:
+        c = certify_box(gains, law, lo, [R + 1, R + 1], criterion, split2, "exact")
+        reg.tried[f"{R + 1},{R + 1} (exact)"] = bool(c.certified)
+        if not c.certified:
+            break
+        R += 1
+        certs[(R, R)] = c
     if R < rtt_min:
         reg.reason = "no box certified"
         return reg
@@ -152,11 +170,15 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
     pts = sorted({max(rtt_min, R - k * max(1, (R - rtt_min) // max(tradeoff_points, 1)))
                   for k in range(1, tradeoff_points + 1)} - {R})
     reg.tradeoff.append((R, R))
+    prev = None  # R1 of the previous (smaller) R2: a bound, as its box holds this one's
     for R2 in pts:
         top = nec
-        while top <= r_cap and corners_ok(top, R2):
+        while top <= r_cap and corners_ok(top, R2) and (prev is None or top <= prev):
             top += 1
+        if prev is not None:
+            top = min(top, prev + 1)
         R1 = _bisect(lambda r, R2=R2: test(r, R2), R, top)
+        prev = R1
         reg.tradeoff.append((R2, int(R1)))
     reg.tradeoff.sort()
     return reg
