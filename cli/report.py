@@ -129,7 +129,8 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
     res = run_check(gains, baseline=baseline,
                     requirements=None if sp is None else sp.requirements, min_d_M=min_dM,
                     max_rho=max_rho, rho_tol=rho_tol, criterion=criterion,
-                    solvers=solvers, search=search)
+                    solvers=solvers, search=search,
+                    deployed_law=None if sp is None else sp.deployment["law"])
     if junit:
         write_junit(junit, res)
     if as_json:

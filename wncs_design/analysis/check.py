@@ -464,6 +464,7 @@ def run_check(
     search: bool = False,
     d_cap: int | None = None,
     reuse: bool = False,
+    deployed_law: str | None = None,
 ) -> CheckResult:
     """Recompute the margins of a gain set (and of a baseline) and judge them (``wncs check``).
 
@@ -498,6 +499,8 @@ def run_check(
     reuse : bool
         Re-verify the gain file's stored certificate matrices in numpy before solving the SDP
         (:func:`reverify_stored`; the baseline is always solved).
+    deployed_law : str, optional
+        The spec's ``deployment.law``: the running-loop items (``loop_check.loop_items``).
 
     Returns
     -------
@@ -512,6 +515,7 @@ def run_check(
                                       rho_tol=rho_tol, stable_delays=stable_delays)
     gs, gfile = _load(gains)
     bm = baseline if isinstance(baseline, Margins) else None
+    bs = None
     if baseline is not None and bm is None:
         bs, bfile = _load(baseline)
         if bs.Ad.shape != gs.Ad.shape or bs.Bd.shape != gs.Bd.shape:
@@ -526,7 +530,9 @@ def run_check(
             and bm.d_M == D and bm.criterion == crit)
     cur = bm if same else compute_margins(gs, d_M=D, criterion=crit, solvers=solvers,
                                           search=search, d_cap=cap, file=gfile, reuse=reuse)
-    items = evaluate(cur, th, bm)
+    from .loop_check import loop_items
+
+    items = evaluate(cur, th, bm) + loop_items(gs, bs, deployed_law)
     return CheckResult(all(i.ok for i in items), items, cur, bm, th,
                        wall_s=time.perf_counter() - t0)
 

@@ -451,7 +451,8 @@ class Pipeline:
 
         with single_blas_thread():  # the margins' many small eigenproblems (_util.threads)
             chk = run_check(gp, baseline=self.opts.baseline, requirements=spec.requirements,
-                            solvers=self.opts.solvers, reuse=True)
+                            solvers=self.opts.solvers, reuse=True,
+                            deployed_law=spec.deployment["law"])
         write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
         write_junit(self.path("check.xml"), chk)
         res = make_report(gp, self.path("sweep.h5"), [run] if run else [],

@@ -142,7 +142,8 @@ def _make_report(gains, sweep, runs, *, out, spec, check, baseline, solvers, tit
     if check is None:
         check = run_check(gs, baseline=baseline,
                           requirements=None if sp is None else sp.requirements,
-                          solvers=solvers, reuse=True)
+                          solvers=solvers, reuse=True,
+                          deployed_law=None if sp is None else sp.deployment["law"])
     rep = build_report(gs, check, gains_file=gains_file, spec=sp, sweep=sw, runs=rr,
                        title=title, map_delays=tuple(map_delays))
     base = Path(out)

@@ -1,0 +1,90 @@
+"""`wncs check`'s running-loop items: the gain file's stored certificates of the loop the runtime
+runs (``running_loop/<law>``, written by ``wncs certify GAINS -o`` or the pipeline's kalman
+stage), each re-verified in numpy (``lmi.running_loop.verify_entry``; no solver), judged against
+the spec's deployed law and against the baseline's certified RTT box.
+
+Rules: a stored entry that claims "certified" and does not re-verify FAILS; the deployed law T
+(``deployment.law``) without a re-verified certificate FAILS (law T exists to be certified); a
+certified box smaller than the baseline's on either link FAILS; anything else is information
+("not certified" laws A-D are the paper's, certified only as the idealised model (14)).
+"""
+
+from __future__ import annotations
+
+from ..lmi import running_loop as rl
+
+
+def _box(entry: dict) -> list[int] | None:
+    import numpy as np
+
+    try:
+        return [int(v) for v in np.asarray(entry["rtt_max_samples"]).ravel()]
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _describe(box: list[int] | None, h: float) -> str:
+    if not box:
+        return "no box"
+    return ", ".join(f"rtt{i + 1} <= {r} ({r * 1000.0 * h:g} ms)" for i, r in enumerate(box))
+
+
+def loop_items(gs, baseline=None, deployed_law: str | None = None) -> list:
+    """CheckItems of the running-loop certificates of ``gs`` (a GainSet).
+
+    Parameters
+    ----------
+    gs : GainSet
+        The gains checked; their ``running_loop`` entries are re-verified in numpy.
+    baseline : GainSet, optional
+        Its re-verified boxes are the floor of the same law's box in ``gs``.
+    deployed_law : str, optional
+        The spec's ``deployment.law``: named in the item, and required certified when "T".
+
+    Returns
+    -------
+    list of CheckItem
+        One item per stored law (and one for the deployed law when nothing is stored for it),
+        plus one per law whose baseline box is certified.
+    """
+    from .check import CheckItem
+
+    items = []
+    stored = dict(gs.running_loop or {})
+    laws = sorted(stored) + ([deployed_law] if deployed_law and deployed_law not in stored else [])
+    base_boxes = {}
+    if baseline is not None:
+        for law, entry in (baseline.running_loop or {}).items():
+            if rl.verify_entry(baseline, law, entry).ok:
+                base_boxes[law] = _box(entry)
+    for law in laws:
+        tag = " (deployed)" if law == deployed_law else ""
+        name = f"running loop {law}{tag}"
+        entry = stored.get(law)
+        if entry is None:
+            ok = law != "T"
+            items.append(CheckItem(name, ok, None, kind="threshold" if law == "T" else "info",
+                                   message=f"no stored certificate of law {law}'s running loop "
+                                           f"(`wncs certify GAINS --law {law} -o GAINS`)"))
+            continue
+        chk = rl.verify_entry(gs, law, entry)
+        box = _box(entry) if chk.ok else None
+        claimed = bool(entry.get("certified"))
+        if chk.ok:
+            msg = (f"certified {_describe(box, gs.h)}, any delay sequence inside, re-verified in "
+                   f"numpy (margin {chk.margin:.3g})")
+            items.append(CheckItem(name, True, box, message=msg))
+        elif claimed or law == "T" and law == deployed_law:
+            items.append(CheckItem(name, False, None,
+                                   message=f"stored certificate does not re-verify: {chk.message}"))
+        else:
+            items.append(CheckItem(name, True, None, kind="info",
+                                   message=f"not certified ({chk.message})"))
+        if law in base_boxes and base_boxes[law]:
+            bb = base_boxes[law]
+            ok = box is not None and len(box) == len(bb) and all(a >= b for a, b in zip(box, bb, strict=True))
+            items.append(CheckItem(f"running loop {law} vs baseline", ok, box, baseline=bb,
+                                   kind="baseline",
+                                   message=f"certified box {_describe(bb, gs.h)} -> "
+                                           f"{_describe(box, gs.h)}"))
+    return items
