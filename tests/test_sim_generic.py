@@ -497,3 +497,28 @@ def test_paper_spec_setup_reproduces_the_figures_before():
         got = [s["stable"], s["diverged_at_s"], s["rms_tracking_deg"], s["max_abs_alpha_deg"],
                s["max_abs_u"]] + [fingerprint(getattr(r, a)) for a in ARRAYS]
         assert _close(got, BEFORE[f"moderate/{name}"]), name
+
+
+def test_run_file_names_noise_and_divergence_by_the_specs_outputs(tmp_path):
+    """RUN.h5 of a generic plant: per-output noise/divergence attributes under the spec's names
+    and units, y_meas (N, p), no pendulum-named dataset or attribute (issue 15 item 2)."""
+    import json
+
+    import h5py
+
+    from wncs_design.formats.run import read_run, write_run
+
+    spec = _spec(tmp_path, DC_MOTOR)
+    _, su, res = _run(spec, ctrls=("A",), seconds=1.0)
+    p = write_run(tmp_path / "run.h5", res)
+    with h5py.File(p) as f:
+        attrs = dict(f.attrs)
+        ds = set(f["controllers/A"])
+    outs = json.loads(attrs["outputs"])
+    assert [o["name"] for o in outs] == ["angle"] and outs[0]["unit"] == su.outputs[0].unit
+    assert attrs[su.outputs[0].key("noise")] == outs[0]["noise"] == su.noise[0]
+    assert attrs[su.outputs[0].key("diverge")] == su.diverge[0]
+    assert not any("deg" in k or "alpha" in k for k in attrs)
+    assert "alpha_meas" not in ds and "y_meas" in ds
+    back = read_run(p)["controllers"]["A"]
+    assert back["y_meas"].shape == (len(res.t), 1)

@@ -2,21 +2,25 @@
 
 Layout (written by ``write_run`` / ``write_output``, read by ``read_run``):
   attrs: schema, h [s], L, duration_s, seed, n_ticks, controllers (JSON list), split2,
-         diverge_deg, noise_deg, trace (path or ""), gains (path or ""), predictors (JSON),
-         provenance (JSON: tool version, time)
-  t (N,) [s]; reference (N,) [rad] (theta reference)
+         outputs (JSON: per measured output its name, unit, noise half-width and divergence
+         limit in that unit), noise_<name>_<unit> and diverge_<name>_<unit> per output (e.g.
+         noise_alpha_deg for the pendulum), trace (path or ""), gains (path or ""), predictors
+         (JSON), provenance (JSON: tool version, time)
+  t (N,) [s]; reference (N,) or (N, q) [model units] (per tracked output)
   delays/ca, sc1, cs2, sc2 (N,) int [samples], -1 = lost; delays/rtt_ms (N, 2) trace values
   controllers/<name>/  (name = law letter, e.g. "A")
-      x (N, n) plant state [rad, rad/s] (x = [alpha, alpha_dot, theta, theta_dot]);
-      u (N,) command computed by the controller [rad]; u_plant (N,) command acting [rad];
-      alpha_meas (N,) Sensor2 measurement with noise [rad];
+      x (N, n) plant state [model units] (the spec's states); u, u_plant (N,) or (N, m) the
+      command computed by the controller and the one acting [model units]; y_meas (N, p) the
+      measured outputs with noise; alpha_meas (N,): only where the spec's second output is
+      named alpha (the paper's Sensor2 row; readers of older files);
       H (N,) horizon used [samples]; Hhat (N, 2) predicted horizons; rtt (N, 2) measured RTT
       per node [samples] (eq. (3) age of the newest echo); xhat (N, n) estimate (16);
       xlaw (N, n) the state the law used (xhat[k+H] of (19), or law D's x_T);
       inside_region (N,) int8 runtime monitor: 1 = the tick's data ages inside the gain file's
       certified running-loop region, 0 = outside (always 0 without a certified region)
-      attrs: law, stable (bool), diverged_at_s (NaN if stable), rms_tracking_deg,
-             max_abs_alpha_deg, max_abs_u, rejected, stale (packets dropped by eq. (3)),
+      attrs: law, stable (bool), diverged_at_s (NaN if stable), the figures keyed by the
+             spec's names and units (rms_tracking_<unit>, max_abs_<name>_<unit>, ...),
+             rejected, stale (packets dropped by eq. (3)),
              region_certified (bool), ticks_outside, longest_excursion (ticks), time_outside_s,
              longest_excursion_s (runtime/monitor.py)
   montecarlo/ (optional) attrs: results (JSON of the table, settings and per-run summaries)
@@ -42,7 +46,7 @@ from ..errors import DataError
 SCHEMA = "wncs-run/1"
 
 #: Per-controller datasets of controllers/<name>/.
-RUN_ARRAYS = ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw",
+RUN_ARRAYS = ("x", "u", "u_plant", "y_meas", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw",
               "inside_region")
 #: Datasets of delays/.
 DELAY_ARRAYS = ("ca", "sc1", "cs2", "sc2", "rtt_ms")
@@ -82,8 +86,19 @@ def write_run(path: str | Path, res: RunLike) -> Path:
         f.attrs["seed"] = res.seed
         f.attrs["controllers"] = json.dumps(list(res.runs))
         f.attrs["split2"] = res.delays.split2
-        f.attrs["diverge_deg"] = res.diverge_deg
-        f.attrs["noise_deg"] = res.noise_deg
+        su = getattr(res, "setup", None)
+        if su is not None:  # per output, named by the spec (sim.setup.SimSetup)
+            outs = [{"name": sig.name, "unit": sig.unit, "noise": float(nz), "diverge": float(dv)}
+                    for sig, nz, dv in zip(su.outputs, su.noise, su.diverge, strict=True)]
+            f.attrs["outputs"] = json.dumps(outs)
+            for sig, o in zip(su.outputs, outs, strict=True):
+                f.attrs[sig.key("noise")] = o["noise"]
+                f.attrs[sig.key("diverge")] = o["diverge"]
+            names = [o["name"] for o in outs]
+        else:
+            f.attrs["diverge_deg"] = res.diverge_deg
+            f.attrs["noise_deg"] = res.noise_deg
+            names = ["", "alpha"]
         f.attrs["trace"] = str(res.attrs.get("trace", ""))
         f.attrs["gains"] = str(res.attrs.get("gains", ""))
         f.attrs["predictors"] = json.dumps(res.attrs.get("predictors", ""))
@@ -100,6 +115,8 @@ def write_run(path: str | Path, res: RunLike) -> Path:
         for name, r in res.runs.items():
             sg = cg.create_group(name)
             for k in RUN_ARRAYS:
+                if k == "alpha_meas" and (len(names) < 2 or names[1] != "alpha"):
+                    continue
                 if getattr(r, k, None) is not None:
                     sg.create_dataset(k, data=getattr(r, k), compression="gzip",
                                       compression_opts=1)

@@ -222,7 +222,14 @@ def describe_figures(summary: dict[str, Any], setup: SimSetup | None) -> list[st
         if sig.key("max_abs") in summary:
             out.append(f"max |{sig.name}| {summary[sig.key('max_abs')]:.3g}"
                        f"{' ' + sig.unit if sig.unit else ''}")
-    out.append(f"max |u| {summary['max_abs_u']:.3f}")
+    shown = False
+    for sig in su.inputs:   # per input in its display unit, where the figures have it
+        if sig.key("max_abs") in summary and sig.key("max_abs") != "max_abs_u":
+            out.append(f"max |{sig.name}| {summary[sig.key('max_abs')]:.3g}"
+                       f"{' ' + sig.unit if sig.unit else ''}")
+            shown = True
+    if not shown:
+        out.append(f"max |u| {summary['max_abs_u']:.3f} (model units)")
     return out
 
 
