@@ -3,18 +3,22 @@
 Per tick: two measurement datagrams decoded (and, with auth, opened: HMAC-SHA256 check, sequence
 and address checks), ``Controller.step`` (law C, persistence predictors: the controller's own
 cost), the command encoded (and sealed). Also the latency path of ``wncs hil``, which opens
-datagrams as they arrive during the tick: step and seal only. Prints p50/p99 of the thread's CPU time per tick
-[us] with authentication off and on, interleaved in blocks so that host load hits both alike,
-and the added cost (p50 and p99 difference). Then the cost of one 8-byte tag of a 19-byte body
-by three correct constructions of HMAC-SHA256: ``hmac.digest`` (one shot), a keyed
-``hmac.new`` object ``copy()``-ed per packet, and precomputed inner/outer ``hashlib`` states
-``copy()``-ed per packet (what ``PacketAuth`` uses), each checked against ``hmac.new``.
+datagrams as they arrive during the tick: step and seal only, the seal prepared before the tick
+(``PacketAuth.prepare`` of the command's ``'U' | ts``). Prints p50/p99 of the thread's CPU time
+per tick [us] with authentication off and on, interleaved in blocks so that host load hits both
+alike, and the added cost (p50 and p99 difference), per round and as a range over the rounds.
+Then the cost of one 8-byte tag of a 19-byte body by correct constructions of HMAC-SHA256:
+``hmac.digest`` (one shot), a keyed ``hmac.new`` object ``copy()``-ed per packet, precomputed
+inner/outer SHA-256 states ``copy()``-ed per packet with OpenSSL's (``hashlib``) and CPython's
+built-in SHA-256 (what ``PacketAuth`` uses where importable), each checked against ``hmac.new``;
+and the other parts of ``open`` (``compare_digest``, the trailer's unpacking).
 Run: ``.venv/bin/python benchmarks/bench_auth.py [--ticks N] [--rounds R]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,18 +28,37 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
+def _cpu_us(f, n: int, repeat: int = 7) -> float:
+    """us of thread CPU time per call of f (best of ``repeat`` runs of n calls)."""
+    import timeit
+
+    return min(timeit.Timer(f, timer=time.thread_time).repeat(number=n, repeat=repeat)) / n * 1e6
+
+
 def constructions(n: int = 50000) -> None:
-    """us per tag of the three constructions (best of 5 repeats of n)."""
+    """us per tag of the constructions and of open's other parts (thread CPU time)."""
     import hashlib
     import hmac
-    import timeit
+    import struct
+
+    from wncs_design.runtime import auth
 
     key, body = b"benchmark-key-0123456789", bytes(range(19))
     ref = hmac.new(key, body, "sha256").digest()[:8]
     keyed = hmac.new(key, digestmod="sha256")
     kb = key.ljust(64, b"\0")
-    inner = hashlib.sha256(bytes(b ^ 0x36 for b in kb))
-    outer = hashlib.sha256(bytes(b ^ 0x5C for b in kb))
+
+    def states(ctor):
+        inner = ctor(bytes(b ^ 0x36 for b in kb))
+        outer = ctor(bytes(b ^ 0x5C for b in kb))
+
+        def states_copy() -> bytes:
+            i = inner.copy()
+            i.update(body)
+            o = outer.copy()
+            o.update(i.digest())
+            return o.digest()[:8]
+        return states_copy
 
     def one_shot() -> bytes:
         return hmac.digest(key, body, "sha256")[:8]
@@ -45,17 +68,24 @@ def constructions(n: int = 50000) -> None:
         h.update(body)
         return h.digest()[:8]
 
-    def states_copy() -> bytes:
-        i = inner.copy()
-        i.update(body)
-        o = outer.copy()
-        o.update(i.digest())
-        return o.digest()[:8]
+    trailer = struct.Struct("<BI")
+    dgram = body + ref
 
-    for f in (one_shot, hmac_copy, states_copy):
+    rows = [("hmac.digest (one shot)", one_shot), ("hmac.new(key).copy()", hmac_copy),
+            ("states, hashlib (OpenSSL)", states(hashlib.sha256)),
+            (f"states, {auth._sha256.__module__}.sha256 (PacketAuth)", states(auth._sha256))]
+    for name, f in rows:
         assert f() == ref
-        t = min(timeit.repeat(f, number=n, repeat=5)) / n * 1e6
-        print(f"  tag by {f.__name__:12s} {t:5.2f} us")
+        print(f"  tag by {name:40s} {_cpu_us(f, n):5.2f} us")
+    cmp = _cpu_us(lambda: hmac.compare_digest(ref, ref), n)
+    print(f"  hmac.compare_digest of 8 bytes {'':17s} {cmp:5.2f} us")
+    print(f"  trailer unpack_from {'':28s} {_cpu_us(lambda: trailer.unpack_from(dgram, 14), n):5.2f} us")
+    a, rx = auth.PacketAuth(key, sender=0), auth.PacketAuth(key)
+    sealed = [a.seal(body[:14]) for _ in range(n * 7)]
+    it = iter(sealed)
+    op = _cpu_us(lambda: rx.open(next(it), "A"), n)
+    print(f"  PacketAuth.open (whole, in order) {'':14s} {op:5.2f} us")
+    print(f"  PacketAuth.seal (whole) {'':24s} {_cpu_us(lambda: a.seal(body[:14]), n):5.2f} us")
 
 
 def main() -> None:
@@ -63,14 +93,25 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=20000)
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    t0, c0 = time.perf_counter(), time.process_time()
+    added = []
     for r in range(args.rounds):
         print(f"round {r + 1}:")
-        tick_cost(args.ticks)
-    print("one tag (19-byte body):")
+        added.append(tick_cost(args.ticks))
+    a = np.array(added)      # rounds x (tick p50, tick p99, path p50, path p99)
+    print(f"added by auth over {args.rounds} rounds [us]: whole tick p50 {a[:, 0].min():+.1f} .. "
+          f"{a[:, 0].max():+.1f}, p99 {a[:, 1].min():+.1f} .. {a[:, 1].max():+.1f}; hil latency "
+          f"path p50 {a[:, 2].min():+.1f} .. {a[:, 2].max():+.1f}, p99 {a[:, 3].min():+.1f} .. "
+          f"{a[:, 3].max():+.1f} (target < 10 us)")
+    print("one tag (19-byte body), thread CPU time:")
     constructions()
+    print(f"bench: {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s CPU; "
+          f"load average {os.getloadavg()[0]:.1f}")
 
 
-def tick_cost(ticks: int) -> None:
+def tick_cost(ticks: int) -> tuple[float, float, float, float]:
+    """One interleaved round; prints and returns the added p50/p99 [us] of the whole tick and of
+    the hil latency path."""
     from test_runtime import paper_gains
 
     from wncs_design.runtime import Controller, PersistencePredictor
@@ -94,6 +135,7 @@ def tick_cost(ticks: int) -> None:
                 raw = [encode_measurement(i, max(kk - 3, 0), 0.01, max(kk - 3, 0)) for i in (0, 1)]
                 if auth:
                     raw = [nodes[i].seal(p) for i, p in enumerate(raw)]
+                    tx.prepare(encode_command(kk, 0.0)[:5])    # before the tick: 'U' | ts
                 t0 = time.thread_time_ns()
                 if auth:
                     arr = [decode_measurement(p) for p in (rx.open(d, i) for i, d in enumerate(raw))
@@ -117,13 +159,15 @@ def tick_cost(ticks: int) -> None:
         print(f"  law C tick, auth {'on ' if auth else 'off'}: cpu p50 {q[auth][0]:6.1f} us"
               f"   p99 {q[auth][1]:6.1f} us   ({us.size} ticks)")
     d = q[True] - q[False]
-    print(f"  added by auth: p50 {d[0]:+5.1f} us, p99 {d[1]:+5.1f} us (target < 10 us)")
+    print(f"  added by auth (2 opens + 1 seal): p50 {d[0]:+5.1f} us, p99 {d[1]:+5.1f} us "
+          f"(target < 10 us)")
     qp = {a: np.percentile(np.array(path[a][1000:]) / 1e3, [50, 99]) for a in (False, True)}
     dp = qp[True] - qp[False]
-    print(f"  latency path as in wncs hil (datagrams opened on arrival; step + seal): off "
+    print(f"  latency path as in wncs hil (datagrams opened on arrival; step + prepared seal): off "
           f"p50/p99 {qp[False][0]:.1f}/{qp[False][1]:.1f} us, on {qp[True][0]:.1f}/{qp[True][1]:.1f}"
           f" us, added p50 {dp[0]:+5.1f} us, p99 {dp[1]:+5.1f} us")
     assert rx.counts["ok"] == 2 * k[True]
+    return float(d[0]), float(d[1]), float(dp[0]), float(dp[1])
 
 
 if __name__ == "__main__":

@@ -109,3 +109,27 @@ def test_every_altered_byte_of_a_sealed_datagram_is_a_bad_tag(i, x):
     d[i] ^= x
     ctrl = PacketAuth(KEY)
     assert ctrl.open(bytes(d), "A") is None and ctrl.counts["bad_tag"] == 1
+
+
+def test_prepared_seal_is_the_same_datagram():
+    """``prepare(head)`` before the tick, then ``seal``: the datagram (tag included) equals the
+    one sealed in full, and HMAC-SHA256 by ``hmac``; a packet without that head is sealed in full
+    and the prepared state waits for the one with it."""
+    import hmac
+
+    from wncs_design.runtime.packets import encode_command, encode_poll
+
+    a, b = PacketAuth(KEY, seq_start=40), PacketAuth(KEY, seq_start=40)
+    for k in (5, 6, 2**32 + 7):
+        cmd = encode_command(k, 0.125 * k)
+        a.prepare(cmd[:5])
+        poll = encode_poll(k + 1)
+        assert a.seal(poll) == b.seal(poll)            # another head: sealed in full
+        d = a.seal(cmd)
+        assert d == b.seal(cmd)
+        assert d[-TAG_LEN:] == hmac.new(KEY, d[:-TAG_LEN], "sha256").digest()[:TAG_LEN]
+        assert a._pre is None
+    rx = PacketAuth(KEY, known=(255,))
+    assert rx.open(a.seal(encode_command(9, 1.0))) == encode_command(9, 1.0)
+    with pytest.raises(ValueError):
+        PacketAuth(KEY, sender=256)
