@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._util.executor import map_tasks
+from .._util.limits import dataset_values, text_attr
 from ..errors import DataError, InputError
 from ..formats.gainfile import read_facts, write_facts
 from ..lti.spectra import METHODS, rho_phi, rho_phi_pred_many
@@ -271,20 +272,25 @@ def read_sweep(path: str | os.PathLike) -> Sweep:
         raise DataError("not an HDF5 file, or corrupted (expected a wncs sweep file)",
                         file=file) from None
     with f:
-        attrs = _read_dict_attrs(f)
-        if attrs.get("schema") != SCHEMA:
+        try:
+            attrs = _read_dict_attrs(f)
+        except (OSError, TypeError, ValueError) as e:
+            raise DataError(f"unreadable attribute ({e})", file=file) from None
+        if text_attr(attrs.get("schema")) != SCHEMA:
             raise DataError(f"expected schema {SCHEMA!r}, got {attrs.get('schema')!r} "
                             "(not a wncs sweep file?)", file=file, field="schema")
-        need = ("axes/d", "axes/H", "phi/rho", "phi_pred/rho")
-        for k in need:
-            if k not in f or not isinstance(f[k], h5py.Dataset):
-                raise DataError("missing dataset", file=file, field=k)
-        d = np.asarray(f["axes/d"][()], dtype=np.int64).ravel()
-        H = np.asarray(f["axes/H"][()], dtype=np.int64).ravel()
-        rp = np.asarray(f["phi/rho"][()], dtype=float).ravel()
-        rq = np.asarray(f["phi_pred/rho"][()], dtype=float)
-        gains = read_facts(f["gains"]) if "gains" in f else {}
-        prov = read_facts(f["provenance"]) if "provenance" in f else {}
+        axes = {k: dataset_values(f, k, file=file).ravel() for k in ("axes/d", "axes/H")}
+        for k, v in axes.items():
+            if not np.all((v == np.round(v)) & (np.abs(v) < 2**62)):
+                raise DataError("expected integers [samples]", file=file, field=k)
+        d, H = (axes[k].astype(np.int64) for k in ("axes/d", "axes/H"))
+        rp = dataset_values(f, "phi/rho", file=file).ravel()
+        rq = dataset_values(f, "phi_pred/rho", file=file)
+        try:
+            gains = read_facts(f["gains"], file=file) if "gains" in f else {}
+            prov = read_facts(f["provenance"], file=file) if "provenance" in f else {}
+        except (OSError, TypeError, ValueError) as e:
+            raise DataError(f"unreadable group ({e})", file=file, field="gains") from None
     if rp.shape != d.shape:
         raise DataError(f"shape {rp.shape} does not match axes/d {d.shape}", file=file,
                         field="phi/rho")

@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import __version__
 from .._util.atomic import atomic_path
-from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS, real_values
+from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS, real_values, text_attr
 from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
@@ -213,6 +213,8 @@ def read_facts(g: h5py.Group, *, file: str | None = None, _depth: int = 0) -> di
     """Inverse of :func:`write_facts` ("none" attributes read back as None). Groups nested
     deeper than ``MAX_FACT_DEPTH`` and datasets above ``MAX_FACT_ELEMENTS`` raise DataError
     before anything of them is read."""
+    if not isinstance(g, h5py.Group):
+        raise DataError("expected a group", file=file, field=g.name.lstrip("/"))
     if _depth > MAX_FACT_DEPTH:
         raise DataError(f"groups nested too deep (more than {MAX_FACT_DEPTH} levels)",
                         file=file, field=g.name.lstrip("/"))
@@ -228,7 +230,7 @@ def read_facts(g: h5py.Group, *, file: str | None = None, _depth: int = 0) -> di
             v = int(v)
         elif isinstance(v, np.floating):
             v = float(v)
-        out[k] = None if v == "none" else v
+        out[k] = None if isinstance(v, str) and v == "none" else v
     for k, item in g.items():
         if isinstance(item, h5py.Group):
             out[k] = read_facts(item, file=file, _depth=_depth + 1)
@@ -319,9 +321,7 @@ def read_gains(path: str | os.PathLike) -> GainSet:
         raise DataError("not an HDF5 file, or corrupted (expected a wncs gain file)",
                         file=file) from None
     with f:
-        schema = f.attrs.get("schema")
-        if isinstance(schema, bytes):
-            schema = schema.decode()
+        schema = text_attr(f.attrs.get("schema"))
         if schema != SCHEMA:
             raise DataError(f"expected schema {SCHEMA!r}, got {schema!r} (not a wncs gain file?)",
                             file=file, field="schema")

@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import DataError
 from .gainfile import read_facts, write_facts
 
+_F32_MAX = float(np.finfo(np.float32).max)
 GRU_NAMES = ("W_r", "W_z", "W_h", "U_r", "U_z", "U_h", "b_r", "b_z", "b_h", "V", "c")
 
 
@@ -62,6 +63,9 @@ class GruParams:
             object.__setattr__(self, name, f(getattr(self, name)))
         object.__setattr__(self, "V", f(self.V).reshape(-1))
         object.__setattr__(self, "c", float(np.asarray(self.c, dtype=np.float64).reshape(-1)[0]))
+        if self.W_r.ndim != 2:
+            raise DataError(f"GRU weight W_r has shape {self.W_r.shape}, expected (hidden, n_lags)",
+                            field="W_r")
         n, m = self.W_r.shape
         expect = {
             "W_r": (n, m), "W_z": (n, m), "W_h": (n, m),
@@ -73,10 +77,11 @@ class GruParams:
             if a.shape != shape:
                 raise DataError(f"GRU weight {name} has shape {a.shape}, expected {shape}",
                                 field=name)
-            if not np.all(np.isfinite(a)):
-                raise DataError(f"GRU weight {name} has non-finite entries", field=name)
-        if not np.isfinite(self.c):
-            raise DataError("GRU output bias c is not finite", field="c")
+            if not np.all(np.abs(a) <= _F32_MAX):
+                raise DataError(f"GRU weight {name} has non-finite entries or entries beyond "
+                                "float32 (the rollout's type)", field=name)
+        if not abs(self.c) <= _F32_MAX:
+            raise DataError("GRU output bias c is not finite (or beyond float32)", field="c")
         object.__setattr__(self, "W_rzh", f(np.concatenate([self.W_r, self.W_z, self.W_h]).T))
         object.__setattr__(self, "b_rzh", f(np.concatenate([self.b_r, self.b_z, self.b_h])))
         object.__setattr__(self, "U_rz", f(np.concatenate([self.U_r, self.U_z]).T))
@@ -109,6 +114,10 @@ class GruParams:
 
 
 SCHEMA = "wncs-predictor/1"
+#: elements of one GRU weight at most (a 2,000-unit U matrix)
+_MAX_WEIGHTS = 4_000_000
+#: the longest input window [samples] (the paper: 50)
+_MAX_TAU = 100_000
 CELL = "paper-gru-reset-before-matmul"
 
 
@@ -182,6 +191,8 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
     """Read and validate a predictor file; any problem is a DataError naming file and field."""
     import h5py
 
+    from .._util.limits import dataset_values, text_attr
+
     p = str(path)
     if not Path(p).is_file():
         raise DataError("no such predictor file", file=p)
@@ -190,23 +201,22 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
     except OSError as e:
         raise DataError(f"not an HDF5 predictor file ({e})", file=p) from None
     with f:
-        schema = f.attrs.get("schema")
-        if isinstance(schema, bytes):
-            schema = schema.decode()
+        schema = text_attr(f.attrs.get("schema"))
         if schema != SCHEMA:
             raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=p, field="schema")
-        if "nodes" not in f or not len(f["nodes"]):
+        g_nodes = f.get("nodes")
+        if not isinstance(g_nodes, h5py.Group) or not len(g_nodes):
             raise DataError("no node models", file=p, field="nodes")
-        names = str(f.attrs.get("node_names", "")).split(",") if "node_names" in f.attrs \
-            else list(f["nodes"])
-        names = [n for n in names if n in f["nodes"]] or list(f["nodes"])
+        listed = text_attr(f.attrs.get("node_names"))
+        names = listed.split(",") if listed is not None else list(g_nodes)
+        names = [n for n in names if n in g_nodes] or list(g_nodes)
         nodes = []
         for name in names:
-            g = f["nodes"][name]
+            g = g_nodes[name]
             where = f"nodes/{name}"
-            cell = g.attrs.get("cell")
-            if isinstance(cell, bytes):
-                cell = cell.decode()
+            if not isinstance(g, h5py.Group):
+                raise DataError("expected a group", file=p, field=where)
+            cell = text_attr(g.attrs.get("cell"))
             if cell != CELL:
                 raise DataError(f"cell is {cell!r}, expected {CELL!r}", file=p,
                                 field=f"{where}.cell")
@@ -216,27 +226,59 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
             for k in ("tau", "input_offset_ms", "input_scale_ms"):
                 if k not in g.attrs:
                     raise DataError("missing attribute", file=p, field=f"{where}.{k}")
+            w = {k: dataset_values(g, k, file=p, field=f"{where}/{k}", max_size=_MAX_WEIGHTS)
+                 for k in GRU_NAMES}
+            if w["c"].size != 1:
+                raise DataError(f"expected one value, got shape {w['c'].shape}", file=p,
+                                field=f"{where}/c")
             try:
-                params = GruParams(**{k: g[k][()] for k in GRU_NAMES})
+                params = GruParams(**w)
             except DataError as e:
                 raise DataError(e.message, file=p, field=f"{where}/{e.field}") from None
-            tau = int(g.attrs["tau"])
-            scale = float(g.attrs["input_scale_ms"])
-            offset = float(g.attrs["input_offset_ms"])
-            if tau < 1:
-                raise DataError(f"tau must be >= 1, got {tau}", file=p, field=f"{where}.tau")
+            try:
+                tau, scale, offset, period, node = (
+                    _scalar(g.attrs[k], t) if k in g.attrs else default
+                    for k, t, default in (("tau", int, None), ("input_scale_ms", float, None),
+                                          ("input_offset_ms", float, None),
+                                          ("sample_period_ms", float, 5.0), ("node", int, 0)))
+                doubled = bool(_scalar(g.attrs.get("rtt_doubled", False), int))
+            except (TypeError, ValueError, OverflowError):
+                raise DataError("attributes tau, node (integers), input_offset_ms, "
+                                "input_scale_ms, sample_period_ms (numbers) and rtt_doubled "
+                                "(bool) must be scalars", file=p, field=where) from None
+            if not 1 <= tau <= _MAX_TAU:
+                raise DataError(f"tau must be in 1..{_MAX_TAU}, got {tau}", file=p,
+                                field=f"{where}.tau")
             if not (np.isfinite(scale) and scale > 0 and np.isfinite(offset)):
                 raise DataError("input scaling must be finite with scale > 0", file=p,
                                 field=f"{where}.input_scale_ms")
-            training = read_facts(g["training"]) if "training" in g else {}
+            training = _facts(g, "training", p, where)
             nodes.append(NodeModel(
                 name=name, params=params, tau=tau, offset_ms=offset, scale_ms=scale,
-                sample_period_ms=float(g.attrs.get("sample_period_ms", 5.0)),
-                node=int(g.attrs.get("node", 0)), rtt_doubled=bool(g.attrs.get("rtt_doubled",
-                                                                                False)),
-                training=training))
-        prov = read_facts(f["provenance"]) if "provenance" in f else {}
+                sample_period_ms=period, node=node, rtt_doubled=doubled, training=training))
+        prov = _facts(f, "provenance", p, "")
     return PredictorFile(nodes=nodes, provenance=prov, path=p)
+
+
+def _scalar(v: Any, kind: type) -> Any:
+    """A numeric attribute as ``kind`` (int: integral values only); TypeError/ValueError else."""
+    if isinstance(v, str | bytes) or np.ndim(v) != 0:
+        raise TypeError("not a scalar number")
+    x = float(v)
+    if kind is int:
+        if x != int(x):
+            raise ValueError("not an integer")
+        return int(x)
+    return x
+
+
+def _facts(g: Any, key: str, p: str, where: str) -> dict:
+    if key not in g:
+        return {}
+    try:
+        return read_facts(g[key], file=p)
+    except (OSError, TypeError, ValueError) as e:
+        raise DataError(f"unreadable ({e})", file=p, field=f"{where}/{key}".lstrip("/")) from None
 
 
 def default_predictor_path() -> Path:

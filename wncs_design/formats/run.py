@@ -37,9 +37,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from .._util.jsonio import jsonable
+from .._util.limits import MAX_SAMPLES, dataset_values, text_attr
 from ..errors import DataError
 
 SCHEMA = "wncs-run/1"
+#: elements of one per-controller dataset at most ((N, n) arrays: n = 8 states of N samples)
+_MAX_ELEMENTS = 8 * MAX_SAMPLES
 
 #: Per-controller datasets of controllers/<name>/.
 RUN_ARRAYS = ("x", "u", "u_plant", "alpha_meas", "H", "Hhat", "rtt", "xhat", "xlaw",
@@ -121,29 +124,51 @@ def read_run(path: str | Path) -> dict[str, Any]:
     except OSError:
         raise DataError("not an HDF5 file (expected a wncs run file)", file=file) from None
     with f:
-        schema = f.attrs.get("schema")
+        schema = text_attr(f.attrs.get("schema"))
         if schema != SCHEMA:
             raise DataError(f"schema is {schema!r}, expected {SCHEMA!r}", file=file,
                             field="schema")
-        out: dict[str, Any] = {"attrs": {k: _attr(v) for k, v in f.attrs.items()}}
+        try:
+            out: dict[str, Any] = {"attrs": {k: _attr(v) for k, v in f.attrs.items()}}
+        except (OSError, TypeError, ValueError) as e:
+            raise DataError(f"unreadable attribute ({e})", file=file) from None
         for k in ("controllers", "predictors", "provenance"):
             try:
                 out["attrs"][k] = json.loads(out["attrs"][k])
-            except (KeyError, TypeError, ValueError):
+            except (KeyError, TypeError, ValueError, RecursionError):
                 pass
         for k in ("t", "reference"):
-            if k not in f:
-                raise DataError("missing dataset", file=file, field=k)
-            out[k] = f[k][()]
-        out["delays"] = {k: v[()] for k, v in f["delays"].items()}
+            out[k] = dataset_values(f, k, file=file, as_float=False)
+        if out["t"].ndim != 1 or out["reference"].shape != out["t"].shape:
+            raise DataError(f"t and reference must be 1-D of one length, got {out['t'].shape} "
+                            f"and {out['reference'].shape}", file=file, field="reference")
+        out["delays"] = {k: dataset_values(g, k, file=file, field=f"delays/{k}", as_float=False)
+                         for g in [_group(f, "delays", file)] for k in g}
         out["controllers"] = {}
-        for name, g in f["controllers"].items():
-            d = {k: v[()] for k, v in g.items()}
+        for name in _group(f, "controllers", file):
+            g = _group(f["controllers"], name, file, f"controllers/{name}")
+            d: dict[str, Any] = {k: dataset_values(g, k, file=file, field=f"controllers/{name}/{k}",
+                                                   max_size=_MAX_ELEMENTS, as_float=False)
+                                for k in g}
             d["attrs"] = {k: _attr(v) for k, v in g.attrs.items()}
             out["controllers"][name] = d
         if "montecarlo" in f:
-            out["montecarlo"] = json.loads(f["montecarlo"].attrs["results"])
+            try:
+                out["montecarlo"] = json.loads(f["montecarlo"].attrs["results"])
+            except (KeyError, TypeError, ValueError, RecursionError, AttributeError):
+                raise DataError("expected a group with a JSON attribute 'results'", file=file,
+                                field="montecarlo") from None
     return out
+
+
+def _group(node: Any, key: str, file: str, field: str | None = None) -> Any:
+    import h5py
+
+    g = node.get(key)
+    if not isinstance(g, h5py.Group):
+        raise DataError("missing group" if g is None else "expected a group", file=file,
+                        field=field or key)
+    return g
 
 
 def _attr(v: Any) -> Any:
