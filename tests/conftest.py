@@ -105,5 +105,9 @@ def pytest_terminal_summary(terminalreporter):
     cases = getattr(mod, "CASES", None)
     if cases:
         terminalreporter.write_sep("-", "fuzz cases run")
+        out = getattr(mod, "OUTCOMES", {})
         for name, n in sorted(cases.items()):
-            terminalreporter.write_line(f"{name}: {n}")
+            split = {o: out.get((name, o), 0) for o in ("valid", "DataError")}
+            more = f" ({split['valid']} valid, {split['DataError']} DataError)" if any(
+                split.values()) else ""
+            terminalreporter.write_line(f"{name}: {n}{more}")

@@ -1,28 +1,35 @@
 """Property-based fuzzing (issue 17, item 5) of every decoder and reader of outside input: the
 runtime packets, the RTT-measurement packets, the spec loader, the trace and I/O-log readers
-(CSV and HDF5) and the gain-file reader. Arbitrary bytes and arbitrary mutations of a valid input
-must give a clean DataError/SpecError or a valid result, never another exception.
+(CSV and HDF5), the gain-file reader (HDF5 structures and raw bytes), RUN.h5, the predictor file
+and the sweep file. Arbitrary bytes and arbitrary mutations of a valid input must give a clean
+DataError/SpecError or a valid result (checked: shapes, and the runtime takes it), never another
+exception.
 
 Hangs and unbounded memory are excluded by construction (the size limits of
 ``wncs_design._util.limits`` are checked before reading) and exercised here by the shapes and
 lengths the strategies draw. HDF5 inputs are fuzzed at the structure level (datasets of any
-shape/dtype, attributes, groups: what h5py hands the reader), not by flipping bytes of the
-container, which would fuzz the HDF5 C library rather than our reader.
+shape/dtype, attributes, groups: what h5py hands the reader; for RUN.h5, the predictor and the
+sweep file up to four structural edits of a file their own writer wrote), not by flipping bytes
+of the container, which would fuzz the HDF5 C library rather than our reader.
 
-The number of cases per test is the ``max_examples`` of the hypothesis profile chosen in
-conftest.py (``WNCS_FUZZ_PROFILE``: "ci" = 10,000 per test, set by .ci/run; "dev" = 300, the
-default); the
-HDF5 readers and the spec loader run a fifth of it (``N_SLOW``). Each
-hypothesis example is a batch of ``BATCH`` cases (hypothesis' own per-example cost amortized),
-so a test runs ceil(cases / BATCH) examples; the cases actually run are counted in ``CASES``
-and printed at the end of the session.
+Every test runs the ``max_examples`` of the hypothesis profile chosen in conftest.py
+(``WNCS_FUZZ_PROFILE``: "ci" = 10,000 cases per test, set by .ci/run; "dev" = 300, the
+default). Each hypothesis example is a batch of cases (hypothesis' own per-example cost
+amortized), so a test runs ceil(cases / batch) examples; the HDF5 and spec cases of a batch run
+in WORKERS forked processes (``_pooled``). The cases actually run are counted in ``CASES``, the
+valid/DataError split of the HDF5 mutation tests in ``OUTCOMES``; both are printed at the end of
+the session.
 """
 
 from __future__ import annotations
 
+import atexit
 import json
 import math
+import os
+import shutil
 import tempfile
+import traceback
 from collections import Counter
 from pathlib import Path
 
@@ -36,11 +43,17 @@ from test_specs import GOOD
 from wncs_design.errors import DataError, SpecError
 
 CASES: Counter = Counter()
-_TMP = Path(tempfile.mkdtemp(prefix="wncs-fuzz-"))
+OUTCOMES: Counter = Counter()   # (reader, "valid" | "DataError") of the HDF5 mutation tests
+# case files on tmpfs where there is one (a file per case: the disk's journal costs more than the
+# reader), removed at exit; names carry the process id (the pool's workers write at once)
+_TMP = Path(tempfile.mkdtemp(prefix="wncs-fuzz-", dir="/dev/shm" if os.access("/dev/shm", os.W_OK)
+                             else None))
+atexit.register(shutil.rmtree, _TMP, True)
+
+
+def _tmp(name: str) -> Path:
+    return _TMP / f"{os.getpid()}-{name}"
 N_CASES = settings.default.max_examples
-# the HDF5 readers and the spec loader cost 5-100 ms a case on a loaded host (h5py's per-object
-# cost, YAML and the spec's ZOH/design parsing): a fifth of the cases, to fit the CI budget
-N_SLOW = max(1, N_CASES // 5)
 
 
 def fuzz(strategy, batch: int, cases: int | None = None):
@@ -51,6 +64,51 @@ def fuzz(strategy, batch: int, cases: int | None = None):
         return settings(max_examples=-(-n // batch))(
             given(st.lists(strategy, min_size=batch, max_size=batch))(f))
     return deco
+
+
+#: worker processes of the HDF5 readers' and the spec loader's cases (h5py's and YAML's per-object
+#: cost): one per core, at most WNCS_FUZZ_WORKERS (default 2); 1 = in this process
+WORKERS = max(1, min(os.cpu_count() or 1, int(os.environ.get("WNCS_FUZZ_WORKERS", "2"))))
+_POOL: list = []
+
+
+def _run_cases(fn, cases) -> tuple[Counter, Counter, str | None]:
+    """Run ``fn`` on each case (in a worker); the counts it added and the first failure's text."""
+    c0, o0 = Counter(CASES), Counter(OUTCOMES)
+    err = None
+    for case in cases:
+        try:
+            fn(case)
+        except Exception:  # noqa: BLE001 - reported to the main process, which fails the test
+            err = f"case {case!r}:\n{traceback.format_exc()}"
+            break
+    return CASES - c0, OUTCOMES - o0, err
+
+
+def _pooled(fn, batch: list) -> None:
+    """``fn(case)`` for every case of ``batch``, split over WORKERS forked processes; a failure
+    fails the test here with the case and the worker's traceback (hypothesis then shrinks the
+    batch as usual, each try running in the pool again)."""
+    if WORKERS == 1:
+        for case in batch:
+            fn(case)
+        return
+    if not _POOL:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        _POOL.append(ProcessPoolExecutor(WORKERS, mp_context=mp.get_context("fork")))
+        atexit.register(_POOL[0].shutdown)
+    parts = [batch[i::WORKERS] for i in range(WORKERS)]
+    errors = []
+    for fut in [_POOL[0].submit(_run_cases, fn, part) for part in parts if part]:
+        cases, outcomes, err = fut.result()
+        CASES.update(cases)
+        OUTCOMES.update(outcomes)
+        if err:
+            errors.append(err)
+    if errors:
+        raise AssertionError("a fuzz case failed in a worker process: " + errors[0])
 
 
 def _mutations(valid: bytes, max_edits: int = 4):
@@ -175,17 +233,16 @@ def _yaml_mutations():
     return st.lists(edit, min_size=1, max_size=4).map(apply)
 
 
-@fuzz(st.one_of(st.binary(max_size=64), _yaml_mutations()), 20, N_SLOW)
+@fuzz(st.one_of(st.binary(max_size=64), _yaml_mutations()), 20)
 def test_fuzz_spec_loader(batch):
-    for data in batch:
-        _one_spec(data)
+    _pooled(_one_spec, batch)
 
 
 def _one_spec(data):
     from wncs_design.spec.loader import load_spec
 
     CASES["spec.load_spec"] += 1
-    p = _TMP / "s.yaml"
+    p = _tmp("s.yaml")
     p.write_bytes(data)
     try:
         s = load_spec(p)
@@ -208,7 +265,7 @@ def _one_trace_csv(data):
     from wncs_design.network.traces import read_trace
 
     CASES["traces.read_trace(csv)"] += 1
-    p = _TMP / "t.csv"
+    p = _tmp("t.csv")
     p.write_bytes(data)
     try:
         tr = read_trace(p)
@@ -240,17 +297,16 @@ _ATTR_TEXT = st.text(st.characters(blacklist_characters="\x00", blacklist_catego
     "meta": st.one_of(st.just("{}"), _ATTR_TEXT),
     "h": st.one_of(st.none(), st.floats(allow_nan=True), _ATTR_TEXT),
     "aux": st.one_of(st.none(), st.tuples(_SHAPES, _DTYPES)),
-}), 10, N_SLOW)
+}), 10)
 def test_fuzz_trace_h5_reader(batch):
-    for d in batch:
-        _one_trace_h5(d)
+    _pooled(_one_trace_h5, batch)
 
 
 def _one_trace_h5(d):
     from wncs_design.network.traces import read_trace
 
     CASES["traces.read_trace(h5)"] += 1
-    p = _TMP / "t.h5"
+    p = _tmp("t.h5")
     with h5py.File(p, "w") as f:
         f.attrs["schema"] = d["schema"]
         f.attrs["names"] = d["names"]
@@ -284,7 +340,7 @@ def _one_log_csv(data):
     from wncs_design.formats.iolog import read_log
 
     CASES["iolog.read_log(csv)"] += 1
-    p = _TMP / "l.csv"
+    p = _tmp("l.csv")
     p.write_bytes(data)
     try:
         lg = read_log(p, min_samples=4, resample=True)
@@ -295,17 +351,17 @@ def _one_log_csv(data):
 
 @fuzz(st.tuples(st.lists(st.tuples(st.sampled_from(["t", "u", "theta", "alpha", "x"]), _SHAPES,
                                   _DTYPES, st.floats(-1e3, 1e3)), max_size=4),
-                st.booleans()), 10, N_SLOW)
+                st.booleans()), 10)
 def test_fuzz_iolog_h5_reader(batch):
-    for cols, resample in batch:
-        _one_log_h5(cols, resample)
+    _pooled(_one_log_h5, batch)
 
 
-def _one_log_h5(cols, resample):
+def _one_log_h5(case):
+    cols, resample = case
     from wncs_design.formats.iolog import read_log
 
     CASES["iolog.read_log(h5)"] += 1
-    p = _TMP / "l.h5"
+    p = _tmp("l.h5")
     with h5py.File(p, "w") as f:
         for name, shape, dtype, step in cols:
             if name in f:
@@ -341,10 +397,9 @@ _MATS = ("Ad", "Bd", "C", "C_track", "F0", "F1", "G", "H0", "K", "output_bounds"
     "facts": st.dictionaries(st.sampled_from(["certificate", "tuning", "provenance",
                                               "running_loop"]), _FACT, max_size=2),
     "facts_as_dataset": st.booleans(),
-}), 10, N_SLOW)
+}), 10)
 def test_fuzz_gain_file_reader(batch):
-    for d in batch:
-        _one_gains(d)
+    _pooled(_one_gains, batch)
 
 
 def _one_gains(d):
@@ -355,7 +410,7 @@ def _one_gains(d):
 
     CASES["gainfile.read_gains"] += 1
     gs = paper_gains().replace(output_bounds=np.array([1.0, 2.0]))
-    p = _TMP / "g.h5"
+    p = _tmp("g.h5")
     with h5py.File(p, "w") as f:
         f.attrs["schema"] = "wncs-gains/1"
         for k in ("h", "L", "d_m", "d_M"):
@@ -395,7 +450,183 @@ def _one_gain_bytes(data):
     from wncs_design.formats.gainfile import read_gains
 
     CASES["gainfile.read_gains(bytes)"] += 1
-    p = _TMP / "b.h5"
+    p = _tmp("b.h5")
     p.write_bytes(data)
     with pytest.raises(DataError):
         read_gains(p)
+
+
+# ------------------------------------------------------------------ HDF5: mutations of a valid file
+# A valid file written by the format's own writer, then per case up to four structural edits of
+# its objects (what h5py hands the reader): drop an object or attribute, replace a dataset by one
+# of another shape/dtype or by a group (or a group by a dataset), overwrite a dataset's values
+# (NaN, inf, huge, negative, zero), set an attribute to another value/type. Most cases stay close
+# to valid, so the readers' deep paths run (the valid/DataError split is counted in OUTCOMES).
+_VALUES = st.sampled_from([np.nan, np.inf, -np.inf, 1e308, -1.0, 0.0, 2.0**31, 0.5])
+_ATTR_VALUE = st.one_of(st.integers(-3, 2**40), st.floats(allow_nan=True), _ATTR_TEXT,
+                        st.sampled_from(["none", "[]", "{}", '["A"]', "null", "1e999"]),
+                        st.tuples(_SHAPES, _DTYPES))
+_H5_EDIT = st.tuples(st.sampled_from("dDrgvaA"), st.integers(0, 1 << 16), _SHAPES, _DTYPES,
+                     _VALUES, _ATTR_VALUE)
+_H5_EDITS = st.lists(_H5_EDIT, min_size=0, max_size=4)
+
+
+def _h5_objects(path: Path) -> tuple[list[str], list[str], list[tuple[str, str]]]:
+    """The datasets, the groups (root included) and the (object, attribute) pairs of a file."""
+    dsets, groups, attrs = [], ["/"], [("/", a) for a in h5py.File(path, "r").attrs]
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            (dsets if isinstance(obj, h5py.Dataset) else groups).append(name)
+            attrs.extend((name, a) for a in obj.attrs)
+        f.visititems(visit)
+    return dsets, groups, attrs
+
+
+def _mutate_h5(template: tuple[bytes, tuple], edits, p: Path) -> None:
+    """Write ``template`` (bytes, objects) to p and apply ``edits`` (see _H5_EDIT) in place."""
+    image, (dsets, groups, attrs) = template
+    p.write_bytes(image)
+    if not edits:
+        return
+    with h5py.File(p, "r+") as f:
+        for kind, i, shape, dtype, value, aval in edits:
+            try:
+                if kind in "dDrgv":
+                    name = dsets[i % len(dsets)] if kind != "D" else groups[1 + i % (len(groups) - 1)]
+                    if name not in f:
+                        continue
+                    if kind == "v" and isinstance(f[name], h5py.Dataset) and f[name].dtype.kind in "fiub":
+                        ds = f[name]
+                        ds[...] = np.asarray(value).astype(ds.dtype) if ds.dtype.kind == "f" or \
+                            np.isfinite(value) and 0 <= value < 2**31 else ds.dtype.type(0)
+                        continue
+                    del f[name]
+                    if kind == "r":
+                        _dataset(f, name, shape, dtype)
+                    elif kind == "g" or kind == "D" and i % 2:
+                        (f.create_group(name) if kind == "g" else _dataset(f, name, shape, dtype))
+                else:
+                    obj_name, a = attrs[i % len(attrs)]
+                    if obj_name not in f:
+                        continue
+                    obj = f[obj_name]
+                    if kind == "A":
+                        if a in obj.attrs:
+                            del obj.attrs[a]
+                    elif isinstance(aval, tuple):
+                        dt = np.dtype(aval[1])
+                        obj.attrs[a] = np.ones(aval[0], dt) if dt.kind != "S" else np.full(aval[0], b"x", dt)
+                    else:
+                        obj.attrs[a] = aval
+            except (ValueError, TypeError, KeyError):
+                continue      # an edit h5py refuses (e.g. an empty-shape attribute): skipped
+
+
+def _template(make) -> tuple[bytes, tuple]:
+    p = _tmp(f"template-{make.__name__}.h5")
+    make(p)
+    return p.read_bytes(), _h5_objects(p)
+
+
+_TEMPLATES: dict = {}
+
+
+def _h5_case(make, reader, edits, check, name: str) -> None:
+    """Mutate ``make``'s valid file by ``edits``, read it: a DataError or a valid result."""
+    tpl = _TEMPLATES.get(make)
+    if tpl is None:
+        tpl = _TEMPLATES[make] = _template(make)
+    p = _tmp(f"{name}.h5")
+    _mutate_h5(tpl, edits, p)
+    CASES[name] += 1
+    try:
+        out = reader(p)
+    except DataError:
+        OUTCOMES[name, "DataError"] += 1
+        return
+    OUTCOMES[name, "valid"] += 1
+    check(out)
+
+
+def _make_run(p: Path) -> None:
+    from types import SimpleNamespace
+
+    from wncs_design.formats.run import DELAY_ARRAYS, RUN_ARRAYS, write_run
+
+    n = 6
+    delays = SimpleNamespace(split2="uplink", **{k: np.arange(n) for k in DELAY_ARRAYS[:-1]},
+                             rtt_ms=np.ones((n, 2)))
+    # two of the RUN_ARRAYS (the writer skips absent ones): the reader reads each alike
+    arrays = {k: np.zeros((n, 4)) if k == "x" else np.ones(n) if k == "u" else None
+              for k in RUN_ARRAYS}
+    run = SimpleNamespace(**arrays, summary=lambda: {"law": "C", "stable": True, "rejected": 0})
+    res = SimpleNamespace(h=0.005, L=5, t=np.arange(n) * 0.005, reference=np.zeros(n), seed=1,
+                          diverge_deg=90.0, noise_deg=0.0, delays=delays, runs={"C": run},
+                          attrs={"trace": "t.csv", "gains": "g.h5", "predictors": {"C": "gru"}})
+    write_run(p, res)
+
+
+def _check_run(r) -> None:
+    assert isinstance(r["attrs"], dict) and r["t"].ndim == 1 and r["reference"].shape == r["t"].shape
+
+
+@fuzz(_H5_EDITS, 20)
+def test_fuzz_run_h5_reader(batch):
+    _pooled(_one_run, batch)
+
+
+def _one_run(edits):
+    from wncs_design.formats.run import read_run
+
+    _h5_case(_make_run, read_run, edits, _check_run, "run.read_run")
+
+
+def _make_predictor(p: Path) -> None:
+    from wncs_design.formats.predictor import GruParams, NodeModel, write_predictor
+
+    write_predictor(p, [NodeModel(f"rtt{i + 1}", GruParams.random(3, 2, seed=i), tau=4, node=i,
+                                  training={"epochs": 2, "loss": [0.5, 0.25]})
+                        for i in range(1)], {"tool": "test"})
+
+
+def _check_predictor(pf) -> None:
+    from wncs_design.runtime.gru import GruPredictor
+
+    assert pf.nodes and all(m.tau >= 1 and m.params.hidden >= 1 for m in pf.nodes)
+    GruPredictor(pf.nodes, horizon=2)                 # the runtime takes what the reader gives
+
+
+@fuzz(_H5_EDITS, 20)
+def test_fuzz_predictor_reader(batch):
+    _pooled(_one_predictor, batch)
+
+
+def _one_predictor(edits):
+    from wncs_design.formats.predictor import read_predictor
+
+    _h5_case(_make_predictor, read_predictor, edits, _check_predictor, "predictor.read_predictor")
+
+
+def _make_sweep(p: Path) -> None:
+    from wncs_design.analysis.sweep import Sweep, write_sweep
+
+    d, H = np.arange(5, 9), np.arange(0, 3)
+    rq = np.where(H[None, :] <= d[:, None], 0.9, np.nan)
+    write_sweep(p, Sweep(d=d, H=H, rho_phi=np.linspace(0.8, 1.1, 4), rho_pred=rq,
+                         gains={"F0": np.ones((1, 4))}, provenance={"tool": "test"}))
+
+
+def _check_sweep(sw) -> None:
+    assert sw.rho_pred.shape == (sw.d.size, sw.H.size) and sw.rho_phi.shape == sw.d.shape
+    sw.max_stable_d_phi, sw.max_stable_d_pred, sw.H_min_stable      # noqa: B018 - the properties run
+
+
+@fuzz(_H5_EDITS, 20)
+def test_fuzz_sweep_reader(batch):
+    _pooled(_one_sweep, batch)
+
+
+def _one_sweep(edits):
+    from wncs_design.analysis.sweep import read_sweep
+
+    _h5_case(_make_sweep, read_sweep, edits, _check_sweep, "sweep.read_sweep")
