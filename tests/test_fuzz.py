@@ -402,35 +402,44 @@ def test_fuzz_gain_file_reader(batch):
     _pooled(_one_gains, batch)
 
 
-def _one_gains(d):
+def _gain_template() -> bytes:
+    """The valid gain file the cases edit (the paper's gains, output bounds, no facts groups)."""
     from test_runtime import paper_gains
 
-    from wncs_design.formats.gainfile import read_gains
+    if "gains" not in _TEMPLATES:
+        gs = paper_gains().replace(output_bounds=np.array([1.0, 2.0]))
+        p = _tmp("gain-template.h5")
+        with h5py.File(p, "w") as f:
+            f.attrs["schema"] = "wncs-gains/1"
+            for k in ("h", "L", "d_m", "d_M"):
+                f.attrs[k] = getattr(gs, k)
+            for k in _MATS:
+                f.create_dataset(k, data=getattr(gs, k))
+        _TEMPLATES["gains"] = p.read_bytes()
+    return _TEMPLATES["gains"]
+
+
+def _one_gains(d):
+    from wncs_design.formats.gainfile import read_gains, write_facts
     from wncs_design.runtime import Controller, PersistencePredictor
 
     CASES["gainfile.read_gains"] += 1
-    gs = paper_gains().replace(output_bounds=np.array([1.0, 2.0]))
     p = _tmp("g.h5")
-    with h5py.File(p, "w") as f:
-        f.attrs["schema"] = "wncs-gains/1"
-        for k in ("h", "L", "d_m", "d_M"):
-            f.attrs[k] = getattr(gs, k)
-        for k, v in d["attrs"].items():
-            f.attrs[k] = v
-        for k in _MATS:
-            if k in d["drop"]:
-                continue
-            if k in d["reshape"]:
-                _dataset(f, k, *d["reshape"][k])
-            else:
-                f.create_dataset(k, data=getattr(gs, k))
-        for grp, facts in d["facts"].items():
-            if d["facts_as_dataset"]:
-                f.create_dataset(grp, data=np.zeros(2))
-                continue
-            from wncs_design.formats.gainfile import write_facts
-
-            write_facts(f.create_group(grp), facts if isinstance(facts, dict) else {"v": facts})
+    p.write_bytes(_gain_template())          # then the case's edits in place (none: as written)
+    if d["attrs"] or d["drop"] or d["reshape"] or d["facts"]:
+        with h5py.File(p, "r+") as f:
+            for k, v in d["attrs"].items():
+                f.attrs[k] = v
+            for k in _MATS:
+                if k in d["drop"] or k in d["reshape"]:
+                    del f[k]
+                if k in d["reshape"] and k not in d["drop"]:
+                    _dataset(f, k, *d["reshape"][k])
+            for grp, facts in d["facts"].items():
+                if d["facts_as_dataset"]:
+                    f.create_dataset(grp, data=np.zeros(2))
+                else:
+                    write_facts(f.create_group(grp), facts if isinstance(facts, dict) else {"v": facts})
     try:
         g = read_gains(p)
     except DataError:
