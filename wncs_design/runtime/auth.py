@@ -24,7 +24,8 @@ never from a spec. Used by ``wncs hil``, ``wncs measure`` and ``wncs net relay``
 
 Latency path: ``prepare(head)`` hashes, before the tick, the first bytes of the next datagram
 (the command's ``'U' | ts``, known before u is computed); the next ``seal`` of a packet starting
-with ``head`` then only hashes the rest (u, the trailer) and finishes both digests.
+with ``head`` then only hashes the rest (u, the trailer) and finishes both digests (it saves the
+two state copies, 0.1-0.5 us here: little, since SHA-256 compresses only whole 64-byte blocks).
 """
 
 from __future__ import annotations
