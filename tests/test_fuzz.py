@@ -86,7 +86,7 @@ def _run_cases(fn, cases) -> tuple[Counter, Counter, str | None]:
 
 
 def _pooled(fn, batch: list) -> None:
-    """``fn(case)`` for every case of ``batch``, split over WORKERS forked processes; a failure
+    """``fn(case)`` for every case of ``batch``, split over WORKERS processes; a failure
     fails the test here with the case and the worker's traceback (hypothesis then shrinks the
     batch as usual, each try running in the pool again)."""
     if WORKERS == 1:
@@ -95,14 +95,18 @@ def _pooled(fn, batch: list) -> None:
         return
     if not _POOL:
         import multiprocessing as mp
+        import threading
         from concurrent.futures import ProcessPoolExecutor
 
-        _POOL.append(ProcessPoolExecutor(WORKERS, mp_context=mp.get_context("fork")))
+        # fork is cheap, but a process with other threads (an earlier test's) could fork a lock
+        # held by one of them: then spawn
+        ctx = mp.get_context("fork" if threading.active_count() == 1 else "spawn")
+        _POOL.append(ProcessPoolExecutor(WORKERS, mp_context=ctx))
         atexit.register(_POOL[0].shutdown)
     parts = [batch[i::WORKERS] for i in range(WORKERS)]
     errors = []
     for fut in [_POOL[0].submit(_run_cases, fn, part) for part in parts if part]:
-        cases, outcomes, err = fut.result()
+        cases, outcomes, err = fut.result(timeout=600)     # a hung worker fails, not hangs
         CASES.update(cases)
         OUTCOMES.update(outcomes)
         if err:
