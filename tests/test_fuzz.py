@@ -606,7 +606,9 @@ def _check_predictor(pf) -> None:
     from wncs_design.runtime.gru import GruPredictor
 
     assert pf.nodes and all(m.tau >= 1 and m.params.hidden >= 1 for m in pf.nodes)
-    GruPredictor(pf.nodes, horizon=2)                 # the runtime takes what the reader gives
+    # the runtime takes what the reader gives (its horizon must be below every tau: a file with
+    # tau = 1 is readable, and GruPredictor refuses horizon >= tau with its own ValueError)
+    GruPredictor(pf.nodes, horizon=min(2, min(m.tau for m in pf.nodes) - 1))
 
 
 @fuzz(_H5_EDITS, 20)
