@@ -82,7 +82,8 @@ def wncs():
 
 # ----------------------------------------------------------------------------- fuzzing
 # hypothesis profiles of tests/test_fuzz.py, chosen by WNCS_FUZZ_PROFILE: "ci" (.ci/run sets
-# it) runs 10,000 cases per test, "dev" (the default, a local run) 300; both derandomized
+# it) runs 10,000 cases per test (2,000 for the HDF5 readers and the spec loader: test_fuzz's
+# HEAVY_CASES), "full" 10,000 for every test, "dev" (the default, a local run) 300; both derandomized
 # (fixed seed: the same cases every run), no example database, no deadline (the readers' size
 # limits, not a clock, exclude hangs).
 try:
@@ -96,6 +97,7 @@ else:
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                           HealthCheck.data_too_large])
     settings.register_profile("ci", max_examples=10_000, **_common)
+    settings.register_profile("full", max_examples=10_000, **_common)
     settings.register_profile("dev", max_examples=300, **_common)
     settings.load_profile(_os.environ.get("WNCS_FUZZ_PROFILE", "dev"))
 

@@ -13,8 +13,9 @@ sweep file up to four structural edits of a file their own writer wrote), not by
 of the container, which would fuzz the HDF5 C library rather than our reader.
 
 Every test runs the ``max_examples`` of the hypothesis profile chosen in conftest.py
-(``WNCS_FUZZ_PROFILE``: "ci" = 10,000 cases per test, set by .ci/run; "dev" = 300, the
-default). Each hypothesis example is a batch of cases (hypothesis' own per-example cost
+(``WNCS_FUZZ_PROFILE``: "ci" = 10,000 cases per test, set by .ci/run, except 2,000 for the
+HDF5 readers and the spec loader (``HEAVY_CASES``); "full" = 10,000 for every test; "dev" =
+300, the default). Each hypothesis example is a batch of cases (hypothesis' own per-example cost
 amortized), so a test runs ceil(cases / batch) examples; the HDF5 and spec cases of a batch run
 in WORKERS forked processes (``_pooled``). The cases actually run are counted in ``CASES``, the
 valid/DataError split of the HDF5 mutation tests in ``OUTCOMES``; both are printed at the end of
@@ -54,6 +55,10 @@ atexit.register(shutil.rmtree, _TMP, True)
 def _tmp(name: str) -> Path:
     return _TMP / f"{os.getpid()}-{name}"
 N_CASES = settings.default.max_examples
+#: cases of the HDF5 readers' and the spec loader's tests, about 10 ms of CPU each (h5py's and
+#: YAML's per-object cost): in the "ci" profile a fifth of N_CASES (2,000), so that CI stays well
+#: inside its 30 minutes; the "full" profile (WNCS_FUZZ_PROFILE=full) runs 10,000 of every test
+HEAVY_CASES = N_CASES // 5 if os.environ.get("WNCS_FUZZ_PROFILE") == "ci" else N_CASES
 
 
 def fuzz(strategy, batch: int, cases: int | None = None):
@@ -237,7 +242,7 @@ def _yaml_mutations():
     return st.lists(edit, min_size=1, max_size=4).map(apply)
 
 
-@fuzz(st.one_of(st.binary(max_size=64), _yaml_mutations()), 20)
+@fuzz(st.one_of(st.binary(max_size=64), _yaml_mutations()), 20, HEAVY_CASES)
 def test_fuzz_spec_loader(batch):
     _pooled(_one_spec, batch)
 
@@ -301,7 +306,7 @@ _ATTR_TEXT = st.text(st.characters(blacklist_characters="\x00", blacklist_catego
     "meta": st.one_of(st.just("{}"), _ATTR_TEXT),
     "h": st.one_of(st.none(), st.floats(allow_nan=True), _ATTR_TEXT),
     "aux": st.one_of(st.none(), st.tuples(_SHAPES, _DTYPES)),
-}), 10)
+}), 10, HEAVY_CASES)
 def test_fuzz_trace_h5_reader(batch):
     _pooled(_one_trace_h5, batch)
 
@@ -355,7 +360,7 @@ def _one_log_csv(data):
 
 @fuzz(st.tuples(st.lists(st.tuples(st.sampled_from(["t", "u", "theta", "alpha", "x"]), _SHAPES,
                                   _DTYPES, st.floats(-1e3, 1e3)), max_size=4),
-                st.booleans()), 10)
+                st.booleans()), 10, HEAVY_CASES)
 def test_fuzz_iolog_h5_reader(batch):
     _pooled(_one_log_h5, batch)
 
@@ -401,7 +406,7 @@ _MATS = ("Ad", "Bd", "C", "C_track", "F0", "F1", "G", "H0", "K", "output_bounds"
     "facts": st.dictionaries(st.sampled_from(["certificate", "tuning", "provenance",
                                               "running_loop"]), _FACT, max_size=2),
     "facts_as_dataset": st.booleans(),
-}), 10)
+}), 10, HEAVY_CASES)
 def test_fuzz_gain_file_reader(batch):
     _pooled(_one_gains, batch)
 
@@ -583,7 +588,7 @@ def _check_run(r) -> None:
     assert isinstance(r["attrs"], dict) and r["t"].ndim == 1 and r["reference"].shape == r["t"].shape
 
 
-@fuzz(_H5_EDITS, 20)
+@fuzz(_H5_EDITS, 20, HEAVY_CASES)
 def test_fuzz_run_h5_reader(batch):
     _pooled(_one_run, batch)
 
@@ -611,7 +616,7 @@ def _check_predictor(pf) -> None:
     GruPredictor(pf.nodes, horizon=min(2, min(m.tau for m in pf.nodes) - 1))
 
 
-@fuzz(_H5_EDITS, 20)
+@fuzz(_H5_EDITS, 20, HEAVY_CASES)
 def test_fuzz_predictor_reader(batch):
     _pooled(_one_predictor, batch)
 
@@ -636,7 +641,7 @@ def _check_sweep(sw) -> None:
     sw.max_stable_d_phi, sw.max_stable_d_pred, sw.H_min_stable      # noqa: B018 - the properties run
 
 
-@fuzz(_H5_EDITS, 20)
+@fuzz(_H5_EDITS, 20, HEAVY_CASES)
 def test_fuzz_sweep_reader(batch):
     _pooled(_one_sweep, batch)
 
