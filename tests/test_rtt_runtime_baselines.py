@@ -129,3 +129,21 @@ def test_law_c_runs_on_a_baseline_predictor_file(tmp_path, paper_gains_file):
     assert set(res.runs) == {"C", "C:persistence"}
     H = res.runs["C"].Hhat
     assert np.isfinite(H).sum() > 100 and np.all(H[np.isfinite(H)] >= 5)   # floored (30)
+
+
+def test_a_predictor_file_the_runtime_cannot_run_is_a_data_error(tmp_path):
+    """A GRU file whose input window tau is not longer than the horizon reads fine, but the
+    runtime cannot roll it out: load_predictor says so as a located DataError (found by the
+    predictor fuzz test), not a plain ValueError."""
+    import dataclasses
+
+    from wncs_design.errors import DataError
+    from wncs_design.formats.predictor import default_predictor_path, read_predictor, write_predictor
+    from wncs_design.runtime.predictor import load_predictor
+
+    pf = read_predictor(default_predictor_path())
+    short = [dataclasses.replace(n, tau=3) for n in pf.nodes]
+    p = tmp_path / "short.h5"
+    write_predictor(p, short)
+    with pytest.raises(DataError, match="runtime cannot use it"):
+        load_predictor(str(p), 0.005)

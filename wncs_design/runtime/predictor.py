@@ -14,6 +14,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from ..errors import DataError
+
 
 @runtime_checkable
 class RttPredictor(Protocol):
@@ -92,5 +94,8 @@ def load_predictor(path: str, h: float, nodes: Sequence[str] | None = None) -> R
     from ..formats.predictor import default_predictor_path, read_predictor
     from .baselines import from_predictor_file
 
-    return from_predictor_file(read_predictor(default_predictor_path() if path == "gru" else path),
-                               nodes)
+    pf = read_predictor(default_predictor_path() if path == "gru" else path)
+    try:
+        return from_predictor_file(pf, nodes)
+    except ValueError as e:  # a readable file the runtime cannot run (e.g. tau <= the horizon)
+        raise DataError(f"the runtime cannot use it: {e}", file=str(path)) from None
