@@ -17,20 +17,18 @@ constant input delay L (d_m defaults to L).
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
-from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from .._util.atomic import write_text
 from .._util.hashing import sha256_file
 from .._util.jsonio import jsonable
 from ..errors import DataError, InputError
 from ..formats.gainfile import GainSet, read_gains
+from .items import CheckItem
 
 DEFAULT_CRITERION = "wirtinger"
 #: delays scanned for the constant-delay stability range (beyond d_M), samples
@@ -69,28 +67,13 @@ class Margins:
     search: dict = field(default_factory=dict)
     d: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     rho: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    h: float = 0.0  # sample period [s], for the delays in ms of the messages (0: unknown)
 
     def summary(self) -> dict[str, Any]:
         out = asdict(self)
         out["d"] = np.asarray(self.d).tolist()
         out["rho"] = np.asarray(self.rho).tolist()
         return out
-
-
-@dataclass
-class CheckItem:
-    """One judged margin: ``name``, pass/fail, the value, its limit and the baseline's value."""
-
-    name: str
-    ok: bool
-    value: Any
-    limit: Any = None
-    baseline: Any = None
-    message: str = ""
-    kind: str = "threshold"  # "threshold" | "baseline" | "info"
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 # ----------------------------------------------------------------------------- computation
@@ -273,6 +256,7 @@ def compute_margins(
         cert_margin=float(cert.margin), certificate=jsonable(cert.summary()),
         rho_dM=float(rho[d == d_M][0]), rho_max=float(rho[rng].max()),
         max_stable_delay=max_stable_prefix(d, rho, gs.d_m), d_cap=cap, d=d, rho=rho,
+        h=float(gs.h),
     )
     if cert.certified:
         m.d_M_certified = d_M if search else None
@@ -332,7 +316,9 @@ def evaluate(cur: Margins, thresholds: Thresholds, baseline: Margins | None = No
     """Judge ``cur`` (computed at the required d_M) against thresholds and the baseline."""
     items: list[CheckItem] = []
     b = baseline
-    rng = f"d in [{cur.d_m}, {cur.d_M}] of the idealised model (14)"
+    ms = (f" samples ({cur.d_m * cur.h * 1e3:g}-{cur.d_M * cur.h * 1e3:g} ms)" if cur.h > 0
+          else " samples")
+    rng = f"d in [{cur.d_m}, {cur.d_M}]{ms} of the idealised model (14)"
     # 1. the certificate at the required d_M
     if cur.certified:
         msg = f"certified ({cur.criterion}) for {rng}, verified margin {cur.cert_margin:.3g}"
@@ -544,57 +530,4 @@ def _load(src: str | os.PathLike | GainSet) -> tuple[GainSet, str | None]:
 
 
 # ----------------------------------------------------------------------------- output
-def format_table(res: CheckResult) -> str:
-    """Human-readable lines: one per check, FAIL first-class."""
-    lines = []
-    w = max(len(i.name) for i in res.items)
-    for i in res.items:
-        tag = "ok  " if i.ok else "FAIL"
-        if i.kind == "info":
-            tag = "info"
-        lines.append(f"{tag}  {i.name:<{w}}  {i.message}")
-    failed = res.failed
-    lines.append("all margins hold" if not failed else
-                 "FAILED: " + ", ".join(i.name for i in failed))
-    return "\n".join(lines)
-
-
-def junit_xml(res: CheckResult, suite: str = "wncs check") -> str:
-    """JUnit XML: one testcase per check (info items are passing cases), failures with text."""
-    cases = []
-    for i in res.items:
-        body = ""
-        if not i.ok:
-            body = (f"<failure message={quoteattr(i.message)} type=\"MarginRegression\">"
-                    f"{escape(_detail(i))}</failure>")
-        cases.append(f'    <testcase classname="wncs.check" name={quoteattr(i.name)} '
-                     f'time="0">{body}</testcase>' if body else
-                     f'    <testcase classname="wncs.check" name={quoteattr(i.name)} time="0"/>')
-    n_fail = len(res.failed)
-    file = res.margins.file or ""
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        f'<testsuites name={quoteattr(suite)} tests="{len(res.items)}" failures="{n_fail}" '
-        f'errors="0" time="{res.wall_s:.3f}">\n'
-        f'  <testsuite name={quoteattr(suite)} tests="{len(res.items)}" failures="{n_fail}" '
-        f'errors="0" skipped="0" time="{res.wall_s:.3f}">\n'
-        f'    <properties><property name="gains" value={quoteattr(file)}/>'
-        f'<property name="baseline" value={quoteattr((res.baseline.file or "") if res.baseline else "")}/>'
-        f"</properties>\n"
-        + "\n".join(cases) + "\n  </testsuite>\n</testsuites>\n"
-    )
-
-
-def _detail(i: CheckItem) -> str:
-    def f(v: Any) -> str:
-        if isinstance(v, float):
-            return "nan" if math.isnan(v) else f"{v:.6g}"
-        return str(v)
-
-    return f"value={f(i.value)} limit={f(i.limit)} baseline={f(i.baseline)}: {i.message}"
-
-
-def write_junit(path: str | os.PathLike, res: CheckResult) -> Path:
-    """Write the JUnit XML atomically."""
-    write_text(path, junit_xml(res))
-    return Path(path)
+from .check_output import format_table, junit_xml, write_junit  # noqa: E402,F401 - the API

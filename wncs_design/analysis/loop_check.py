@@ -12,6 +12,7 @@ certified box smaller than the baseline's on either link FAILS; anything else is
 from __future__ import annotations
 
 from ..lmi import running_loop as rl
+from .items import CheckItem
 
 
 def _box(entry: dict) -> list[int] | None:
@@ -47,8 +48,6 @@ def loop_items(gs, baseline=None, deployed_law: str | None = None) -> list:
         One item per stored law (and one for the deployed law when nothing is stored for it),
         plus one per law whose baseline box is certified.
     """
-    from .check import CheckItem
-
     items = []
     stored = dict(gs.running_loop or {})
     laws = sorted(stored) + ([deployed_law] if deployed_law and deployed_law not in stored else [])
