@@ -11,6 +11,8 @@ synth         delay-robust F0 by LMIs, certified d_M, F1, H0, G, K  gains_lmi.h5
 tune          G minimizing rho(Phi(d_M)) of (15)                    gains_tuned.h5
 kalman        steady-state Kalman gain K of (16) from the spec      gains.h5 (final)
 analyze       (d, H) sweep of rho(Phi) (15) and rho(Phi') (41)      sweep.h5
+predictor     RTT predictor per node (selected on a generated       predictor.json,
+              trace of the network), closed loop of law C           predictor.h5
 simulate      controllers A, B, C on a trace of the spec's network  trace.h5, run.h5
 report        margins (check), HTML + PDF report                    check.json, check.xml,
                                                                     report.html, report.pdf
@@ -275,7 +277,8 @@ class Pipeline:
             raise
         wall = time.perf_counter() - t0
         rec.update(status="done", wall_s=round(wall, 3), facts=facts,
-                   outputs={o: sha256_file(self.path(o)) for o in st.outputs})
+                   outputs={o: sha256_file(self.path(o)) for o in st.outputs
+                            if o not in st.optional or self.path(o).is_file()})
         self.records.append(StageRecord(stage, "done", wall))
         self._save()
         self.echo(f"[{i}/{len(STAGES)}] {stage}: done in {wall:.1f} s")
@@ -401,13 +404,33 @@ class Pipeline:
                 "max_stable_d_pred": sw.max_stable_d_pred, "delays": delays,
                 "horizons": sw.provenance["horizons"]}
 
+    def _predictor(self) -> dict:
+        from ..formats.gainfile import read_gains
+        from ..sim.setup import setup_from_spec
+        from .predictor import choose_predictor
+
+        spec = self.design_spec
+        sim = dict(spec.simulation or {})
+        seed = self.opts.seed if self.opts.seed is not None else sim.get("seed",
+                                                                         _stages.DEFAULT_SEED)
+        res = choose_predictor(spec, read_gains(self.path("gains.h5")), self.path("predictor.h5"),
+                               setup=setup_from_spec(spec),
+                               forced=self.opts.predictors or sim.get("predictors"),
+                               sim_seed=int(seed), workers=self.opts.workers,
+                               scheduler=self.opts.scheduler, progress=self.opts.progress,
+                               log=self.echo)
+        if res["use"] == str(self.path("predictor.h5")):
+            res["use"] = "predictor.h5"    # relative to OUTDIR: the folder may move
+        write_text(self.path("predictor.json"), json.dumps(jsonable(res), indent=2) + "\n")
+        return {"mode": res["mode"], "use": res["use"], "winners": res["winners"]}
+
     def _simulate(self) -> dict:
         from ..formats.gainfile import read_gains
         from ..formats.run import write_run
         from ..network.generate import generate
         from ..network.traces import write_trace
         from ..sim.setup import setup_from_spec
-        from ..sim.simulate import default_predictor_kind, simulate
+        from ..sim.simulate import simulate
 
         spec = self.design_spec
         sim = dict(spec.simulation or {})
@@ -420,8 +443,9 @@ class Pipeline:
         write_trace(self.path("trace.h5"), trace)
         ctrls = tuple(self.opts.controllers or sim.get("controllers", _stages.DEFAULT_CONTROLLERS))
         setup = setup_from_spec(spec)
-        kind = (self.opts.predictors or sim.get("predictors")
-                or default_predictor_kind(gs.h, len(setup.node_rows)))
+        kind = json.loads(self.path("predictor.json").read_text())["use"]  # the predictor stage's
+        if kind == "predictor.h5":
+            kind = str(self.path("predictor.h5"))
         mon = getattr(spec, "monitor", None) or {"action": "alarm", "law": None}
         res = simulate(str(gp), str(self.path("trace.h5")), ctrls, duration_s=duration,
                        seed=int(sim.get("seed", _stages.DEFAULT_SEED) if seed is None else seed),
@@ -449,8 +473,10 @@ class Pipeline:
                             solvers=self.opts.solvers, reuse=True)
         write_text(self.path("check.json"), json.dumps(jsonable(chk.as_dict()), indent=2) + "\n")
         write_junit(self.path("check.xml"), chk)
+        pj = self.path("predictor.json")
+        pred = json.loads(pj.read_text()) if run and pj.is_file() else None
         res = make_report(gp, self.path("sweep.h5"), [run] if run else [],
-                          out=self.path("report"), spec=spec, check=chk)
+                          out=self.path("report"), spec=spec, check=chk, predictor=pred)
         return {"margins_ok": res.ok, "failed": [i.name for i in chk.failed],
                 "figures": res.figures, "sections": res.sections}
 

@@ -46,7 +46,8 @@ class Stage:
     ``wncs run``), ``design_spec`` (the spec after identification), ``logs`` / ``traces`` (the
     spec's I/O logs, the trace files its network names). ``options``: the ``wncs run`` options
     the result depends on, with their defaults (None: the spec's value or the library's).
-    ``needs``: the spec attribute without which the stage is not needed.
+    ``needs``: the spec attribute without which the stage is not needed; ``optional``: outputs
+    written only in some modes.
     """
 
     name: str
@@ -59,6 +60,8 @@ class Stage:
     function: str
     command: str
     needs: tuple[str, str] | None = field(default=None)
+    #: outputs written only in some modes (hashed when present)
+    optional: tuple[str, ...] = field(default=())
 
     def resolve(self) -> Callable[..., Any]:
         """The library function (``module:name``) this stage calls."""
@@ -92,9 +95,20 @@ STAGES: tuple[Stage, ...] = (
           {"gains": "gains.h5"}, {"delays": DEFAULT_DELAYS, "horizons": None},
           ("wncs_design.analysis.sweep", "wncs_design.lti.spectra"),
           ("sweep.h5",), "wncs_design.pipeline.stages:analyze", "wncs analyze"),
+    Stage("predictor", "RTT predictor per node for the spec's network, closed loop of law C",
+          ("network", "simulation", "rtt"),
+          {"trace": "traces", "gains": "gains.h5"},
+          {"predictors": None, "seed": None},
+          ("wncs_design.pipeline.predictor", "wncs_design.rtt.select", "wncs_design.rtt.evaluate",
+           "wncs_design.rtt.baselines", "wncs_design.runtime", "wncs_design.formats.predictor",
+           "wncs_design.sim", "wncs_design.network"),
+          ("predictor.json", "predictor.h5"), "wncs_design.pipeline.predictor:choose_predictor",
+          "wncs rtt select --spec", needs=("network", "the spec has no network section"),
+          optional=("predictor.h5",)),
     Stage("simulate", "controllers on a trace of the spec's network",
           ("network", "simulation", "monitor"),
-          {"trace": "traces", "gains": "gains.h5"},
+          {"trace": "traces", "gains": "gains.h5", "selection": "predictor.json",
+           "predictor": "predictor.h5?"},
           {"duration_s": None, "controllers": None, "predictors": None, "seed": None},
           ("wncs_design.sim.simulate", "wncs_design.formats.run", "wncs_design.runtime",
            "wncs_design.network", "wncs_design.rtt"),
@@ -102,6 +116,7 @@ STAGES: tuple[Stage, ...] = (
           needs=("network", "the spec has no network section")),
     Stage("report", "margins (check), HTML + PDF report", ("requirements", "name"),
           {"gains": "gains.h5", "sweep": "sweep.h5", "run": "run.h5?",
+           "predictor": "predictor.json?",
            "baseline": "option:baseline", "spec": "design_spec"},
           {"baseline": None, "solvers": None},
           ("wncs_design.report", "wncs_design.analysis.check", "wncs_design.lmi",

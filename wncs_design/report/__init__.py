@@ -74,6 +74,7 @@ def make_report(
     solvers: tuple[str, ...] | None = None,
     title: str | None = None,
     map_delays: tuple[int, int] = (0, 60),
+    predictor: dict | None = None,
 ) -> ReportFiles:
     """Write the margin report, ``out``.html and ``out``.pdf, for a gain set.
 
@@ -104,6 +105,9 @@ def make_report(
     map_delays : (int, int)
         Delays (lo, hi) [samples] of the (d, H) map computed when no sweep is given
         (H = lo .. hi too).
+    predictor : dict, optional
+        The predictor stage's ``predictor.json`` (``wncs run``): adds the "RTT predictor"
+        section (which predictor per node, why, and law C's closed-loop Monte Carlo).
 
     Returns
     -------
@@ -116,11 +120,11 @@ def make_report(
     with single_blas_thread():  # many small eigenproblems: see _util.threads
         return _make_report(gains, sweep, runs, out=out, spec=spec, check=check,
                             baseline=baseline, solvers=solvers, title=title,
-                            map_delays=map_delays)
+                            map_delays=map_delays, predictor=predictor)
 
 
-def _make_report(gains, sweep, runs, *, out, spec, check, baseline, solvers, title, map_delays
-                 ) -> ReportFiles:
+def _make_report(gains, sweep, runs, *, out, spec, check, baseline, solvers, title, map_delays,
+                 predictor=None) -> ReportFiles:
     from ..analysis.check import run_check
     from ..analysis.sweep import read_sweep
     from ..formats.run import read_run
@@ -144,7 +148,7 @@ def _make_report(gains, sweep, runs, *, out, spec, check, baseline, solvers, tit
                           requirements=None if sp is None else sp.requirements,
                           solvers=solvers, reuse=True)
     rep = build_report(gs, check, gains_file=gains_file, spec=sp, sweep=sw, runs=rr,
-                       title=title, map_delays=tuple(map_delays))
+                       title=title, map_delays=tuple(map_delays), predictor=predictor)
     base = Path(out)
     if base.suffix.lower() in (".html", ".pdf"):
         base = base.with_suffix("")

@@ -554,8 +554,12 @@ def build_report(
     runs: list[dict] | None = None,
     title: str | None = None,
     map_delays: tuple[int, int] = DEFAULT_MAP_D,
+    predictor: dict | None = None,
 ) -> Report:
-    """The report for ``gs``: sections in reading order (summary first)."""
+    """The report for ``gs``: sections in reading order (summary first); ``predictor``: the
+    predictor stage's predictor.json (its section is added when given)."""
+    from .predictor import section_predictor
+
     runs = list(runs or [])
     name = getattr(spec, "raw", {}).get("name") if spec is not None else None
     title = title or f"wncs margin report: {name or Path(gains_file or 'gains').stem}"
@@ -572,7 +576,7 @@ def build_report(
         section_poles(gs, check),
         section_rtt(runs, gs),
         section_responses(runs, gs, spec),
-    ]
+    ] + ([section_predictor(predictor)] if predictor is not None else [])
     now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     from .. import __version__
 

@@ -166,6 +166,26 @@ def select_trace(trace: str, candidates: Sequence[str] = CANDIDATES, horizon: in
             "nodes": nodes}
 
 
+def select_memory(trace: Any, source: str, candidates: Sequence[str] = CANDIDATES,
+                  horizon: int = 7, train_fraction: float = 0.8, rmse_tolerance: float = 0.05,
+                  floor: int | None = FLOOR_SAMPLES, gru_file: str | None = None,
+                  log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """:func:`select_trace` on an in-memory Trace (``wncs run``'s generated selection trace,
+    named ``source`` in the table); GRU candidates are scored from ``gru_file`` as it is."""
+    from dataclasses import replace
+
+    from .series import series_from_trace
+
+    nodes = []
+    for j in range(len(trace.names)):
+        s = replace(series_from_trace(trace, j + 1), source=source)
+        nodes.append(select_series(s, j + 1, candidates, horizon, train_fraction, rmse_tolerance,
+                                   floor, gru_file=gru_file, log=log))
+    return {"trace": source, "candidates": list(candidates), "horizon": horizon,
+            "train_fraction": train_fraction, "rule": RULE.format(tol=rmse_tolerance),
+            "nodes": nodes}
+
+
 def format_selection(res: dict[str, Any]) -> str:
     """Plain-text table per node, the winner and why."""
     lines = [f"rule: {res['rule']}"]

@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import SpecError
 from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
 from . import schema as _schema
+from .rtt import parse_rtt
 from .values import (  # noqa: F401 (re-exported: importer and netspec use them)
     _FLOAT_RE,
     FIELD_HINTS,
@@ -479,6 +480,7 @@ class SystemSpec:
     raw: dict
     lines: dict[str, int]
     monitor: dict = field(default_factory=lambda: {"action": "alarm", "law": None})
+    rtt: dict = field(default_factory=dict)  # section rtt with defaults (spec.rtt.parse_rtt)
 
     def line_of(self, path: str) -> int | None:
         """1-based line of a field path like ``design.lqr.Q`` (or of its nearest parent)."""
@@ -578,7 +580,8 @@ def load_spec(path: str | Path) -> SystemSpec:
     return SystemSpec(path=p, sha256=hashlib.sha256(data).hexdigest(), plant=plant,
                       design=design, network=network, requirements=requirements, logs=logs,
                       simulation=simulation, raw=value, lines=ctx.lines,
-                      monitor=_parse_monitor(ctx, value.get("monitor")))
+                      monitor=_parse_monitor(ctx, value.get("monitor")),
+                      rtt=parse_rtt(ctx, value.get("rtt")))
 
 
 def default_spec_path() -> Path:

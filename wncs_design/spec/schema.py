@@ -41,6 +41,7 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("logs", "list of paths", "I/O logs for `wncs identify` (relative to the spec)"),
         Field("simulation", "mapping", "options of `wncs simulate` / the simulate stage"),
         Field("monitor", "mapping", "runtime monitor of the certified RTT region"),
+        Field("rtt", "mapping", "RTT predictor choice of `wncs run` (section `rtt`)"),
         Field("provenance", "mapping", "where the spec came from (free)"),
         NOTE)),
     "plant": ("plant", (
@@ -169,8 +170,9 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("controllers", "list of laws", "laws run side by side", "[A, B, C]",
               allowed=("A", "B", "C", "D")),
         Field("seed", "integer", "seed of trace and noise"),
-        Field("predictors", "string", "RTT predictors (persistence, oracle, const:N, gru, "
-              "a file)", "gru if shipped, else persistence"),
+        Field("predictors", "string", "RTT predictor of laws B/C, forced (persistence, "
+              "oracle, const:N, gru, a file; ar, markov, rfc6298: fitted on the selection "
+              "trace of section `rtt`)", "the predictor stage's choice (section `rtt`)"),
         Field("reference", "mapping or list of q mappings", "the reference per tracked output "
               "(section simulation.reference[])", "pendulum: the +-5 deg trapezoid; else a "
               "unit step at 1 s"),
@@ -191,6 +193,27 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("slope", "number", "ramp slope", "0", unit="display units per s"),
         Field("file", "path", "csv: file with columns t [s], value (relative to the spec)"),
         Field("column", "string", "csv: value column", "the last"),
+        NOTE)),
+    # the RTT predictor stage of `wncs run` (issue 20; wncs_design.pipeline.predictor)
+    "rtt": ("rtt", (
+        Field("select", "boolean", "pick each node's RTT predictor for laws B/C among "
+              "`candidates` on a generated trace of the spec's network (fit on its first 80 %, "
+              "scored on the rest); false: simulation.predictors, else the shipped GRU where "
+              "it fits (h = 5 ms, 2 nodes), else persistence. An explicit simulation.predictors "
+              "(or `wncs run --predictors`) forces a predictor and skips the selection",
+              "true"),
+        Field("candidates", "list of strings", "predictors compared (gru: the shipped file as "
+              "it is, never retrained by `wncs run`; used only where it fits)",
+              "[persistence, rfc6298, markov, ar, gru]",
+              allowed=("persistence", "rfc6298", "markov", "ar", "gru")),
+        Field("duration", "number > 0", "length of the generated selection trace", "60",
+              unit="s"),
+        Field("seed", "integer", "seed of the selection trace", "network.seed + 1"),
+        Field("closed_loop_runs", "integer >= 0", "Monte Carlo of law C per predictor: "
+              "generated congestion traces per severity (mild, moderate, severe); 0: not run",
+              "3"),
+        Field("closed_loop_duration", "number > 0", "length of each Monte Carlo run", "6",
+              unit="s"),
         NOTE)),
 }
 
