@@ -30,7 +30,8 @@ def setup(paper_gains_file, default_spec_file, tmp_path_factory):
     shutil.copyfile(default_spec_file, spec)
     text = spec.read_text().replace("min_d_M: 17", "min_d_M: 14")
     assert "min_d_M: 14" in text
-    spec.write_text(text)
+    # the predictor stage: persistence is forced below; its closed loop kept small
+    spec.write_text(text + "\nrtt:\n  closed_loop_runs: 1\n  closed_loop_duration: 4\n")
     opts = Options(gains=str(gp), delays="0:20", duration_s=2.0, predictors="persistence",
                    solvers=("CLARABEL",), workers=1, progress=False)
     out = tmp / "out"
@@ -47,9 +48,15 @@ def test_first_run_does_every_stage(setup):
     st = _status(res)
     assert st["identify"] == "not needed"  # the default spec names no logs
     assert all(st[s] == "done" for s in STAGES[1:]), st
-    for f in ("gains_lmi.h5", "gains_tuned.h5", "gains.h5", "sweep.h5", "trace.h5", "run.h5",
-              "check.json", "check.xml", "report.html", "report.pdf", "manifest.json"):
+    for f in ("gains_lmi.h5", "gains_tuned.h5", "gains.h5", "sweep.h5", "predictor.json",
+              "trace.h5", "run.h5", "check.json", "check.xml", "report.html", "report.pdf",
+              "manifest.json"):
         assert (out / f).is_file(), f
+    # the forced predictor: no selection, no predictor file; the simulation and report use it
+    assert not (out / "predictor.h5").exists()
+    pred = json.loads((out / "predictor.json").read_text())
+    assert pred["mode"] == "forced" and pred["use"] == "persistence"
+    assert pred["closed_loop"]["ran"] and pred["closed_loop"]["settings"]["runs"] == 1
     man = json.loads((out / "manifest.json").read_text())
     assert man["schema"] == "wncs-pipeline/1"
     for s in STAGES[1:]:
@@ -57,6 +64,10 @@ def test_first_run_does_every_stage(setup):
         assert rec["status"] == "done" and rec["wall_s"] >= 0
         assert rec["inputs"]["code"] and rec["outputs"]
     assert man["stages"]["report"]["facts"]["margins_ok"] is True
+    assert man["stages"]["simulate"]["facts"]["predictors"] == "persistence"
+    assert man["stages"]["report"]["facts"]["sections"]["predictor"] is True
+    html = (out / "report.html").read_text()
+    assert "RTT predictor" in html and "forced by simulation.predictors" in html
     chk = json.loads((out / "check.json").read_text())
     assert chk["ok"] and chk["margins"]["d_M"] == 14
     # the final gain file: tuned G, K of (16) recomputed from the spec, provenance of each stage
@@ -113,7 +124,8 @@ def test_change_reruns_only_downstream(setup):
     spec.write_text(spec.read_text().replace("max_rho: 1.0", "max_rho: 0.9999"))
     st = _status(run_pipeline(spec, setup["out"], options=setup["opts"]))
     assert st["report"] == "done"
-    assert all(st[s] == "skipped" for s in ("synth", "tune", "kalman", "analyze", "simulate"))
+    assert all(st[s] == "skipped" for s in ("synth", "tune", "kalman", "analyze", "predictor",
+                                            "simulate"))
     # a deleted output reruns its stage; its unchanged content leaves the rest skipped
     (setup["out"] / "sweep.h5").unlink()
     opts = setup["opts"]

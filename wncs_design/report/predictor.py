@@ -14,6 +14,11 @@ def _pct(v: Any) -> str:
     return "n/a" if v is None else f"{100.0 * float(v):.1f} %"
 
 
+def _num(v: Any, spec: str) -> str:
+    """A number for a cell; None / NaN (JSON writes NaN as null): "n/a"."""
+    return "n/a" if v is None or v != v else format(float(v), spec)
+
+
 def _ci(v: Any, prec: int = 2) -> str:
     lo, hi = (v or [None, None])[:2]
     if lo is None or hi is None or lo != lo or hi != hi:
@@ -48,9 +53,9 @@ def closed_loop_table(cl: dict[str, Any]) -> Table:
         for label, v in row.items():
             d = v.get(f"rms_minus_{first}", {})
             paired = ("" if label == first else
-                      f"{d.get('mean', float('nan')):+.3f} {_ci(d.get('ci95'), 3)}")
+                      f"{_num(d.get('mean'), '+.3f')} {_ci(d.get('ci95'), 3)}")
             rows.append([sev, label, f"{v['stable']}/{v['runs']}", f"{v['p_stable']:.2f}",
-                         _ci(v["ci95"]), f"{v['rms_tracking_mean']:.3f}",
+                         _ci(v["ci95"]), _num(v["rms_tracking_mean"], ".3f"),
                          _ci(v["rms_tracking_ci95"], 3), paired])
             status.append("unstable" if v["stable"] < v["runs"] else None)
     return Table(f"Law {cl['law']} with each RTT predictor on the same generated traces",
