@@ -135,7 +135,13 @@ def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: in
 
 
 @rtt.command("select")
-@click.argument("trace")
+@click.argument("trace", required=False)
+@click.option("--spec", "spec_path", type=click.Path(dir_okay=False), default=None,
+              help="Instead of TRACE: the predictor stage of `wncs run` for this spec (a "
+                   "generated trace of its network, its rtt section; the shipped GRU as it is).")
+@click.option("--gains", default=None, type=click.Path(dir_okay=False),
+              help="With --spec: gain file of the closed-loop Monte Carlo of law C per "
+                   "predictor (rtt.closed_loop_runs).")
 @click.option("--candidates", default="gru,ar,markov,persistence,rfc6298", show_default=True,
               help="Comma-separated candidates: gru, ar, markov, persistence, rfc6298.")
 @click.option("--horizon", type=int, default=7, show_default=True,
@@ -161,7 +167,8 @@ def evaluate_cmd(predictors: tuple[str, ...], trace: str, horizon: int, node: in
 @progress_option()
 @json_option("Print the results as JSON.")
 @output_option("Predictor file (.h5) to write: the winner per node.")
-def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
+def select_cmd(trace: str | None, spec_path: str | None, gains: str | None, candidates: str,
+               horizon: int, node: int | None,
                train_fraction: float, rmse_tolerance: float, floor: int, gru_file: str | None,
                hidden: int, epochs: int, max_windows: int, rollout: int, under_weight: float,
                threads: int, seed: int,
@@ -173,8 +180,18 @@ def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
     Rule: among the candidates within --rmse-tolerance of the lowest RMSE, the lowest
     under-prediction rate (0.1 percentage point: a tie), then the lowest RMSE, then the cheaper
     (persistence, rfc6298, markov, ar, gru).
+
+    With --spec SPEC (no TRACE): what `wncs run`'s predictor stage does, on a generated trace
+    of the spec's network with the spec's rtt section (candidates, duration, seed).
     """
     from wncs_design.rtt.select import format_selection, select_trace, write_selection
+
+    if (trace is None) == (spec_path is None):
+        from wncs_design.errors import InputError
+        raise InputError("give a TRACE or --spec SPEC (exactly one)")
+    if spec_path is not None:
+        _select_spec(spec_path, gains, output, progress, as_json)
+        return
 
     cands = [c.strip() for c in candidates.split(",") if c.strip()]
     cfg = None
@@ -201,6 +218,35 @@ def select_cmd(trace: str, candidates: str, horizon: int, node: int | None,
     else:
         click.echo(format_selection(res))
         click.echo(f"wrote {output}")
+
+
+def _select_spec(spec_path: str, gains: str | None, output: str, progress: bool | None,
+                 as_json: bool) -> None:
+    """``wncs rtt select --spec``: the predictor stage's library function."""
+    from wncs_design.formats.gainfile import read_gains
+    from wncs_design.pipeline.predictor import choose_predictor
+    from wncs_design.rtt.select import format_selection
+    from wncs_design.spec.loader import load_spec
+
+    spec = load_spec(spec_path)
+    if spec.network is None:
+        from wncs_design.errors import SpecError
+        raise SpecError("the spec has no network section", file=spec_path, field="network")
+    res = choose_predictor(spec, read_gains(gains) if gains else None, output,
+                           sim_seed=int((spec.simulation or {}).get("seed", 0)),
+                           progress=progress, log=lambda m: click.echo(m, err=True))
+    res["output"] = output
+    if as_json:
+        from .options import echo_json
+        echo_json(res)
+        return
+    if "selection" in res:
+        click.echo(format_selection(res["selection"]))
+        click.echo(f"wrote {output}")
+    else:
+        click.echo(f"no selection: {res['why']}")
+    cl = res["closed_loop"]
+    click.echo("closed loop: " + ("see --json" if cl.get("ran") else f"not run ({cl['why']})"))
 
 
 FITTED = ("ar", "markov", "rfc6298")

@@ -135,3 +135,24 @@ def test_closed_loop_and_report_section(tmp_path, default_spec_file, paper_gains
     assert "RTT predictor" in html and "horizon under" in html and "(selected)" in html
     assert write_pdf(tmp_path / "r.pdf", rep).stat().st_size > 1000
     assert section_predictor(None).available is False
+
+
+def test_cli_select_spec_is_the_stage(tmp_path, default_spec_file, capsys):
+    """`wncs rtt select --spec` runs the predictor stage's function: the same winners and table."""
+    import json
+
+    from test_rtt_train import _wncs
+
+    from wncs_design.pipeline.predictor import choose_predictor
+
+    spec = _spec(tmp_path, default_spec_file, SMALL)
+    r = _wncs(capsys, "rtt", "select", "--spec", str(spec.path), "--json", "-o",
+              str(tmp_path / "cli.h5"))
+    assert r.returncode == 0, r.stderr
+    cli = json.loads(r.stdout)
+    lib = choose_predictor(spec, None, tmp_path / "lib.h5")
+    assert cli["winners"] == lib["winners"]
+    assert cli["selection"]["nodes"] == lib["selection"]["nodes"]
+    assert cli["closed_loop"] == {"ran": False, "why": "rtt.closed_loop_runs is 0"}
+    r = _wncs(capsys, "rtt", "select", "-o", str(tmp_path / "x.h5"))
+    assert r.returncode == 2 and "exactly one" in r.stderr

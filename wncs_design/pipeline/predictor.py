@@ -60,8 +60,9 @@ def choose_predictor(spec: Any, gs: Any, out: str | os.PathLike, *, setup: Any =
     ----------
     spec : SystemSpec
         The spec: its network (the selection trace) and section ``rtt`` (``spec.rtt``).
-    gs : GainSet
-        The final gains (h, the loop of the Monte Carlo).
+    gs : GainSet or None
+        The final gains (h, the loop of the Monte Carlo); None: h from the spec, no Monte
+        Carlo (``wncs rtt select --spec`` without ``--gains``).
     out : str or PathLike
         Predictor file written when a predictor is selected or fitted (else removed).
     setup : SimSetup, optional
@@ -93,7 +94,8 @@ def choose_predictor(spec: Any, gs: Any, out: str | os.PathLike, *, setup: Any =
     su = setup or setup_from_spec(spec)
     nn = len(su.node_rows)
     st = spec.rtt or {}
-    gru_ok = shipped_gru_fits(gs.h, nn)
+    h = float(gs.h) if gs is not None else float(spec.plant.h)
+    gru_ok = shipped_gru_fits(h, nn)
     res: dict[str, Any] = {"nodes": nn, "shipped_gru_fits": gru_ok}
     seed = selection_seed(spec)
     dur = float(st.get("duration", 60.0))
@@ -106,7 +108,7 @@ def choose_predictor(spec: Any, gs: Any, out: str | os.PathLike, *, setup: Any =
             cands = ["persistence"]
         dropped = [c for c in st.get("candidates", ()) if c not in cands]
         say(f"predictor: selecting among {', '.join(cands)} on a {src}")
-        trace = generate(spec, dur, h=gs.h, seed=seed)
+        trace = generate(spec, dur, h=h, seed=seed)
         from ..formats.predictor import default_predictor_path
 
         sel = select_memory(trace, src, cands, gru_file=str(default_predictor_path())
@@ -122,14 +124,14 @@ def choose_predictor(spec: Any, gs: Any, out: str | os.PathLike, *, setup: Any =
         res.update(mode="selected", use=str(out), label="selected (" + "/".join(winners) + ")",
                    winners=winners, why=why, selection=sel, trace=src)
     elif forced in FITTED_KINDS:
-        trace = generate(spec, dur, h=gs.h, seed=seed)
+        trace = generate(spec, dur, h=h, seed=seed)
         per_node = [[series_from_trace(trace, j + 1)] for j in range(len(trace.names))]
         fit_predictor_file(forced, per_node, str(out), {"fit_trace": src})
         res.update(mode="forced", use=str(out), label=forced, winners=[forced] * nn,
                    why=f"forced by simulation.predictors / --predictors: {forced}, fitted on "
                        f"the whole {src}", trace=src)
     else:
-        kind = forced or default_predictor_kind(gs.h, nn)
+        kind = forced or default_predictor_kind(h, nn)
         why = (f"forced by simulation.predictors / --predictors: {kind}" if forced else
                f"rtt.select is false: {kind} (the shipped GRU where it fits, else persistence)")
         res.update(mode="forced" if forced else "default", use=kind,
@@ -153,6 +155,8 @@ def closed_loop(gs: Any, res: dict[str, Any], st: dict[str, Any], su: Any, gru_o
     dur = float(st.get("closed_loop_duration", 6.0))
     if runs <= 0:
         return {"ran": False, "why": "rtt.closed_loop_runs is 0"}
+    if gs is None:
+        return {"ran": False, "why": "no gain file given (--gains)"}
     if len(su.node_rows) > 2:
         return {"ran": False, "why": f"the Monte Carlo's generated traces have two links; this "
                                      f"loop has {len(su.node_rows)} nodes"}

@@ -179,8 +179,9 @@ def select_memory(trace: Any, source: str, candidates: Sequence[str] = CANDIDATE
     nodes = []
     for j in range(len(trace.names)):
         s = replace(series_from_trace(trace, j + 1), source=source)
-        nodes.append(select_series(s, j + 1, candidates, horizon, train_fraction, rmse_tolerance,
-                                   floor, gru_file=gru_file, log=log))
+        r = select_series(s, j + 1, candidates, horizon, train_fraction, rmse_tolerance, floor,
+                          gru_file=gru_file, log=log)
+        nodes.append(r | {"series": f"{s.column} of the {source}"})
     return {"trace": source, "candidates": list(candidates), "horizon": horizon,
             "train_fraction": train_fraction, "rule": RULE.format(tol=rmse_tolerance),
             "nodes": nodes}
