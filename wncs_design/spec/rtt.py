@@ -11,7 +11,7 @@ from .values import _check_keys, _Ctx, _integer, _number
 #: predictors the selection compares, cheapest first (rtt.select.CANDIDATES)
 CANDIDATES = ("persistence", "rfc6298", "markov", "ar", "gru")
 DEFAULTS: dict[str, Any] = {"select": True, "candidates": CANDIDATES, "duration": 60.0,
-                            "seed": None, "closed_loop_runs": 3, "closed_loop_duration": 6.0}
+                            "seed": None, "closed_loop_runs": 2, "closed_loop_duration": 6.0}
 
 
 def parse_rtt(ctx: _Ctx, d: Any) -> dict:

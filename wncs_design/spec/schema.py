@@ -211,7 +211,7 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("seed", "integer", "seed of the selection trace", "network.seed + 1"),
         Field("closed_loop_runs", "integer >= 0", "Monte Carlo of law C per predictor: "
               "generated congestion traces per severity (mild, moderate, severe); 0: not run",
-              "3"),
+              "2"),
         Field("closed_loop_duration", "number > 0", "length of each Monte Carlo run", "6",
               unit="s"),
         NOTE)),
