@@ -156,3 +156,17 @@ def test_cli_select_spec_is_the_stage(tmp_path, default_spec_file, capsys):
     assert cli["closed_loop"] == {"ran": False, "why": "rtt.closed_loop_runs is 0"}
     r = _wncs(capsys, "rtt", "select", "-o", str(tmp_path / "x.h5"))
     assert r.returncode == 2 and "exactly one" in r.stderr
+
+
+def test_same_in_loop_needs_zero_paired_difference_everywhere():
+    from wncs_design.report.predictor import same_in_loop
+
+    def cell(stable, mean, runs):
+        return {"stable": stable, "rms_minus_a": {"mean": mean, "runs": runs}}
+
+    cl = {"predictors": {"a": "x", "b": "y", "c": "z"},
+          "table": {"mild": {"a": cell(2, 0.0, 2), "b": cell(2, 0.0, 2), "c": cell(2, 0.0, 2)},
+                    "severe": {"a": cell(1, 0.0, 1), "b": cell(1, 0.0, 1), "c": cell(1, 1e-9, 1)}}}
+    assert same_in_loop(cl) == ["b"]
+    cl["table"]["severe"]["b"] = cell(2, 0.0, 1)   # one more stable run: not the same loop
+    assert same_in_loop(cl) == []

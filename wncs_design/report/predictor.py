@@ -60,8 +60,28 @@ def closed_loop_table(cl: dict[str, Any]) -> Table:
             status.append("unstable" if v["stable"] < v["runs"] else None)
     return Table(f"Law {cl['law']} with each RTT predictor on the same generated traces",
                  ["severity", "predictor", "stable", "P(stable)", "95 % Wilson",
-                  f"RMS tracking ({cl.get('rms_key', '')})", "95 % t", f"RMS - {first} (paired)"],
+                  _rms_label(cl.get("rms_key", "")), "95 % t", f"RMS - {first} (paired)"],
                  rows, status)
+
+
+def _rms_label(key: str) -> str:
+    """``rms_tracking_deg`` -> ``RMS tracking [deg]``."""
+    unit = key.removeprefix("rms_tracking").strip("_")
+    return "RMS tracking" + (f" [{unit}]" if unit else "")
+
+
+def same_in_loop(cl: dict[str, Any]) -> list[str]:
+    """Predictors whose paired RMS difference to the first is exactly 0 on every run both kept
+    stable, at every severity, with the same stable count (the loop ran identically)."""
+    first = next(iter(cl["predictors"]))
+    out = []
+    for label in list(cl["predictors"])[1:]:
+        cells = [row[label] for row in cl["table"].values()]
+        firsts = [row[first] for row in cl["table"].values()]
+        if all(c["stable"] == f["stable"] and c[f"rms_minus_{first}"]["runs"] == c["stable"]
+               and c[f"rms_minus_{first}"]["mean"] == 0.0 for c, f in zip(cells, firsts, strict=True)):
+            out.append(label)
+    return out
 
 
 def section_predictor(pred: dict[str, Any] | None) -> Section:
@@ -106,5 +126,11 @@ def section_predictor(pred: dict[str, Any] | None) -> Section:
         f"rtt.closed_loop_duration): {s['runs']} run(s) per severity is small, so the "
         f"intervals are wide; an interval containing 0 does not separate two predictors "
         f"(`wncs rtt closed-loop GAINS --runs 20` for a larger sample).")
+    same = same_in_loop(cl)
+    if same:
+        sec.paragraphs.append(
+            f"In these runs {first} gave exactly the same RMS tracking as {', '.join(same)} on "
+            f"every run, at every severity, and the same stable runs: in this loop the choice "
+            f"between them made no difference.")
     sec.tables.append(closed_loop_table(cl))
     return sec
