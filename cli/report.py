@@ -163,16 +163,19 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
                    "gains from `wncs gains import specs/paper_gains.yaml`).")
 @click.option("--controllers", default=None,
               help="Controllers to simulate, e.g. A,B,C (default: the spec's simulation).")
-@click.option("--predictors", default=None, help="RTT predictors for the simulation (see "
-              "`wncs simulate --help`; default: the spec's, else the shipped GRU).")
+@click.option("--predictors", default=None, help="RTT predictor of laws B/C, forced (see "
+              "`wncs simulate --help`; ar, markov, rfc6298: fitted on the predictor stage's "
+              "trace); default: the spec's simulation.predictors, else selected per node "
+              "(spec section rtt).")
 @solver_option("SDP solver(s), in order.")
 @progress_option("Progress bars on stderr (default: when stderr is a terminal).")
 @json_option("Print the manifest as JSON.")
 def run_cmd(spec, outdir, force, only, duration, delays, horizons, workers, scheduler,
             baseline, gains, controllers, predictors, solvers, progress, as_json) -> None:
     """The whole pipeline on SPEC (default: the packaged paper spec): identify (if the spec
-    names logs), synth-lmi, tune-g, Kalman gain, analyze, simulate on the spec's network,
-    report. A rerun skips the stages whose inputs did not change (OUTDIR/manifest.json)."""
+    names logs), synth-lmi, tune-g, Kalman gain, analyze, the RTT predictor per node (with
+    law C's closed loop per predictor), simulate on the spec's network, report. A rerun
+    skips the stages whose inputs did not change (OUTDIR/manifest.json)."""
     from wncs_design.pipeline.run import Options, run_pipeline
 
     _quiet_solver_warnings()
