@@ -101,7 +101,9 @@ def section_predictor(pred: dict[str, Any] | None) -> Section:
             f"rest through their runtime predictors; the simulated responses run on a "
             f"different trace. Horizon rates compare the horizon H^ (30) each candidate gives "
             f"with the one the true RTT gives (floor 5 samples); under-prediction is the "
-            f"dangerous side (the law assumes too short a delay).")
+            f"dangerous side (the law assumes too short a delay). Until this stage existed "
+            f"`wncs run` gave laws B/C the shipped GRU where it fits; `simulation.predictors: "
+            f"gru` in the spec (or `--predictors gru`) reproduces those figures.")
         for r in nodes:
             sec.paragraphs.append(f"Node {r['node']}: selected {r['why']}.")
         sec.tables += selection_tables(pred["selection"])
