@@ -33,6 +33,7 @@ from ..errors import SpecError
 from ..lti.plant import Plant, pendulum_manipulator_AB, zoh
 from . import schema as _schema
 from .deployment import parse_deployment as _parse_deployment
+from .rtt import parse_rtt
 from .values import (  # noqa: F401 (re-exported: importer and netspec use them)
     _FLOAT_RE,
     FIELD_HINTS,
@@ -481,6 +482,7 @@ class SystemSpec:
     lines: dict[str, int]
     monitor: dict = field(default_factory=lambda: {"action": "alarm", "law": None})
     deployment: dict = field(default_factory=lambda: _parse_deployment(None, None))
+    rtt: dict = field(default_factory=dict)  # section rtt with defaults (spec.rtt.parse_rtt)
 
     def line_of(self, path: str) -> int | None:
         """1-based line of a field path like ``design.lqr.Q`` (or of its nearest parent)."""
@@ -581,7 +583,8 @@ def load_spec(path: str | Path) -> SystemSpec:
                       design=design, network=network, requirements=requirements, logs=logs,
                       simulation=simulation, raw=value, lines=ctx.lines,
                       monitor=_parse_monitor(ctx, value.get("monitor")),
-                      deployment=_parse_deployment(ctx, value.get("deployment")))
+                      deployment=_parse_deployment(ctx, value.get("deployment")),
+                      rtt=parse_rtt(ctx, value.get("rtt")))
 
 
 def default_spec_path() -> Path:
