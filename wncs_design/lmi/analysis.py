@@ -12,10 +12,9 @@ rounding of T' M T, and the reported margin is relative (blocks normalized to ma
 over the LKF blocks). Measured on the paper plant (LQR gain, [5, 25], wirtinger): the previous
 plain form gave margin 2.5e-8 with Clarabel "optimal_inaccurate"; the equilibrated form gives
 1.2e-6, "optimal" (one Jacobi re-solve, which ``analyze`` does when |t| < 1e-5).
-t > 0 is the solver's claim, which ``verify.verify_certificate`` then checks in numpy.
-Clarabel is the default; SCS is tried if Clarabel fails, or claims t > 0 with matrices that do
-not verify; SCS's answer must pass the same numpy verification. ``optimal_inaccurate`` is never
-taken at face value: only the numpy verification decides, and the status is kept.
+t > 0 is only the solver's claim: ``verify.verify_certificate`` decides, in numpy. Clarabel is
+the default; SCS is tried if Clarabel fails or claims t > 0 with matrices that do not verify
+(statuses such as ``optimal_inaccurate`` are kept, never taken at face value).
 
 ``max_certified_dM`` exploits monotonicity in d_M (a certificate for [d_m, D] covers every
 smaller range): a bisection between the last certified value and the first constant-delay
@@ -404,13 +403,10 @@ def _solve_verify(prob: CertProblem, criterion: str, Az, Adz, d_m: int, d_M: int
         attempts.append(att)
         if not vals:
             continue
-        if scales is None:
-            ver = verify.verify_certificate(criterion, Az, Adz, d_m, d_M, vals,
-                                            check_necessary=False,
-                                            shift=verify.default_shift(t, d_M))
-        else:
-            ver = verify.verify_certificate(criterion, Az, Adz, d_m, d_M, vals,
-                                            check_necessary=False, block_scales=scales)
+        how = ({"shift": verify.default_shift(t, d_M)} if scales is None
+               else {"block_scales": scales})
+        ver = verify.verify_certificate(criterion, Az, Adz, d_m, d_M, vals,
+                                        check_necessary=False, **how)
         att["verified"] = ver.ok
         att["margin"] = ver.margin
         cert = Certificate(criterion, d_m, d_M, ver.ok, t, solver, status, vals, ver, attempts,
