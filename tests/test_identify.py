@@ -430,6 +430,7 @@ def test_identified_spec_elsewhere_keeps_naming_the_same_files(capsys, tmp_path)
 
     src_dir, out_dir = tmp_path / "project", tmp_path / "results" / "run1"
     src_dir.mkdir()
+    out_dir.parent.mkdir()  # only the last folder of an output path is created
     g = gen_joint_log(*PARAM_SETS[0], H, 5, duration=20.0, seed=12)
     write_log_csv(src_dir / "run.csv", g.t, g.u, g.outputs)
     text = SPEC.read_text().replace("\nrequirements:", "\nlogs:\n  - run.csv   # the log\n\n"

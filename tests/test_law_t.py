@@ -155,7 +155,11 @@ def test_separation_of_the_spectrum(gs):
     for r in ref:
         assert np.min(np.abs(ev - r)) < 1e-6
     rest = np.sort(np.abs(ev))[: len(ev) - len(ref)]
-    assert rest.max() < 0.05        # the buffers' (defective) zero eigenvalue
+    # the buffers' zero eigenvalue is defective: a Jordan block of size k computed in floating
+    # point spreads to a circle of radius ~ (eps ||A||)^(1/k) (0.054 here with k up to 16, so a
+    # fixed bound depends on the LAPACK build); the bound with the largest possible block
+    k = len(rest)
+    assert rest.max() < (k * np.finfo(float).eps * np.linalg.norm(mdl.A0, 2)) ** (1 / k)
     assert np.max(np.abs(ev)) == pytest.approx(np.max(np.abs(ref)), abs=1e-9)
     assert law_t.separation_error(gs, mdl) < 1e-9
 
