@@ -566,7 +566,7 @@ def _h5_case(make, reader, edits, check, name: str) -> None:
     check(out)
 
 
-def _make_run(p: Path) -> None:
+def _make_run(p: Path, reference: np.ndarray | None = None) -> None:
     from types import SimpleNamespace
 
     from wncs_design.formats.run import DELAY_ARRAYS, RUN_ARRAYS, write_run
@@ -578,14 +578,30 @@ def _make_run(p: Path) -> None:
     arrays = {k: np.zeros((n, 4)) if k == "x" else np.ones(n) if k == "u" else None
               for k in RUN_ARRAYS}
     run = SimpleNamespace(**arrays, summary=lambda: {"law": "C", "stable": True, "rejected": 0})
-    res = SimpleNamespace(h=0.005, L=5, t=np.arange(n) * 0.005, reference=np.zeros(n), seed=1,
+    ref = np.zeros(n) if reference is None else reference
+    res = SimpleNamespace(h=0.005, L=5, t=np.arange(n) * 0.005, reference=ref, seed=1,
                           diverge_deg=90.0, noise_deg=0.0, delays=delays, runs={"C": run},
                           attrs={"trace": "t.csv", "gains": "g.h5", "predictors": {"C": "gru"}})
     write_run(p, res)
 
 
 def _check_run(r) -> None:
-    assert isinstance(r["attrs"], dict) and r["t"].ndim == 1 and r["reference"].shape == r["t"].shape
+    assert isinstance(r["attrs"], dict) and r["t"].ndim == 1
+    assert r["reference"].ndim in (1, 2) and r["reference"].shape[:1] == r["t"].shape
+
+
+def test_run_reader_takes_a_reference_per_tracked_output(tmp_path):
+    """A plant tracking two outputs (the gallery's three tanks) writes reference (N, 2); the
+    reader takes it, and refuses a reference whose length is not t's."""
+    from wncs_design.formats.run import read_run
+
+    _make_run(tmp_path / "two.h5", np.arange(12.0).reshape(6, 2))
+    r = read_run(tmp_path / "two.h5")
+    _check_run(r)
+    assert r["reference"].shape == (6, 2) and r["reference"][5, 1] == 11.0
+    _make_run(tmp_path / "bad.h5", np.zeros((5, 2)))
+    with pytest.raises(DataError, match="reference of shape"):
+        read_run(tmp_path / "bad.h5")
 
 
 @fuzz(_H5_EDITS, 20, HEAVY_CASES)

@@ -156,9 +156,11 @@ def read_run(path: str | Path) -> dict[str, Any]:
                 pass
         for k in ("t", "reference"):
             out[k] = dataset_values(f, k, file=file, as_float=False)
-        if out["t"].ndim != 1 or out["reference"].shape != out["t"].shape:
-            raise DataError(f"t and reference must be 1-D of one length, got {out['t'].shape} "
-                            f"and {out['reference'].shape}", file=file, field="reference")
+        t, ref = out["t"], out["reference"]
+        if t.ndim != 1 or ref.ndim not in (1, 2) or ref.shape[:1] != t.shape:
+            raise DataError(f"expected t of shape (N,) and reference of shape (N,) or (N, tracked "
+                            f"outputs), got {t.shape} and {ref.shape}", file=file,
+                            field="reference")
         out["delays"] = {k: dataset_values(g, k, file=file, field=f"delays/{k}", as_float=False)
                          for g in [_group(f, "delays", file)] for k in g}
         out["controllers"] = {}
