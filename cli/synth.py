@@ -208,12 +208,16 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
 @click.option("--falsify/--no-falsify", "falsify_uncertified", default=True, show_default=True,
               help="Gain file: for each law not certified, the falsifier's worst case on a small "
                    "fixed budget (sim.falsify.worst_case) in the band of `wncs falsify`'s default.")
+@click.option("--idealised/--no-idealised", "idealised", default=True, show_default=True,
+              help="Gain file: also search the maximal certified d_M of the idealised model (14) "
+                   "(the slow part for a law-T-only run: about 10 s on the default gains).")
 @output_option("Gain file: write it (may be SOURCE) with the running_loop group filled.",
                required=False)
 @json_option()
 def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rtt_max: int | None,
             loop_criterion: str, rtt_min: int, tradeoff_points: int, exact_edge: bool,
-            falsify_uncertified: bool, output: str | None, as_json: bool) -> None:
+            falsify_uncertified: bool, idealised: bool, output: str | None,
+            as_json: bool) -> None:
     """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
     certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
     of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
@@ -224,8 +228,10 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rt
     if not p.exists():
         raise FileNotFoundError(2, "no such file", source)
     problem = cert_mod.load_delay_problem(p)
-    rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
-    if not cert_mod.is_hdf5(p):     # (not h5py.is_hdf5: h5py costs ~0.4 s CPU to import)
+    gain_file = cert_mod.is_hdf5(p)     # (not h5py.is_hdf5: h5py costs ~0.4 s CPU to import)
+    rows = (cert_mod.certify_all(problem, criteria_ or CRITERIA)
+            if idealised or not gain_file else [])
+    if not gain_file:
         if as_json:
             echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
                        "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]
@@ -303,7 +309,7 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
         write_gains(output, gs.replace(running_loop=rl_group))
     if as_json:
         echo_json({"source": source, "h_s": gs.h, "laws": out,
-                   "idealised_14": {"d_m": problem.d_m, "criteria": rows},
+                   "idealised_14": {"d_m": problem.d_m, "criteria": rows, "searched": bool(rows)},
                    "criteria": rows, "output": output})
         return
     click.echo(f"{source}: running loop (runtime Controller, Kalman (16), per-link round trip "
@@ -339,6 +345,8 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
         dm = r["d_M"] if r["d_M"] is not None else "none"
         click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
                    f"[{problem.d_m}, {dm}] ({_constant_delay_note(r)})")
+    if not rows:
+        click.echo("  idealised (14): not searched (--no-idealised)")
     if output:
         click.echo(f"wrote {output}")
 

@@ -258,11 +258,13 @@ def test_cli_certify_law_t_and_verify(tmp_path):
     g = tmp_path / "g.h5"
     shutil.copy(BASE, g)
     wncs = [sys.executable, "-m", "wncs_cli.main"]
-    r = subprocess.run([*wncs, "certify", str(g), "--law", "T", "--t-rtt-max", "10", "--criterion",
-                        "jensen", "--json", "-o", str(g)], capture_output=True, text=True,
+    r = subprocess.run([*wncs, "certify", str(g), "--law", "T", "--t-rtt-max", "10",
+                        "--no-idealised", "--json", "-o", str(g)], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    (t,) = json.loads(r.stdout)["laws"]
+    out = json.loads(r.stdout)
+    assert out["idealised_14"] == {"d_m": 5, "criteria": [], "searched": False}
+    (t,) = out["laws"]
     assert t["law"] == "T" and t["certified"]
     assert (t["lag_actuator_samples"], t["lag_sensor_samples"]) == (5, 10)
     assert (t["rtt1_max_samples"], t["rtt2_max_samples"]) == (11, 10)
@@ -270,6 +272,12 @@ def test_cli_certify_law_t_and_verify(tmp_path):
     r = subprocess.run([*wncs, "verify", str(g)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "law T: certified rtt1 <= 11, rtt2 <= 10 samples, re-verified in numpy" in r.stdout
+    r = subprocess.run([*wncs, "certify", str(g), "--law", "T", "--no-idealised"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "certified rtt1 <= 11 (55 ms), rtt2 <= 10 (50 ms)" in r.stdout
+    assert "idealised (14): not searched (--no-idealised)" in r.stdout
+    assert "d in [" not in r.stdout
     # the Controller built on that file runs law T at the certified lags, its monitor certified
     ctrl = Controller(read_gains(g), (), "T")
     assert (ctrl.La, ctrl.Ls) == (5, 10) and ctrl.monitor.certified
