@@ -177,6 +177,33 @@ def test_read_gains_checks_shapes_before_reading(tmp_path):
         read_gains(p)
 
 
+@pytest.mark.parametrize("key, value", [("L", 33_554_429.0), ("d_M", 10_001), ("L", float("inf")),
+                                        ("d_m", 1e300)])
+def test_read_gains_bounds_the_delays_the_runtime_sizes_its_tables_by(tmp_path, key, value):
+    """A fuzzed gain file with L = 33,554,429 (an integral float) passed the reader, and a
+    Controller built on it filled 3.4e7 matrix powers (tens of GB, killed by the OOM killer);
+    inf gave an OverflowError. Now a located DataError with the allowed range."""
+    from wncs_design.formats.gainfile import read_gains
+
+    p = _gains(tmp_path)
+    with h5py.File(p, "a") as f:
+        f.attrs[key] = value
+    with pytest.raises(DataError, match=f"{key}: .*0..10000|{key}.*must be numbers"):
+        read_gains(p)
+
+
+def test_controller_refuses_a_prediction_table_beyond_its_limit():
+    from test_runtime import paper_gains
+
+    from wncs_design.runtime.controller import MAX_TABLE_ELEMENTS, Controller
+
+    gs = paper_gains()
+    n = gs.Ad.shape[0]
+    with pytest.raises(ValueError, match="limit"):
+        Controller(gs, (), "A", horizon_max=MAX_TABLE_ELEMENTS // (n * n), buffer=4 * 10**7)
+    assert Controller(gs, (), "A", horizon_max=10_000, buffer=20_000).Apow.shape == (10_001, n, n)
+
+
 def test_read_facts_refuses_deep_nesting(tmp_path):
     from wncs_design.formats.gainfile import read_gains
 

@@ -3,7 +3,9 @@
 ``MAX_SAMPLES`` caps the samples of one column a reader reads or a resampling produces:
 20,000,000 (27.8 h at h = 5 ms; 160 MB per float64 column). ``MAX_FACT_DEPTH`` and
 ``MAX_FACT_ELEMENTS`` bound the facts groups of a gain file (nesting depth, elements of one
-dataset).
+dataset). ``MAX_DELAY_SAMPLES`` caps a gain file's L, d_m and d_M: 10,000 samples (50 s at
+h = 5 ms; the runtime sizes its prediction tables by them, and a fuzzed L of 33,554,429 made
+``Controller`` fill 3.4e7 matrix powers, tens of GB).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from ..errors import DataError
 MAX_SAMPLES = 20_000_000
 MAX_FACT_DEPTH = 16
 MAX_FACT_ELEMENTS = 1_000_000
+MAX_DELAY_SAMPLES = 10_000
 
 
 def check_samples(n: float, what: str, file: str | None = None, field: str | None = None) -> int:

@@ -40,7 +40,7 @@ import numpy as np
 
 from .. import __version__
 from .._util.atomic import atomic_path
-from .._util.limits import MAX_FACT_DEPTH, MAX_FACT_ELEMENTS, real_values, text_attr
+from .._util.limits import MAX_DELAY_SAMPLES, MAX_FACT_DEPTH, MAX_FACT_ELEMENTS, real_values, text_attr
 from ..errors import DataError
 
 SCHEMA = "wncs-gains/1"
@@ -203,8 +203,9 @@ def check_gainset(gs: GainSet, file: str | None = None) -> GainSet:
             raise DataError(f"expected a positive sample time, got {v}", file=file, field=k)
     for k in ("L", "d_m", "d_M"):
         v = getattr(gs, k)
-        if int(v) != v or v < 0:
-            raise DataError(f"expected a non-negative integer, got {v}", file=file, field=k)
+        if not (0 <= v <= MAX_DELAY_SAMPLES and int(v) == v):   # (NaN, inf: False first)
+            raise DataError(f"expected an integer number of samples in 0..{MAX_DELAY_SAMPLES}, "
+                            f"got {v}", file=file, field=k)
     ob = gs.output_bounds
     if ob is not None:
         ob = np.asarray(ob, dtype=float)
@@ -496,10 +497,10 @@ def read_gains(path: str | os.PathLike) -> GainSet:
         vals["h"] = float(vals["h"])
         for k in ("L", "d_m", "d_M"):
             x = float(vals[k])
-            if x != int(x):
+            if not np.isfinite(x) or x != int(x):
                 raise ValueError
             vals[k] = int(x)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise DataError("root attributes h, L, d_m, d_M must be numbers", file=file) from None
     known = {f.name for f in fields(GainSet)}
     return check_gainset(GainSet(**{k: v for k, v in vals.items() if k in known}), file=file)

@@ -55,6 +55,8 @@ from .monitor import Monitor
 from .predictor import RttPredictor
 
 LAWS = ("A", "B", "C", "D", "T")
+#: the prediction tables Ad^i (i = 0..horizon_max) may hold at most this many numbers (160 MB)
+MAX_TABLE_ELEMENTS = 20_000_000
 
 
 @dataclass(frozen=True)
@@ -202,6 +204,9 @@ class Controller:
         self.nb = int(buffer)
         if self.nb < 2 * self.hmax:
             raise ValueError("buffer must be at least twice horizon_max")
+        if (self.hmax + 1) * n * n > MAX_TABLE_ELEMENTS:
+            raise ValueError(f"horizon_max {self.hmax} with {n} states needs a table of "
+                             f"{(self.hmax + 1) * n * n:.3g} elements (limit {MAX_TABLE_ELEMENTS})")
         # Ad^i and Ad^i Bd for (19), i = 0..hmax
         self.Apow = np.empty((self.hmax + 1, n, n))
         self.Apow[0] = np.eye(n)
