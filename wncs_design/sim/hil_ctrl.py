@@ -196,6 +196,8 @@ def controller_proc(cfg: dict, q, sync, restart: tuple[int, int] | None = None,
                 # the polls carry only the tick: sealed before it; datagrams are opened (tag
                 # checked) as they arrive, so the latency path verifies only the late ones
                 polls = [seal(auth, packets.encode_poll(k)) for _ in range(1, nn)]
+                if auth is not None:     # the command's 'U' | ts hashed now, its seal then
+                    auth.prepare(packets.encode_command(k, 0.0)[:5])   # hashes only the rest
                 arr: list = []
                 while wait_until(due, [sock], spin_ns=100_000):
                     _take(sock, auth, arr)
