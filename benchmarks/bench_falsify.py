@@ -9,6 +9,8 @@ Measured (2-core VM, load average 12-15 from other jobs), band [5, 36] on both l
 gain file's d_m..d_M, idealised (14)): early stop (default) 105-110 sequences, 98.7-99.6 s
 wall, 22.5-26.1 s CPU; without it 113-143 s wall, 26.0-28.1 s CPU: the < 60 s wall target is
 NOT met under that load (the CPU, about 12-13 s per core, would meet it on an idle machine).
+Idle (load average 1.0, this benchmark alone), 2 runs: 110 sequences, 8.0 and 6.8 s wall,
+15.4 and 12.8 s CPU, worst rate +0.0227/sample: met.
 
 --compare also runs the search with the early stop off (sim.falsify.STOP_GROWTH = inf: every
 candidate runs its whole horizon, as before the early stop), alternating with the default, so

@@ -13,6 +13,8 @@ Measured (2-core VM shared with ~7 jobs, load average ~18), 3 runs each: R = 20 
 nz 84, K = 1, margin 4.5e-9 against 1e-9 required): certify 0.04-0.06 s CPU (0.13-0.20 s
 wall), verify 0.02-0.07 s CPU; R = 50 (lags 25, 50; nz 189, K = 8, margin 9.5e-9): certify
 0.58-0.87 s CPU (1.8-3.0 s wall), verify 0.09-0.11 s CPU (0.27-0.34 s wall). Under 10 s.
+Idle (load average 1.0), 3 runs: R = 20 certify 0.03-0.04 s CPU (0.02 s wall); R = 50 certify
+0.22-0.26 s CPU (0.11-0.13 s wall), verify 0.02 s CPU.
 """
 
 from __future__ import annotations
