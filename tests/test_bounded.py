@@ -188,7 +188,7 @@ def test_read_gains_bounds_the_delays_the_runtime_sizes_its_tables_by(tmp_path, 
     p = _gains(tmp_path)
     with h5py.File(p, "a") as f:
         f.attrs[key] = value
-    with pytest.raises(DataError, match=f"{key}: .*0..10000|{key}.*must be numbers"):
+    with pytest.raises(DataError, match=f"{key}: .*0..10000"):
         read_gains(p)
 
 

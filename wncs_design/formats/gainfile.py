@@ -8,7 +8,8 @@ root datasets  Ad (n, n), Bd (n, m), C (p, n) measured outputs, C_track (q, n),
                rejects it; from the spec's plant.output_bounds; older files lack it)
                u_min, u_max (m,), u_rate (m,) [per tick], optional: actuator limits in the
                model's units of u (plant.u_min/u_max/u_rate; absent: none)
-root attrs     schema = "wncs-gains/1", h [s], L [samples], d_m, d_M [samples]
+root attrs     schema = "wncs-gains/1", h [s], L [samples], d_m, d_M [samples] (integers in
+               0..MAX_DELAY_SAMPLES = 10,000, ``_util.limits``)
 groups         certificate/ (criterion, d_m, d_M, certified, margin, solver facts ...),
                tuning/ (G search result), provenance/ (spec file and SHA-256, tool version,
                solver and status, time), running_loop/ (one subgroup per law "A".."D": the
@@ -493,14 +494,10 @@ def read_gains(path: str | os.PathLike) -> GainSet:
                 vals[grp] = read_facts(f[grp], file=file) if grp in f else {}
             except (OSError, TypeError, ValueError) as e:
                 raise DataError(f"unreadable ({e})", file=file, field=grp) from None
-    try:
-        vals["h"] = float(vals["h"])
-        for k in ("L", "d_m", "d_M"):
-            x = float(vals[k])
-            if not np.isfinite(x) or x != int(x):
-                raise ValueError
-            vals[k] = int(x)
-    except (TypeError, ValueError, OverflowError):
+    try:            # numbers here; check_gainset judges their values (integers, range)
+        for k in ("h", "L", "d_m", "d_M"):
+            vals[k] = float(vals[k])
+    except (TypeError, ValueError):
         raise DataError("root attributes h, L, d_m, d_M must be numbers", file=file) from None
     known = {f.name for f in fields(GainSet)}
     return check_gainset(GainSet(**{k: v for k, v in vals.items() if k in known}), file=file)
