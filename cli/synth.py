@@ -12,6 +12,9 @@ from wncs_design.lmi.multidelay import CRITERIA as LOOP_CRITERIA
 
 from .options import criterion_option, echo_json, json_option, output_option, quiet_option, solver_option
 
+#: what ``wncs certify GAINS`` says of the idealised model (14) (``--idealised``)
+IDEALISED_MODES = ("stored", "search", "none")
+
 
 def _constant_delay_note(r: dict) -> str:
     """'constant delays stable up to N' of a certify row; the search scans only the delays it
@@ -208,16 +211,20 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
 @click.option("--falsify/--no-falsify", "falsify_uncertified", default=True, show_default=True,
               help="Gain file: for each law not certified, the falsifier's worst case on a small "
                    "fixed budget (sim.falsify.worst_case) in the band of `wncs falsify`'s default.")
-@click.option("--idealised/--no-idealised", "idealised", default=True, show_default=True,
-              help="Gain file: also search the maximal certified d_M of the idealised model (14) "
-                   "(the slow part for a law-T-only run: about 10 s on the default gains).")
+@click.option("--idealised", "idealised", type=click.Choice(IDEALISED_MODES), default=None,
+              help="Gain file: the idealised model (14)'s figure: 'stored' re-verifies the file's "
+                   "own certificate for [d_m, d_M] in numpy (milliseconds; the default), "
+                   "'search' searches the maximal certified d_M per criterion (SDPs, about 10 s "
+                   "on the default gains; the default when --criterion is given), 'none' skips it.")
+@click.option("--no-idealised", "no_idealised", is_flag=True,
+              help="Gain file: the same as --idealised none.")
 @output_option("Gain file: write it (may be SOURCE) with the running_loop group filled.",
                required=False)
 @json_option()
 def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rtt_max: int | None,
             loop_criterion: str, rtt_min: int, tradeoff_points: int, exact_edge: bool,
-            falsify_uncertified: bool, idealised: bool, output: str | None,
-            as_json: bool) -> None:
+            falsify_uncertified: bool, idealised: str | None, no_idealised: bool,
+            output: str | None, as_json: bool) -> None:
     """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
     certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
     of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
@@ -229,9 +236,9 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rt
         raise FileNotFoundError(2, "no such file", source)
     problem = cert_mod.load_delay_problem(p)
     gain_file = cert_mod.is_hdf5(p)     # (not h5py.is_hdf5: h5py costs ~0.4 s CPU to import)
-    rows = (cert_mod.certify_all(problem, criteria_ or CRITERIA)
-            if idealised or not gain_file else [])
+    mode = "none" if no_idealised else idealised or ("search" if criteria_ else "stored")
     if not gain_file:
+        rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
         if as_json:
             echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
                        "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]
@@ -246,9 +253,18 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rt
     if t_rtt_max is not None and t_rtt_max < 0:
         raise click.BadParameter(f"expected R >= 0 samples, got {t_rtt_max}",
                                  param_hint="--t-rtt-max")
+    if mode == "search":
+        rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
+    elif mode == "stored":
+        from wncs_design.analysis.check import stored_certificate_row
+        from wncs_design.formats.gainfile import read_gains
+
+        rows = [stored_certificate_row(read_gains(source), file=source)]
+    else:
+        rows = []
     _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D", "T"), loop_criterion,
                    rtt_min, tradeoff_points, output, as_json, t_rtt_max, falsify_uncertified,
-                   exact_edge)
+                   exact_edge, mode)
 
 
 def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
@@ -269,7 +285,7 @@ def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
 
 def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
                    output, as_json, t_rtt_max=None, falsify_uncertified=True,
-                   exact_edge=False) -> None:
+                   exact_edge=False, mode="search") -> None:
     from wncs_design.formats.gainfile import read_gains, write_gains
     from wncs_design.lmi import running_loop as rl
     from wncs_design.runtime.lawt import lags_for_box
@@ -309,7 +325,8 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
         write_gains(output, gs.replace(running_loop=rl_group))
     if as_json:
         echo_json({"source": source, "h_s": gs.h, "laws": out,
-                   "idealised_14": {"d_m": problem.d_m, "criteria": rows, "searched": bool(rows)},
+                   "idealised_14": {"d_m": problem.d_m, "criteria": rows,
+                                    "searched": mode == "search", "source": mode},
                    "criteria": rows, "output": output})
         return
     click.echo(f"{source}: running loop (runtime Controller, Kalman (16), per-link round trip "
@@ -342,11 +359,19 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
                            f"{verdict} [{f['worst_sequence']['family']}: "
                            f"{f['worst_sequence']['desc']}]")
     for r in rows:
-        dm = r["d_M"] if r["d_M"] is not None else "none"
-        click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
-                   f"[{problem.d_m}, {dm}] ({_constant_delay_note(r)})")
+        if r.get("source") == "stored" and r["certified"]:
+            click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
+                       f"[{r['d_m']}, {r['d_M']}], the gain file's certificate re-verified in "
+                       f"numpy (margin {r['margin']:.3g}; --idealised search for the largest d_M)")
+        elif r.get("source") == "stored":
+            click.echo(f"  idealised (14): not certified ({r['reason']}; --idealised search "
+                       "searches one)")
+        else:
+            dm = r["d_M"] if r["d_M"] is not None else "none"
+            click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
+                       f"[{problem.d_m}, {dm}] ({_constant_delay_note(r)})")
     if not rows:
-        click.echo("  idealised (14): not searched (--no-idealised)")
+        click.echo("  idealised (14): not searched (--idealised none)")
     if output:
         click.echo(f"wrote {output}")
 

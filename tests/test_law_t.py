@@ -263,7 +263,7 @@ def test_cli_certify_law_t_and_verify(tmp_path):
                        timeout=600)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["idealised_14"] == {"d_m": 5, "criteria": [], "searched": False}
+    assert out["idealised_14"] == {"d_m": 5, "criteria": [], "searched": False, "source": "none"}
     (t,) = out["laws"]
     assert t["law"] == "T" and t["certified"]
     assert (t["lag_actuator_samples"], t["lag_sensor_samples"]) == (5, 10)
@@ -276,7 +276,7 @@ def test_cli_certify_law_t_and_verify(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "certified rtt1 <= 11 (55 ms), rtt2 <= 10 (50 ms)" in r.stdout
-    assert "idealised (14): not searched (--no-idealised)" in r.stdout
+    assert "idealised (14): not searched (--idealised none)" in r.stdout
     assert "d in [" not in r.stdout
     # the Controller built on that file runs law T at the certified lags, its monitor certified
     ctrl = Controller(read_gains(g), (), "T")

@@ -122,3 +122,42 @@ def test_tune_g_drops_the_old_running_loop_certificate(region, tmp_path: Path):
     assert r.returncode == 0, r.stderr
     assert read_gains(g).running_loop["A"]["certified"]
     assert read_gains(out).running_loop == {}
+
+
+def test_cli_certify_reverifies_the_stored_idealised_certificate(tmp_path: Path):
+    """Without --criterion, `wncs certify GAINS` states the idealised (14) figure from the gain
+    file's stored certificate re-verified in numpy (no SDP); a changed F0 or a file without the
+    matrices is "not certified", and --idealised search still searches."""
+    from wncs_design.lmi import analysis
+    from wncs_design.lmi import certify as cert_mod
+
+    gs = tiny().replace(d_m=1)
+    r = analysis.max_certified_dM(gs.Ad, gs.Bd @ gs.F0, 1, "jensen", d_cap=12)
+    assert r.d_M is not None and r.d_M > 2
+    gs = gs.replace(d_M=r.d_M, certificate=cert_mod.certificate_dict(r, gs.Ad, gs.Bd @ gs.F0))
+    good = write_gains(tmp_path / "good.h5", gs)
+    moved = write_gains(tmp_path / "moved.h5", gs.replace(F0=3.0 * gs.F0))
+    bare = write_gains(tmp_path / "bare.h5", gs.replace(
+        certificate={k: v for k, v in gs.certificate.items() if k != "values"}))
+
+    def idealised(path, *extra):
+        p = subprocess.run([*WNCS, "certify", str(path), "--law", "D", "--no-falsify", *extra,
+                            "--json"], capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        return json.loads(p.stdout)["idealised_14"]
+
+    ok = idealised(good)
+    assert ok["source"] == "stored" and not ok["searched"]
+    (row,) = ok["criteria"]
+    assert row["certified"] and row["d_M"] == r.d_M and row["criterion"] == "jensen"
+    assert row["margin"] == pytest.approx(r.certificate.margin, rel=1e-6)
+    (row,) = idealised(moved)["criteria"]
+    assert not row["certified"] and row["d_M"] is None and "does not verify" in row["reason"]
+    (row,) = idealised(bare)["criteria"]
+    assert not row["certified"] and "no certificate matrices" in row["reason"]
+    s = idealised(moved, "--idealised", "search")
+    assert s["searched"] and s["criteria"][0]["criterion"] == "jensen"
+    p = subprocess.run([*WNCS, "certify", str(good), "--law", "D", "--no-falsify"],
+                       capture_output=True, text=True, timeout=600)
+    assert (f"jensen d in [1, {r.d_M}], the gain file's certificate re-verified in numpy"
+            in p.stdout)

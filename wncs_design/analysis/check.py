@@ -145,6 +145,30 @@ def reverify_stored(gs: GainSet, d_M: int, criterion: str):
                                 str(c.get("solver_status", "")), V, ver, att, s, scales)
 
 
+def stored_certificate_row(gs: GainSet, file: str | os.PathLike | None = None) -> dict:
+    """The idealised (14) figure of a gain file without a search: its stored certificate
+    re-verified in numpy (:func:`reverify_stored`) for d(k) in [d_m, d_M] of the file.
+
+    Returns a row as ``lmi.certify.certify_all`` gives (criterion, d_m, d_M, certified, margin)
+    plus ``source`` = "stored" and ``reason``; d_M is None and certified False when the file has
+    no certificate matrices or they do not verify for these gains (a changed F0, a tampered
+    file). Milliseconds, where the maximal-d_M search takes seconds of SDPs.
+    """
+    crit = gain_criterion(gs, file=file)
+    row: dict[str, Any] = {"criterion": crit, "d_m": int(gs.d_m), "d_M": None,
+                           "certified": False, "margin": float("nan"), "source": "stored"}
+    if gs.d_M <= gs.d_m:
+        return {**row, "reason": NO_RANGE}
+    if not (gs.certificate or {}).get("values"):
+        return {**row, "reason": "the gain file stores no certificate matrices to re-verify"}
+    cert = reverify_stored(gs, int(gs.d_M), crit)
+    if cert is None:
+        return {**row, "reason": f"the stored {crit} certificate for d in [{gs.d_m}, {gs.d_M}] "
+                                 "does not verify for these gains"}
+    return {**row, "d_M": int(gs.d_M), "certified": True, "margin": float(cert.margin),
+            "reason": ""}
+
+
 #: the certificate status of a gain set whose d_M is not above d_m (nothing to certify)
 NO_RANGE = "no delay range certified (d_M = d_m: the gain file claims no interval [d_m, d_M])"
 
