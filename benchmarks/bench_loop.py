@@ -18,7 +18,10 @@ Measured (2-core VM shared with other jobs): the search certifies rtt1, rtt2 <= 
 in 11 boxes (20 SDP solves): 49.1 s CPU, 89.9 s wall at load 6-9 (before the direct Clarabel
 call, the skipped zero terms and the memoized corners: 51-54 s CPU, 252-363 s wall at load
 11-17; with cvxpy and the vertex SDP one R = 4 analysis took 79 s CPU, 133 s wall, 2 passes of
-16 blocks of size 31). The robust form gives the vertex SDP's verdicts on the edge boxes
+16 blocks of size 31). Idle VM (load ~1), this session: the search 15.9 s wall serially, 11.9 s with the two
+trade-off points on a 2-process pool (same boxes, same result); the whole `wncs certify GAINS`
+(all laws, the falsifier's worst cases of B-D, the stored (14) certificate re-verified) 16.1 s
+wall, 23.5 s with --workers 1. The robust form gives the vertex SDP's verdicts on the edge boxes
 (R = 4 certified, margin 2.8e-6 against 2.4e-6; R = 5 not, t = -3.2e-7 against -4.9e-7). The
 < 10 s target is NOT met: about 1.8 s CPU per Clarabel solve (single thread) is 2/3 of it,
 the rest the linear maps (one block evaluation per decision variable). The numpy re-check
@@ -60,7 +63,8 @@ def _cpu() -> float:
                for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
 
 
-def loop_region(boxes: list[int] | None, tradeoff_points: int, mode: str) -> None:
+def loop_region(boxes: list[int] | None, tradeoff_points: int, mode: str,
+                workers: int | None = None) -> None:
     gs = read_gains(ROOT / "tests" / "data" / "baseline_default.h5")
     h_ms = 1000.0 * gs.h
     if boxes:
@@ -72,10 +76,12 @@ def loop_region(boxes: list[int] | None, tradeoff_points: int, mode: str) -> Non
                   f"{time.perf_counter() - t:.1f} s, CPU {_cpu() - c0:.1f} s", flush=True)
         return
     t0, c0 = time.perf_counter(), _cpu()
-    reg = rl.certified_region(gs, "A", tradeoff_points=tradeoff_points, mode=mode)
+    reg = rl.certified_region(gs, "A", tradeoff_points=tradeoff_points, mode=mode,
+                              workers=workers)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     box = reg.box or [0, 0]
-    print(f"law A running loop ({mode} SDP per box): certified {reg.certified}, rtt1, rtt2 <= "
+    pool = "serial" if workers == 1 else f"trade-off on a pool of {workers or 'CPUs'}"
+    print(f"law A running loop ({mode} SDP per box, {pool}): certified {reg.certified}, rtt1, rtt2 <= "
           f"{box[0]} samples ({box[0] * h_ms:g} ms), margin "
           f"{reg.certificate.margin if reg.certificate else float('nan'):.3g}; trade-off "
           f"(R2, R1) {reg.tradeoff}; corners stable up to {reg.necessary_limit}; {len(reg.tried)} "
@@ -96,7 +102,10 @@ def main() -> None:
     if "--quick" not in sys.argv:
         arg = lambda k, d: sys.argv[sys.argv.index(k) + 1] if k in sys.argv else d  # noqa: E731
         boxes = [int(b) for b in arg("--boxes", "").split(",") if b]
-        loop_region(boxes or None, int(arg("--tradeoff-points", "2")), arg("--mode", "robust"))
+        # before (serial) and after (the trade-off points on the local pool), in one run
+        for w in ((None,) if boxes else (1, None)):
+            loop_region(boxes or None, int(arg("--tradeoff-points", "2")), arg("--mode", "robust"),
+                        w)
         if "--compare" in sys.argv:  # the vertex SDP (2^J blocks) on the edge boxes, same load
             box = [int(b) for b in arg("--compare", "4,5").split(",")]
             loop_region(box, 0, "exact")

@@ -10,7 +10,16 @@ import click
 from wncs_design.lmi.criteria import CRITERIA
 from wncs_design.lmi.multidelay import CRITERIA as LOOP_CRITERIA
 
-from .options import criterion_option, echo_json, json_option, output_option, quiet_option, solver_option
+from .options import (
+    criterion_option,
+    echo_json,
+    json_option,
+    output_option,
+    quiet_option,
+    scheduler_option,
+    solver_option,
+    workers_option,
+)
 
 #: what ``wncs certify GAINS`` says of the idealised model (14) (``--idealised``)
 IDEALISED_MODES = ("stored", "search", "none")
@@ -218,13 +227,17 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
                    "on the default gains; the default when --criterion is given), 'none' skips it.")
 @click.option("--no-idealised", "no_idealised", is_flag=True,
               help="Gain file: the same as --idealised none.")
+@scheduler_option("Gain file: Dask scheduler address (tcp://host:8786) of the trade-off points "
+                  "and the falsifier; default: local process pool.")
+@workers_option("Gain file: local pool size (default: CPUs; 1: in this process).")
 @output_option("Gain file: write it (may be SOURCE) with the running_loop group filled.",
                required=False)
 @json_option()
 def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rtt_max: int | None,
             loop_criterion: str, rtt_min: int, tradeoff_points: int, exact_edge: bool,
             falsify_uncertified: bool, idealised: str | None, no_idealised: bool,
-            output: str | None, as_json: bool) -> None:
+            scheduler: str | None, workers: int | None, output: str | None,
+            as_json: bool) -> None:
     """Certified delay region. DELAYSPEC (YAML: A, A_d or Bd+F0, d_m [, d_M_max]): maximal
     certified d_M of (14) per criterion. Gain file: per law, the certified per-link RTT box
     of the loop the runtime runs (numpy re-verified), next to model (14)'s d_M ("idealised
@@ -264,17 +277,17 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rt
         rows = []
     _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D", "T"), loop_criterion,
                    rtt_min, tradeoff_points, output, as_json, t_rtt_max, falsify_uncertified,
-                   exact_edge, mode)
+                   exact_edge, mode, {"workers": workers, "scheduler": scheduler})
 
 
-def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
+def _falsifier_worst_case(gs, law: str, entry: dict, pool: dict | None = None) -> dict:
     """JSON fields of an uncertified law: the falsifier's worst case on its small fixed budget
     (``sim.falsify.worst_case``), also noted in the gain file's entry."""
     import numpy as np
 
     from wncs_design.sim.falsify import worst_case
 
-    wc = worst_case(gs, law)
+    wc = worst_case(gs, law, **(pool or {}))
     entry["falsify_rtt1_samples"] = np.asarray(wc["rtt1"], dtype=np.int64)
     entry["falsify_rtt2_samples"] = np.asarray(wc["rtt2"], dtype=np.int64)
     entry["falsify_worst_rate"] = float(wc["worst_growth"])
@@ -285,7 +298,7 @@ def _falsifier_worst_case(gs, law: str, entry: dict) -> dict:
 
 def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
                    output, as_json, t_rtt_max=None, falsify_uncertified=True,
-                   exact_edge=False, mode="search") -> None:
+                   exact_edge=False, mode="search", pool=None) -> None:
     from wncs_design.formats.gainfile import read_gains, write_gains
     from wncs_design.lmi import running_loop as rl
     from wncs_design.runtime.lawt import lags_for_box
@@ -297,7 +310,7 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
     for law in laws:
         reg = rl.certified_region(gs, law, rtt_min=rtt_min, criterion=loop_criterion,
                                   tradeoff_points=tradeoff_points, lags=t_lags,
-                                  exact_edge=exact_edge)
+                                  exact_edge=exact_edge, **(pool or {}))
         entries[law] = rl.certificate_entry(reg, gs.h)
         box = reg.box or [None, None]
         out.append({
@@ -318,7 +331,7 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
                             "lyapunov_steps": tc.steps, "margin": tc.margin if tc.ok else None,
                             "margin_required": tc.required})
         if not reg.certified and falsify_uncertified:
-            out[-1].update(_falsifier_worst_case(gs, law, entries[law]))
+            out[-1].update(_falsifier_worst_case(gs, law, entries[law], pool))
     if output:
         rl_group = dict(gs.running_loop)
         rl_group.update(entries)

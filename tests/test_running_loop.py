@@ -47,6 +47,21 @@ def test_region_certified_and_below_constant_delay_limit(region):
         assert r2a < r2b and r1a >= r1b
 
 
+def test_tradeoff_points_on_a_pool_are_the_serial_ones():
+    """The trade-off points run on the executor: a process pool gives the boxes (tried and
+    certified) and the curve of a serial run, the curve monotone (a smaller rtt2 allows at
+    least as large an rtt1)."""
+    kw = dict(criterion="jensen", r_cap=30, tradeoff_points=3)
+    serial = rl.certified_region(tiny(), "A", workers=1, **kw)
+    pooled = rl.certified_region(tiny(), "A", workers=2, **kw)
+    assert serial.certified and len(serial.tradeoff) >= 3
+    assert pooled.tradeoff == serial.tradeoff and pooled.tried == serial.tried
+    r1 = [r1 for _, r1 in serial.tradeoff]
+    assert r1 == sorted(r1, reverse=True) and r1[-1] == serial.box[0]
+    for r2, r1 in serial.tradeoff[:-1]:      # each point maximal: the next R1 was tried, failed
+        assert serial.tried[f"{r1},{r2}"] and serial.tried.get(f"{r1 + 1},{r2}") is not True
+
+
 def test_constant_delays_inside_the_box_are_stable_on_the_runtime(region):
     # an independent check on the real Controller: constant round trips at the box's corner
     gs = tiny()

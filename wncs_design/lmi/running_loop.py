@@ -8,8 +8,9 @@ delay band, and ``multidelay.analyze`` certifies every delay sequence inside the
 channels treated as independent, which contains every sequence the network can produce, no
 loss). The region reported: the largest square box rtt1, rtt2 in [rtt_min, R] (bisection, upper
 end from the necessary constant-delay condition at the box's corners), then for a few R2 the
-largest R1 with rtt2 <= R2 (the trade-off curve; each of its points numpy-verified when
-computed, or covered by the square box's certificate; only the box's matrices are stored).
+largest R1 with rtt2 <= R2 (the trade-off curve: one bisection per R2, run on the executor;
+each point numpy-verified when computed, or covered by the square box's certificate or a larger
+R2's; only the box's matrices are stored).
 Each box's matrices come from the one-block robust SDP (``multidelay.robust_blocks``; with
 ``exact_edge`` the vertex SDP is also tried on the next square box) and are verified on the
 2^J vertex blocks, as stored.
@@ -44,6 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._util.executor import map_tasks
 from ..lti import loop
 from ..runtime import lawt as rt_lawt
 from . import law_t
@@ -118,13 +120,17 @@ def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "upli
 def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60,
                      criterion: str = md.DEFAULT_CRITERION, tradeoff_points: int = 2,
                      split2: str = "uplink", lags: tuple[int, int] | None = None,
-                     mode: str = "robust", exact_edge: bool = False) -> Region:
+                     mode: str = "robust", exact_edge: bool = False,
+                     workers: int | None = None, scheduler: str | None = None) -> Region:
     """Maximal certified square box, then the trade-off curve (module docstring); law T:
     ``law_t_region`` for ``lags``.
 
     mode : the SDP of each box tried (``multidelay.MODES``; "robust": one block per box, the
     fast default). exact_edge : then also the vertex SDP (2^J blocks, slow) at the next square
-    box(es) while it certifies them (the robust form can only certify less)."""
+    box(es) while it certifies them (the robust form can only certify less).
+    workers, scheduler : the trade-off points are independent bisections, run on the executor
+    (``_util.executor.map_tasks``: a local process pool of ``workers``, default the CPUs, or the
+    Dask ``scheduler``); the boxes tried, hence the result, do not depend on either."""
     law = law.upper()
     if law == "T":
         return law_t_region(gains, lags, split2)
@@ -166,22 +172,39 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
         return reg
     reg.certified, reg.box, reg.certificate = True, [R, R], certs[(R, R)]
     reg.channel_names = [d.name for d in system_for(gains, law, lo, [R, R], split2)[1].delays]
-    # trade-off: for R2 below the square R, the largest R1 (>= R); R1 is bounded by corners
+    # trade-off: for R2 below the square R, the largest R1 (>= R: the square box holds [R, R2]),
+    # below the first R1 whose corners diverge; one bisection per R2, on the executor
     pts = sorted({max(rtt_min, R - k * max(1, (R - rtt_min) // max(tradeoff_points, 1)))
                   for k in range(1, tradeoff_points + 1)} - {R})
-    reg.tradeoff.append((R, R))
-    prev = None  # R1 of the previous (smaller) R2: a bound, as its box holds this one's
+    jobs = []
     for R2 in pts:
         top = nec
-        while top <= r_cap and corners_ok(top, R2) and (prev is None or top <= prev):
+        while top <= r_cap and corners_ok(top, R2):
             top += 1
-        if prev is not None:
-            top = min(top, prev + 1)
-        R1 = _bisect(lambda r, R2=R2: test(r, R2), R, top)
-        prev = R1
-        reg.tradeoff.append((R2, int(R1)))
+        jobs.append((gains, law, lo, R, R2, top, criterion, split2, mode))
+    points = map_tasks(_tradeoff_point, jobs, workers=workers, scheduler=scheduler)
+    best = R   # a box [R1, R2'] certified holds every R2 <= R2': R1 of a smaller R2 is at least it
+    for R2, R1, tried in sorted(points, reverse=True):
+        reg.tried.update(tried)
+        best = max(best, R1)
+        reg.tradeoff.append((R2, int(best)))
+    reg.tradeoff.append((R, R))
     reg.tradeoff.sort()
     return reg
+
+
+def _tradeoff_point(job) -> tuple[int, int, dict[str, bool]]:
+    """(R2, the largest certified R1 in [R, top), the boxes tried) of one trade-off point
+    (an executor task: module level, its arguments picklable)."""
+    gains, law, lo, R, R2, top, criterion, split2, mode = job
+    tried: dict[str, bool] = {}
+
+    def test(R1: int) -> bool:
+        ok = bool(certify_box(gains, law, lo, [R1, R2], criterion, split2, mode).certified)
+        tried[f"{R1},{R2}"] = ok
+        return ok
+
+    return R2, _bisect(test, R, top), tried
 
 
 # ----------------------------------------------------------------------------- gain file
