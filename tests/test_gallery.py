@@ -184,3 +184,42 @@ def test_constant_delay_stability_at_the_curve_cap_says_so():
         "constant-delay stability up to d = 12"
     capped = stable_to(SimpleNamespace(max_stable_delay=60, d_cap=60))
     assert "up to" not in capped and "end of the computed range" in capped
+
+
+def test_lqr_scan_takes_the_spec_R_of_a_two_input_plant():
+    """The LQR-weight scan scales the spec's whole R (m, m): on the two-input three tanks it
+    once built a 1 x 1 R and the default synthesis stopped with a Riccati error. At the spec's
+    own weights the scan's gain is the spec's LQR gain; for m = 1 the scaled R is exactly
+    [[r]] (the pendulum's gains are unchanged)."""
+    import numpy as np
+
+    from wncs_design.design.search import default_grid, lqr_scan, scan_R
+    from wncs_design.lti.servo import lqr_F0
+    from wncs_design.spec.loader import load_spec
+
+    s = load_spec(GALLERY[[p.stem for p in GALLERY].index("three_tanks")])
+    Ad, Bd, Q, R = s.plant.Ad, s.plant.Bd, s.design.Q, s.design.R
+    assert Bd.shape[1] == 2 and np.atleast_2d(R).shape == (2, 2)
+    entries = lqr_scan(Ad, Bd, s.design.d_m, Q, R, analyse_top=0)
+    assert entries and all(e.F0.shape == (2, Ad.shape[0]) for e in entries)
+    qs, rs = default_grid(Q, R)
+    mine = [e for e in entries if e.q == qs[4] and e.r == rs[1]]   # x1 on both groups, x1 R
+    assert len(mine) == 1
+    np.testing.assert_array_equal(mine[0].F0, lqr_F0(Ad, Bd, np.diag(qs[4]), np.atleast_2d(R)))
+    assert scan_R(np.array([[1000.0]]), 1000.0 / 3).tobytes() == np.array([[1000.0 / 3]]).tobytes()
+
+
+@pytest.mark.slow
+def test_default_synthesis_of_the_two_input_plant(tmp_path):
+    """`wncs synth-lmi` with its default budget (scan, gain-scale search, improvement) on the
+    two-input three tanks: certified (measured d_M = 20, as with budgets 1 and 3)."""
+    from wncs_cli.main import cli
+
+    from wncs_design.formats.gainfile import read_gains
+
+    g = tmp_path / "tt.h5"
+    res = CliRunner().invoke(cli, ["synth-lmi", str(GALLERY[[p.stem for p in GALLERY].index(
+        "three_tanks")]), "-o", str(g), "--quiet"])
+    assert res.exit_code == 0, res.output
+    gs = read_gains(g)
+    assert gs.F0.shape[0] == 2 and gs.certificate["certified"] and gs.d_M > gs.d_m

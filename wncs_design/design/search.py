@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InfeasibleError
 from ..lmi import analysis, criteria, verify
 
 
@@ -44,7 +45,8 @@ class ScanEntry:
 def default_grid(Q: np.ndarray, R: np.ndarray) -> tuple[list[tuple[float, ...]], list[float]]:
     """Q diagonals and R values of the default scan around the spec's (Q, R): each diagonal
     entry of Q scaled by 1/3, 1 or 3 on the odd (position) and even (rate) states as a group,
-    R scaled by 1/3, 1, 3 (27 gains)."""
+    R scaled by 1/3, 1, 3 (27 gains). An R value r stands for the spec's R (m, m) scaled to
+    R[0, 0] = r (``scan_R``)."""
     q0 = np.diag(np.atleast_2d(Q)).astype(float)
     r0 = float(np.atleast_2d(R)[0, 0])
     qs = []
@@ -53,6 +55,13 @@ def default_grid(Q: np.ndarray, R: np.ndarray) -> tuple[list[tuple[float, ...]],
             f = np.where(np.arange(q0.size) % 2 == 0, fp, fr)
             qs.append(tuple(float(x) for x in q0 * f))
     return qs, [r0 / 3, r0, 3 * r0]
+
+
+def scan_R(R: np.ndarray, r: float) -> np.ndarray:
+    """The spec's R (m, m) scaled so that its first entry is r: (R / R[0, 0]) r (for m = 1
+    exactly [[r]])."""
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    return R / R[0, 0] * r
 
 
 def lqr_scan(
@@ -85,9 +94,9 @@ def lqr_scan(
     for q in qs:
         for r in rs:
             try:
-                F = lqr_gain(Ad, Bd, np.diag(q), np.atleast_2d(r))
-            except (np.linalg.LinAlgError, ValueError):
-                continue
+                F = lqr_gain(Ad, Bd, np.diag(q), scan_R(R, r))
+            except (np.linalg.LinAlgError, ValueError, InfeasibleError):
+                continue     # a grid point with no stabilising LQR solution is skipped
             cm = verify.constant_delay_max_stable(Ad, Bd @ F, d_m, d_cap)
             if cm >= d_m + 1:
                 entries.append(ScanEntry(tuple(float(x) for x in q), float(r), F, cm))
