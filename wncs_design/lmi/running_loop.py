@@ -8,7 +8,8 @@ delay band, and ``multidelay.analyze`` certifies every delay sequence inside the
 channels treated as independent, which contains every sequence the network can produce, no
 loss). The region reported: the largest square box rtt1, rtt2 in [rtt_min, R] (bisection, upper
 end from the necessary constant-delay condition at the box's corners), then for a few R2 the
-largest R1 with rtt2 <= R2 (the trade-off curve: one bisection per R2, run on the executor;
+largest R1 with rtt2 <= R2 (the trade-off curve: one search per R2 upward from the square
+box's R (R + 1, R + 2, R + 4, ... then bisection), run on the executor;
 each point numpy-verified when computed, or covered by the square box's certificate or a larger
 R2's; only the box's matrices are stored).
 Each box's matrices come from the one-block robust SDP (``multidelay.robust_blocks``; with
@@ -105,6 +106,19 @@ def _bisect(test, lo: int, hi: int) -> int:
         else:
             hi = mid
     return lo
+
+
+def _gallop(test, lo: int, hi: int) -> int:
+    """Largest R in (lo, hi) with test(R) (monotone), lo if none: lo + 1, lo + 2, lo + 4, ...
+    up to the first failure, then bisection. Fewer failing tests than a bisection of the whole
+    bracket when the answer is near lo (a failing SDP costs about twice a certified one)."""
+    step = 1
+    while lo + step < hi:
+        if not test(lo + step):
+            hi = lo + step
+            break
+        lo, step = lo + step, 2 * step
+    return _bisect(test, lo, hi)
 
 
 def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "uplink") -> Region:
@@ -204,7 +218,7 @@ def _tradeoff_point(job) -> tuple[int, int, dict[str, bool]]:
         tried[f"{R1},{R2}"] = ok
         return ok
 
-    return R2, _bisect(test, R, top), tried
+    return R2, _gallop(test, R, top), tried
 
 
 # ----------------------------------------------------------------------------- gain file
