@@ -144,6 +144,19 @@ def test_all_criteria_search_with_hint_gives_the_plain_results():
     assert high.d_M == 17 and high.tried[30] is False
 
 
+def test_hint_taken_as_certifiable_is_never_claimed_unverified():
+    # max_certified_dM_all takes Jensen's d_M as certifiable by Wirtinger (no SDP at the hint):
+    # the hint is not in `tried` unless solved, the answer is the plain search's; a hint taken
+    # as certifiable that is not (here 22 > 20) is solved when the search ends on it, fails,
+    # and the search restarts below it: the same verified d_M
+    both = analysis.max_certified_dM_all(EX1_A, EX1_AD, 2, d_cap=200)
+    assert both["wirtinger"].d_M == 20 and 17 not in both["wirtinger"].tried
+    wrong = analysis.max_certified_dM(EX1_A, EX1_AD, 2, "wirtinger", d_cap=200, start=22,
+                                      start_certifiable=True)
+    assert wrong.d_M == 20 and wrong.tried[22] is False and wrong.tried[20] is True
+    assert wrong.certificate.certified and wrong.certificate.d_M == 20
+
+
 def test_scalar_wirtinger_not_below_jensen():
     # |a| + |b| < 1: stable for every delay sequence, yet neither functional proves it for
     # long ranges (the d12^2 R2 weight on y must be dominated; no S-term at x[k-d(k)]).

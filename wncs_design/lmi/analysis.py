@@ -479,6 +479,7 @@ def max_certified_dM(
     start: int | None = None,
     known: Certificate | None = None,
     from_top: bool = False,
+    start_certifiable: bool = False,
 ) -> MaxDelayResult:
     """Largest d_M (<= d_cap) certified by ``criterion`` (monotone in d_M): gallop upward from
     the lower end (d_m + 1, d_m + 2, d_m + 4, ...) to the first uncertified value, then bisect.
@@ -495,6 +496,10 @@ def max_certified_dM(
     ``from_top``: first scan the constant-delay bound cmax (to d_cap) and gallop down from it
     (cmax, cmax - 1, cmax - 3, cmax - 7, ...) to the first certified value, then bisect: 2-4
     SDPs instead of ~6 when the answer is near the bound (a good gain).
+    ``start_certifiable``: the ``start`` hint is taken as certifiable without an SDP (Jensen's
+    d_M for the Wirtinger criterion, which holds wherever Jensen+RCC does: Seuret et al. 2015)
+    and the search brackets from it; only a verified certificate is ever returned: when the
+    answer is the hint itself it is solved then, and if it fails the search restarts below it.
     """
     A = np.asarray(A, dtype=float)
     A_d = np.asarray(A_d, dtype=float)
@@ -542,7 +547,9 @@ def max_certified_dM(
         tried[lo] = True
         certs[lo] = known
     elif start is not None and d_m < start <= d_cap:
-        if test(start):
+        if start_certifiable and necessary(start):
+            lo = start                          # bracketing only: not in ``tried``, not solved
+        elif test(start):
             lo = start
     if from_top and lo == d_m:
         necessary(d_cap)
@@ -572,6 +579,10 @@ def max_certified_dM(
         mid = (lo + state["hi"]) // 2
         if test(mid):
             lo = mid
+    if lo not in certs and not test(lo):        # the hint taken as certifiable was not
+        r = max_certified_dM(A, A_d, d_m, criterion, d_cap=lo - 1, solvers=solvers)
+        r.tried = {**tried, **r.tried}
+        return r
     cert = certs[lo]
     cert.verification.constant_delay_max_radius = scan.max_radius(d_m, lo)
     cert.verification.necessary_ok = cert.verification.constant_delay_max_radius < 1.0
@@ -593,7 +604,8 @@ def max_certified_dM_all(
     out: dict[str, MaxDelayResult] = {}
     hint = None
     for c in sorted(which, key=lambda c: c != "jensen"):
-        out[c] = max_certified_dM(A, A_d, d_m, c, d_cap=d_cap, solvers=solvers, start=hint)
+        out[c] = max_certified_dM(A, A_d, d_m, c, d_cap=d_cap, solvers=solvers, start=hint,
+                                  start_certifiable=hint is not None and c == "wirtinger")
         if c == "jensen" and out[c].d_M is not None:
             hint = out[c].d_M
     return {c: out[c] for c in which}
