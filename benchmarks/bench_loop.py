@@ -18,7 +18,8 @@ Measured (2-core VM shared with other jobs): the search certifies rtt1, rtt2 <= 
 in 11 boxes (20 SDP solves): 49.1 s CPU, 89.9 s wall at load 6-9 (before the direct Clarabel
 call, the skipped zero terms and the memoized corners: 51-54 s CPU, 252-363 s wall at load
 11-17; with cvxpy and the vertex SDP one R = 4 analysis took 79 s CPU, 133 s wall, 2 passes of
-16 blocks of size 31). Idle VM (load ~1): the search 15.9-19.2 s wall serially, 10.7-11.9 s with the two trade-off
+16 blocks of size 31).
+Idle VM (load ~1): the search 15.9-19.2 s wall serially, 10.7-11.9 s with the two trade-off
 points on a 2-process pool (the same boxes and result; the trade-off points searched upward
 from R since e5dd928, bisected up to the corner limit before); the whole `wncs certify GAINS`
 (all laws, the falsifier's worst cases of B-D, the stored (14) certificate re-verified)

@@ -157,6 +157,28 @@ def test_hint_taken_as_certifiable_is_never_claimed_unverified():
     assert wrong.certificate.certified and wrong.certificate.d_M == 20
 
 
+def test_verdict_first_then_polish_is_the_full_analysis_bit_for_bit():
+    # a bisection step needs a verdict only: analyze(polish=False) returns at the first verified
+    # pass; the returned resume function runs the remaining passes, and the certificate it gives
+    # is the full analysis's (paper plant, LQR gain, wirtinger [5, 25]: pass 0 verifies with
+    # t = 1.5e-7, the Jacobi re-solve raises it to 6.7e-6)
+    from wncs_design.lti.servo import lqr_F0
+    from wncs_design.spec.loader import default_spec_path, load_spec
+
+    spec = load_spec(default_spec_path())
+    pl = spec.plant.build()
+    A, A_d = pl.Ad, pl.Bd @ lqr_F0(pl.Ad, pl.Bd, spec.design.Q, spec.design.R)
+    full = analysis.analyze(A, A_d, 5, 25, "wirtinger")
+    more: list = []
+    quick = analysis.analyze(A, A_d, 5, 25, "wirtinger", polish=False, resume=more)
+    assert quick.certified and len(quick.attempts) == 1 and len(more) == 1
+    polished = more[0]()
+    assert polished.certified and len(polished.attempts) == len(full.attempts) > 1
+    assert polished.t == full.t and polished.margin == full.margin > quick.margin
+    for k in full.values:
+        assert polished.values[k].tobytes() == full.values[k].tobytes(), k
+
+
 def test_scalar_wirtinger_not_below_jensen():
     # |a| + |b| < 1: stable for every delay sequence, yet neither functional proves it for
     # long ranges (the d12^2 R2 weight on y must be dominated; no S-term at x[k-d(k)]).

@@ -311,11 +311,16 @@ def analyze(
     balance: bool = True,
     check_necessary: bool = True,
     block_scales: dict[str, np.ndarray] | None = None,
+    polish: bool = True,
+    resume: list | None = None,
 ) -> Certificate:
     """Certify x[k+1] = A x[k] + A_d x[k-d(k)] for every d(k) in [d_m, d_M] (eq. 14).
 
     A, A_d: (n, n). Returns a Certificate; certified=True only if the numpy verification of the
     solver's matrices passed (see ``verify``). Tries ``solvers`` in order until one verifies.
+    polish=False: return at the first verified pass (a verdict, e.g. a bisection step); a
+    function appended to ``resume`` then runs the remaining passes and returns the certificate
+    ``analyze`` gives with polish=True, bit for bit (the passes are the same computations).
     """
     A = np.asarray(A, dtype=float)
     A_d = np.asarray(A_d, dtype=float)
@@ -329,15 +334,28 @@ def analyze(
         return Certificate(criterion, d_m, d_M, False, float("nan"), "", "necessary condition fails",
                            attempts=[], scales=s)
     attempts: list[dict] = []
-    best: Certificate | None = None
     maps = linear_maps(criterion, Az, Adz, d_m, d_M)
-    # pass 1: the equilibrated form (difference basis, column scaling) with the caller's
-    # diagonal scales if any (e.g. the previous bisection step); if the solve is not accurate,
-    # or its margin is small (|t| < 1e-5: near the boundary of the criterion), re-equilibrate
-    # at its solution (Jacobi) and solve again (at most 2 more, the second only when the first
-    # did not verify with a margin >= 1e-7); keep the best verified one.
-    # Measured (paper plant, LQR gain, [5, 25]): margin 5.5e-8 -> 1.4e-6, both "optimal".
-    scales = block_scales if block_scales is not None else {}
+    job = (criterion, Az, Adz, d_m, d_M, solvers, s, attempts, maps)
+    passes = _equilibrated_passes(*job, block_scales if block_scales is not None else {})
+    best = None
+    for best in passes:
+        if not polish and best is not None and best.certified:
+            if resume is not None:
+                resume.append(lambda first=best: _finish(first, job, check_necessary, passes))
+            best.attempts = list(attempts)
+            return best
+    return _finish(best, job, check_necessary)
+
+
+def _equilibrated_passes(criterion, Az, Adz, d_m, d_M, solvers, s, attempts, maps, scales):
+    """The equilibrated form (difference basis, column scaling) with the caller's diagonal
+    scales if any; if the solve is not accurate, or its margin is small (|t| < 1e-5: near the
+    boundary of the criterion), re-equilibrate at its solution (Jacobi) and solve again (at most
+    2 more, the second only when the first did not verify with a margin >= 1e-7). Yields the
+    best certificate (verified first) after each pass that more passes follow, then the final
+    best (None if every solver failed). Measured (paper plant, LQR gain, [5, 25]): margin
+    5.5e-8 -> 1.4e-6, both "optimal"."""
+    best: Certificate | None = None
     for pass_ in range(3):
         prob = CertProblem(criterion, Az, Adz, d_m, d_M, block_scales=scales, maps=maps)
         cert = _solve_verify(prob, criterion, Az, Adz, d_m, d_M, solvers, scales, s, attempts,
@@ -354,7 +372,18 @@ def analyze(
             break
         if pass_ >= 1 and cert.certified and cert.margin >= 1e-7:
             break  # re-equilibrated and verified with a margin 100x the required floor
+        yield best
         scales = equilibration(criterion, Az, Adz, d_m, d_M, cert.values)
+    yield best
+
+
+def _finish(best: Certificate | None, job: tuple, check_necessary: bool,
+            rest=None) -> Certificate:
+    """After the equilibrated passes (``rest``: what is left of them, run first): the plain
+    form near the boundary, the necessary condition's record, the attempts."""
+    criterion, Az, Adz, d_m, d_M, solvers, s, attempts, maps = job
+    for b in rest or ():          # the passes left: the last one's best is the result
+        best = b
     if best is not None and not best.certified and np.isfinite(best.t) and best.t > -1e-4:
         # near the boundary the equilibrated solve can stop short of a certificate that the
         # plain form (margin on -Phi and P only, S/R/RCC >= 0, LKF <= I) finds: measured on
@@ -506,6 +535,7 @@ def max_certified_dM(
     scan = verify.constant_delay_scan(A, A_d)
     tried: dict[int, bool] = {}
     certs: dict[int, Certificate] = {}
+    polish: dict[int, list] = {}    # D -> the rest of its passes (``analyze(polish=False)``)
     # hi: first D known not certifiable; unstable: first unstable constant delay found
     state = {"hi": d_cap + 1, "scanned": d_m - 1, "unstable": d_cap + 1}
 
@@ -530,10 +560,13 @@ def max_certified_dM(
     def test(D: int) -> bool:
         if not necessary(D):
             return False
-        c = analyze(A, A_d, d_m, D, criterion, solvers, check_necessary=False)
+        more: list = []     # a verdict is enough here; the answer's certificate is polished
+        c = analyze(A, A_d, d_m, D, criterion, solvers, check_necessary=False, polish=False,
+                    resume=more)
         tried[D] = c.certified
         if c.certified:
             certs[D] = c
+            polish[D] = more
         else:
             state["hi"] = min(state["hi"], D)
         return c.certified
@@ -583,7 +616,7 @@ def max_certified_dM(
         r = max_certified_dM(A, A_d, d_m, criterion, d_cap=lo - 1, solvers=solvers)
         r.tried = {**tried, **r.tried}
         return r
-    cert = certs[lo]
+    cert = certs[lo] = polish[lo][0]() if polish.get(lo) else certs[lo]
     cert.verification.constant_delay_max_radius = scan.max_radius(d_m, lo)
     cert.verification.necessary_ok = cert.verification.constant_delay_max_radius < 1.0
     return result(lo, cert)
