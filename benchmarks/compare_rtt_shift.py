@@ -31,12 +31,20 @@ REAL = ROOT.parent / "shared" / "data" / "wifi_rtt_ros2_static.csv"
 H = 7
 
 
-def _series(seed: int) -> list:
+def _real() -> list:
+    from wncs_design.rtt.series import load_series
+
+    return [("real", s) for s in load_series(str(REAL), None)] if REAL.exists() else []
+
+
+def _series(seed: int, real: bool = False) -> list:
+    """(name, series) of both presets' 120 s traces of ``seed`` (with ``real``: the real trace
+    first)."""
     from wncs_design.network.generate import generate
     from wncs_design.network.traces import write_trace
     from wncs_design.rtt.series import load_series
 
-    out = [("real", s) for s in load_series(str(REAL), None)] if REAL.exists() and seed == 2 else []
+    out = _real() if real else []
     with tempfile.TemporaryDirectory() as d:
         for preset in ("wifi-5ghz", "wifi-2.4ghz"):
             p = Path(d) / f"{preset}.h5"
@@ -59,7 +67,7 @@ def shift() -> None:
     from wncs_design.rtt.select import fit_candidate
     from wncs_design.rtt.train import TrainConfig, train_node
 
-    evals = _series(2)
+    evals = _series(2, real=True)
     alone = TrainConfig(hidden=50, epochs=6, patience=3, max_train_windows=4096, seed=0, threads=1)
     pool = TrainConfig(hidden=50, epochs=12, patience=3, max_train_windows=8192, seed=0, threads=1)
     parts = [replace(s, x_ms=s.x_ms[:held_out(s, H, 0.8)[0]]) for _, s in evals]
@@ -82,7 +90,7 @@ def ensembles() -> None:
     from wncs_design.rtt.select import FLOOR_SAMPLES, fit_candidate
 
     kinds = ("ar", "markov", "rfc6298", "persistence")
-    for name, s in [(n, s) for n, s in _series(2) if n == "real"] + _series(1):
+    for name, s in _series(1, real=True):
         fit_end = held_out(s, H, 0.8)[0]
         pred, target = {}, None
         for k in kinds:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from wncs_design.analysis.check import IDEALISED_MODES
 from wncs_design.lmi.criteria import CRITERIA
 from wncs_design.lmi.multidelay import CRITERIA as LOOP_CRITERIA
 
@@ -20,9 +21,6 @@ from .options import (
     solver_option,
     workers_option,
 )
-
-#: what ``wncs certify GAINS`` says of the idealised model (14) (``--idealised``)
-IDEALISED_MODES = ("stored", "search", "none")
 
 
 def _constant_delay_note(r: dict) -> str:
@@ -247,37 +245,32 @@ def certify(source: str, criteria_: tuple[str, ...], laws: tuple[str, ...], t_rt
     p = Path(source)
     if not p.exists():
         raise FileNotFoundError(2, "no such file", source)
-    problem = cert_mod.load_delay_problem(p)
-    gain_file = cert_mod.is_hdf5(p)     # (not h5py.is_hdf5: h5py costs ~0.4 s CPU to import)
-    mode = "none" if no_idealised else idealised or ("search" if criteria_ else "stored")
-    if not gain_file:
-        rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
-        if as_json:
-            echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
-                       "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]
-                       if rows else None, "criteria": rows})
-            return
-        click.echo(f"{source}: d_m = {problem.d_m}")
-        for r in rows:
-            dm = r["d_M"] if r["d_M"] is not None else "none"
-            click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = "
-                       f"{r.get('margin', float('nan')):.3g}  ({_constant_delay_note(r)})")
-        return
-    if t_rtt_max is not None and t_rtt_max < 0:
-        raise click.BadParameter(f"expected R >= 0 samples, got {t_rtt_max}",
-                                 param_hint="--t-rtt-max")
-    if mode == "search":
-        rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
-    elif mode == "stored":
-        from wncs_design.analysis.check import stored_certificate_row
+    if cert_mod.is_hdf5(p):     # (not h5py.is_hdf5: h5py costs ~0.4 s CPU to import)
+        if t_rtt_max is not None and t_rtt_max < 0:
+            raise click.BadParameter(f"expected R >= 0 samples, got {t_rtt_max}",
+                                     param_hint="--t-rtt-max")
+        from wncs_design.analysis.check import idealised_rows
         from wncs_design.formats.gainfile import read_gains
 
-        rows = [stored_certificate_row(read_gains(source), file=source)]
-    else:
-        rows = []
-    _certify_gains(source, problem, rows, laws or ("A", "B", "C", "D", "T"), loop_criterion,
-                   rtt_min, tradeoff_points, output, as_json, t_rtt_max, falsify_uncertified,
-                   exact_edge, mode, {"workers": workers, "scheduler": scheduler})
+        gs = read_gains(source)
+        mode = "none" if no_idealised else idealised or ("search" if criteria_ else "stored")
+        rows = idealised_rows(gs, mode, criteria_, file=source)
+        _certify_gains(source, gs, rows, laws or ("A", "B", "C", "D", "T"), loop_criterion,
+                       rtt_min, tradeoff_points, output, as_json, t_rtt_max, falsify_uncertified,
+                       exact_edge, mode, {"workers": workers, "scheduler": scheduler})
+        return
+    problem = cert_mod.load_delay_problem(p)
+    rows = cert_mod.certify_all(problem, criteria_ or CRITERIA)
+    if as_json:
+        echo_json({"source": source, "d_m": problem.d_m, "d_M_max": problem.d_M_max,
+                   "constant_delay_max_stable": rows[0]["constant_delay_max_stable"]
+                   if rows else None, "criteria": rows})
+        return
+    click.echo(f"{source}: d_m = {problem.d_m}")
+    for r in rows:
+        dm = r["d_M"] if r["d_M"] is not None else "none"
+        click.echo(f"  {r['criterion']:10s} d_M = {dm}  margin = "
+                   f"{r.get('margin', float('nan')):.3g}  ({_constant_delay_note(r)})")
 
 
 def _falsifier_worst_case(gs, law: str, entry: dict, pool: dict | None = None) -> dict:
@@ -296,14 +289,13 @@ def _falsifier_worst_case(gs, law: str, entry: dict, pool: dict | None = None) -
             "worst_sequence": wc["worst_sequence"], "falsifier": wc}
 
 
-def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeoff_points,
+def _certify_gains(source, gs, rows, laws, loop_criterion, rtt_min, tradeoff_points,
                    output, as_json, t_rtt_max=None, falsify_uncertified=True,
                    exact_edge=False, mode="search", pool=None) -> None:
-    from wncs_design.formats.gainfile import read_gains, write_gains
+    from wncs_design.formats.gainfile import write_gains
     from wncs_design.lmi import running_loop as rl
     from wncs_design.runtime.lawt import lags_for_box
 
-    gs = read_gains(source)
     h_ms = 1000.0 * gs.h
     entries, out = {}, []
     t_lags = None if t_rtt_max is None else lags_for_box(t_rtt_max, t_rtt_max)
@@ -338,7 +330,7 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
         write_gains(output, gs.replace(running_loop=rl_group))
     if as_json:
         echo_json({"source": source, "h_s": gs.h, "laws": out,
-                   "idealised_14": {"d_m": problem.d_m, "criteria": rows,
+                   "idealised_14": {"d_m": int(gs.d_m), "criteria": rows,
                                     "searched": mode == "search", "source": mode},
                    "criteria": rows, "output": output})
         return
@@ -382,7 +374,7 @@ def _certify_gains(source, problem, rows, laws, loop_criterion, rtt_min, tradeof
         else:
             dm = r["d_M"] if r["d_M"] is not None else "none"
             click.echo(f"  idealised (14), full state, one delay: {r['criterion']} d in "
-                       f"[{problem.d_m}, {dm}] ({_constant_delay_note(r)})")
+                       f"[{gs.d_m}, {dm}] ({_constant_delay_note(r)})")
     if not rows:
         click.echo("  idealised (14): not searched (--idealised none)")
     if output:

@@ -158,7 +158,7 @@ def test_hint_taken_as_certifiable_is_never_claimed_unverified():
 
 
 def test_verdict_first_then_polish_is_the_full_analysis_bit_for_bit():
-    # a bisection step needs a verdict only: analyze(polish=False) returns at the first verified
+    # a bisection step needs a verdict only: analyze(resume=...) returns at the first verified
     # pass; the returned resume function runs the remaining passes, and the certificate it gives
     # is the full analysis's (paper plant, LQR gain, wirtinger [5, 25]: pass 0 verifies with
     # t = 1.5e-7, the Jacobi re-solve raises it to 6.7e-6)
@@ -170,7 +170,7 @@ def test_verdict_first_then_polish_is_the_full_analysis_bit_for_bit():
     A, A_d = pl.Ad, pl.Bd @ lqr_F0(pl.Ad, pl.Bd, spec.design.Q, spec.design.R)
     full = analysis.analyze(A, A_d, 5, 25, "wirtinger")
     more: list = []
-    quick = analysis.analyze(A, A_d, 5, 25, "wirtinger", polish=False, resume=more)
+    quick = analysis.analyze(A, A_d, 5, 25, "wirtinger", resume=more)
     assert quick.certified and len(quick.attempts) == 1 and len(more) == 1
     polished = more[0]()
     assert polished.certified and len(polished.attempts) == len(full.attempts) > 1

@@ -169,6 +169,30 @@ def stored_certificate_row(gs: GainSet, file: str | os.PathLike | None = None) -
             "reason": ""}
 
 
+#: what ``wncs certify GAINS`` states of the idealised model (14) (:func:`idealised_rows`): the
+#: file's stored certificate re-verified, a maximal-d_M search per criterion, or nothing
+IDEALISED_MODES = ("stored", "search", "none")
+
+
+def idealised_rows(gs: GainSet, mode: str, criteria: tuple[str, ...] = (),
+                   file: str | os.PathLike | None = None) -> list[dict]:
+    """The idealised (14) rows of a gain file (A = Ad, A_d = Bd F0, d_m of the file) for
+    ``mode`` in IDEALISED_MODES: ``stored_certificate_row``, ``lmi.certify.certify_all`` over
+    ``criteria`` (default: all), or none."""
+    if mode == "stored":
+        return [stored_certificate_row(gs, file=file)]
+    if mode == "search":
+        from ..lmi import certify as cert_mod
+        from ..lmi.criteria import CRITERIA
+
+        problem = cert_mod.DelayProblem(gs.Ad, gs.Bd @ gs.F0, int(gs.d_m), 200,
+                                        None if file is None else str(file))
+        return cert_mod.certify_all(problem, tuple(criteria) or CRITERIA)
+    if mode == "none":
+        return []
+    raise ValueError(f"unknown mode {mode!r}; expected one of {IDEALISED_MODES}")
+
+
 #: the certificate status of a gain set whose d_M is not above d_m (nothing to certify)
 NO_RANGE = "no delay range certified (d_M = d_m: the gain file claims no interval [d_m, d_M])"
 

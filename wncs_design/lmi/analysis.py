@@ -311,16 +311,15 @@ def analyze(
     balance: bool = True,
     check_necessary: bool = True,
     block_scales: dict[str, np.ndarray] | None = None,
-    polish: bool = True,
     resume: list | None = None,
 ) -> Certificate:
     """Certify x[k+1] = A x[k] + A_d x[k-d(k)] for every d(k) in [d_m, d_M] (eq. 14).
 
     A, A_d: (n, n). Returns a Certificate; certified=True only if the numpy verification of the
     solver's matrices passed (see ``verify``). Tries ``solvers`` in order until one verifies.
-    polish=False: return at the first verified pass (a verdict, e.g. a bisection step); a
-    function appended to ``resume`` then runs the remaining passes and returns the certificate
-    ``analyze`` gives with polish=True, bit for bit (the passes are the same computations).
+    resume: a list: return at the first verified pass (a verdict, e.g. a bisection step) and
+    append to ``resume`` a function that runs the remaining passes and returns the certificate
+    ``analyze`` gives without it, bit for bit (the passes are the same computations).
     """
     A = np.asarray(A, dtype=float)
     A_d = np.asarray(A_d, dtype=float)
@@ -339,9 +338,8 @@ def analyze(
     passes = _equilibrated_passes(*job, block_scales if block_scales is not None else {})
     best = None
     for best in passes:
-        if not polish and best is not None and best.certified:
-            if resume is not None:
-                resume.append(lambda first=best: _finish(first, job, check_necessary, passes))
+        if resume is not None and best is not None and best.certified:
+            resume.append(lambda first=best: _finish(first, job, check_necessary, passes))
             best.attempts = list(attempts)
             return best
     return _finish(best, job, check_necessary)
@@ -535,7 +533,7 @@ def max_certified_dM(
     scan = verify.constant_delay_scan(A, A_d)
     tried: dict[int, bool] = {}
     certs: dict[int, Certificate] = {}
-    polish: dict[int, list] = {}    # D -> the rest of its passes (``analyze(polish=False)``)
+    polish: dict[int, list] = {}    # D -> the rest of its passes (``analyze(resume=...)``)
     # hi: first D known not certifiable; unstable: first unstable constant delay found
     state = {"hi": d_cap + 1, "scanned": d_m - 1, "unstable": d_cap + 1}
 
@@ -561,8 +559,7 @@ def max_certified_dM(
         if not necessary(D):
             return False
         more: list = []     # a verdict is enough here; the answer's certificate is polished
-        c = analyze(A, A_d, d_m, D, criterion, solvers, check_necessary=False, polish=False,
-                    resume=more)
+        c = analyze(A, A_d, d_m, D, criterion, solvers, check_necessary=False, resume=more)
         tried[D] = c.certified
         if c.certified:
             certs[D] = c
