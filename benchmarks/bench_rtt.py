@@ -3,17 +3,18 @@
 Paper settings: 2 nodes, tau = 50, H = 7, 120 hidden units. Prints p50/p99 (and max)
 microseconds per tick of ``GruPredictor.update`` (rollout + smoother + rounding for both nodes)
 with each rollout engine: the compiled float32 kernel (``CompiledRollout``, the runtime default
-when it was built), numpy float32 and numpy float64 (``FastRollout``), the bare engines' step, plus the
-literal loop (``rollout_reference``) for scale, the float32-float64 difference of the rollout
-(scaled units), and whether the two give the same horizons. Both wall-clock time and the
-thread's CPU time are printed: on a shared machine the wall figure includes time the CPU was
-taken away (steal, other processes); the CPU figure is the predictor's own cost. The load
-average is printed before and after each figure. ``--paced-ticks`` also times the compiled
-update paced at the control period (5 ms; sleep, then spin the last 0.3 ms, as `wncs hil`
-waits): on this VM a paced tick costs about 1.3-1.6x a back-to-back one (caches lose the
-predictor's data in 5 ms; see bench_runtime.py). Run:
-``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_rtt.py`` (``--blas-threads`` also
-times one against the default BLAS thread count inside the process).
+when it was built), numpy float32 and numpy float64 (``FastRollout``), the bare engines' step,
+plus the literal loop (``rollout_reference``) for scale, the float32-float64 difference of the
+rollout (scaled units), and whether the two give the same horizons. The compiled update is
+also timed against nodes whose input is relative to a running level (``level_alpha`` 1), tick
+by tick in turn. Both wall-clock time and the thread's CPU time are printed: on a shared
+machine the wall figure includes time the CPU was taken away (steal, other processes); the
+CPU figure is the predictor's own cost. The load average is printed before and after each
+figure. ``--paced-ticks`` also times the compiled update paced at the control period (5 ms;
+sleep, then spin the last 0.3 ms, as `wncs hil` waits): on this VM a paced tick costs about
+1.3-1.6x a back-to-back one (caches lose the predictor's data in 5 ms; see bench_runtime.py).
+Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_rtt.py`` (``--blas-threads``
+also times one against the default BLAS thread count inside the process).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -59,6 +61,26 @@ def _report(label: str, fn, xs, warm: int = 50, period_s: float = 0.0) -> None:
     wall, cpu = _time(fn, xs, warm, period_s)
     print(f"  {label:34s} wall: {_percentiles(wall)}   ({before} -> {_load()})")
     print(f"  {'':34s}  cpu: {_percentiles(cpu)}")
+
+
+def _ab(label: str, fa, fb, xs, warm: int = 50) -> None:
+    """Two update functions timed tick by tick in turn (same load, caches and clock for both)."""
+    for x in xs[:warm]:
+        fa(x)
+        fb(x)
+    ta, tb = [], []
+    for x in xs[warm:]:
+        t0 = time.thread_time_ns()
+        fa(x)
+        t1 = time.thread_time_ns()
+        fb(x)
+        t2 = time.thread_time_ns()
+        ta.append(t1 - t0)
+        tb.append(t2 - t1)
+    a, b = np.array(ta) / 1e3, np.array(tb) / 1e3
+    print(f"{label}\n    cpu a: {_percentiles(a)}\n    cpu b: {_percentiles(b)}\n"
+          f"    b - a: p50 {np.percentile(b, 50) - np.percentile(a, 50):+.1f} us, "
+          f"p99 {np.percentile(b, 99) - np.percentile(a, 99):+.1f} us")
 
 
 def _bench_baselines(H: int, ticks: int) -> None:
@@ -132,6 +154,11 @@ def main() -> None:
     if compiled_available():
         pred = GruPredictor(models, horizon=H, engine="compiled")
         _report("GruPredictor.update compiled f32", pred.update, xs)
+        # the same weights with inputs relative to a running level (level_alpha 1, clip 8)
+        rel = [replace(m, level_alpha=1.0, input_clip=8.0, offset_ms=0.0) for m in models]
+        _ab("  fixed offset vs running level (a = 1), interleaved", GruPredictor(
+            models, horizon=H, engine="compiled").update, GruPredictor(
+            rel, horizon=H, engine="compiled").update, xs)
         cr = CompiledRollout([m.params for m in models], tau=tau, horizon=H)
         _report("CompiledRollout.step", cr.step, (xs - 20.0) / 40.0)
         # the real-time split: update() timed with prepare() run after each tick (untimed),

@@ -7,13 +7,19 @@ Each is scored on its held-out last 20 % through the runtime predictors, 7 steps
 (``rtt.select``'s protocol):
 - the Markov chain, fitted on the series' first 80 %;
 - a GRU trained on that part alone (hidden 50, 6 epochs of 4096 windows, patience 3);
+- the same GRU with its input relative to the running level (``level_alpha`` 1: the cell sees
+  the differences of the RTT, ``wncs_design.formats.predictor``);
 - one GRU trained on the training parts of every series, plus 120 s seed 1 traces of both
   presets (at most 12 epochs of 8192 windows, early stopping on the validation parts,
   patience 3).
+With ``--seed1``, the Markov chain and both single-series GRUs on the seed 1 traces instead
+(their congestion episodes too fall mostly in the held-out part; no pooled GRU: they are in its
+training data).
 With ``--ensembles``, instead, the pairwise and triple means of the AR, Markov, RFC 6298 and
 persistence predictions against the best single baseline. Seeds fixed; minutes on 2 cores:
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/compare_rtt_shift.py [--ensembles]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/compare_rtt_shift.py \
+        [--ensembles | --seed1]
 """
 
 from __future__ import annotations
@@ -62,23 +68,30 @@ def _score(model, s, gru: bool):
     return y[t], target, score(y[t], target, 1000.0 * s.h_s, FLOOR_SAMPLES)
 
 
-def shift() -> None:
+def shift(seed1: bool = False) -> None:
     from wncs_design.rtt.evaluate import held_out
     from wncs_design.rtt.select import fit_candidate
     from wncs_design.rtt.train import TrainConfig, train_node
 
-    evals = _series(2, real=True)
+    evals = _series(1) if seed1 else _series(2, real=True)
     alone = TrainConfig(hidden=50, epochs=6, patience=3, max_train_windows=4096, seed=0, threads=1)
+    relative = replace(alone, level_alpha=1.0)
     pool = TrainConfig(hidden=50, epochs=12, patience=3, max_train_windows=8192, seed=0, threads=1)
-    parts = [replace(s, x_ms=s.x_ms[:held_out(s, H, 0.8)[0]]) for _, s in evals]
-    t0 = time.perf_counter()
-    pooled = train_node(parts + [s for _, s in _series(1)], pool, name="pooled", progress=False)
-    print(f"pooled GRU trained on {len(parts) + 4} series in {time.perf_counter() - t0:.0f} s")
+    pooled = None
+    if not seed1:
+        parts = [replace(s, x_ms=s.x_ms[:held_out(s, H, 0.8)[0]]) for _, s in evals]
+        t0 = time.perf_counter()
+        pooled = train_node(parts + [s for _, s in _series(1)], pool, name="pooled",
+                            progress=False)
+        print(f"pooled GRU trained on {len(parts) + 4} series in {time.perf_counter() - t0:.0f} s")
     for name, s in evals:
         fit_end = held_out(s, H, 0.8)[0]
         rows = {"markov": _score(fit_candidate("markov", s, fit_end, 1), s, False)[2],
                 "gru alone": _score(fit_candidate("gru", s, fit_end, 1, gru_cfg=alone), s, True)[2],
-                "gru pooled": _score(replace(pooled, name=s.column), s, True)[2]}
+                "gru relative": _score(fit_candidate("gru", s, fit_end, 1, gru_cfg=relative), s,
+                                       True)[2]}
+        if pooled is not None:
+            rows["gru pooled"] = _score(replace(pooled, name=s.column), s, True)[2]
         b = rows["markov"]["rmse_ms"]
         print(f"{name}:{s.column}: " + ", ".join(
             f"{k} {r['rmse_ms']:.3f} ms ({100 * (r['rmse_ms'] / b - 1):+.1f} %, under "
@@ -110,4 +123,4 @@ def ensembles() -> None:
 
 if __name__ == "__main__":
     warnings.filterwarnings("ignore")
-    ensembles() if "--ensembles" in sys.argv else shift()
+    ensembles() if "--ensembles" in sys.argv else shift("--seed1" in sys.argv)

@@ -15,7 +15,12 @@ from .options import (
 
 
 def _loss_options(f):
-    """--rollout and --under-weight of the GRU training (train, select)."""
+    """--rollout, --under-weight and --level-alpha of the GRU training (train, select)."""
+    f = click.option("--level-alpha", type=click.FloatRange(0.0, 1.0), default=0.0,
+                     show_default=True,
+                     help="0: the cell sees the RTT with a fixed offset (the paper); a in (0, 1]: "
+                          "the RTT relative to the running level l <- l + a (RTT - l) (1: "
+                          "differences), so RTT levels absent from training stay in range.")(f)
     f = click.option("--under-weight", type=float, default=1.0, show_default=True,
                      help="Weight of the squared error where the prediction is below the "
                           "target (> 1 prefers over- to under-prediction; 1: MSE).")(f)
@@ -51,8 +56,8 @@ def rtt() -> None:
 @output_option("Predictor file (.h5) to write.")
 def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | None, tau: int,
               patience: int, time_limit: float | None, max_windows: int | None, rollout: int,
-              under_weight: float, seed: int, threads: int, init: str | None,
-              output: str) -> None:
+              under_weight: float, level_alpha: float, seed: int, threads: int,
+              init: str | None, output: str) -> None:
     """Train one GRU per node on TRACE... and write PREDICTOR.h5 (weights, scaling, provenance)."""
     import hashlib
     import sys
@@ -73,7 +78,8 @@ def train_cmd(traces: tuple[str, ...], hidden: int, epochs: int, node: int | Non
                         file=traces[0])
     cfg = TrainConfig(hidden=hidden, tau=tau, epochs=epochs, patience=patience,
                       time_limit_s=time_limit, max_train_windows=max_windows, seed=seed,
-                      threads=threads, rollout=rollout, under_weight=under_weight)
+                      threads=threads, rollout=rollout, under_weight=under_weight,
+                      level_alpha=level_alpha)
     models = []
     for j in range(n_nodes.pop()):
         series = [s[j] for s in per_trace]
@@ -171,7 +177,7 @@ def select_cmd(trace: str | None, spec_path: str | None, gains: str | None, cand
                horizon: int, node: int | None,
                train_fraction: float, rmse_tolerance: float, floor: int, gru_file: str | None,
                hidden: int, epochs: int, max_windows: int, rollout: int, under_weight: float,
-               threads: int, seed: int,
+               level_alpha: float, threads: int, seed: int,
                progress: bool | None, as_json: bool, output: str) -> None:
     """Fit each candidate predictor on the first part of TRACE, score it on the held-out rest
     (RMSE of the H-step prediction, rates of exact / under- / over-predicted horizons H^ (30))
@@ -200,7 +206,8 @@ def select_cmd(trace: str | None, spec_path: str | None, gains: str | None, cand
 
         _torch()  # a clear DependencyError before any work
         cfg = TrainConfig(hidden=hidden, epochs=epochs, max_train_windows=max_windows, seed=seed,
-                          threads=threads, rollout=rollout, under_weight=under_weight)
+                          threads=threads, rollout=rollout, under_weight=under_weight,
+                          level_alpha=level_alpha)
 
     def log(m: str) -> None:     # progress on stderr (the JSON goes to stdout)
         click.echo(m, err=True)

@@ -618,8 +618,10 @@ def _one_run(edits):
 def _make_predictor(p: Path) -> None:
     from wncs_design.formats.predictor import GruParams, NodeModel, write_predictor
 
+    # a running-level node (schema /3): the edits reach its attributes as well as the others
     write_predictor(p, [NodeModel(f"rtt{i + 1}", GruParams.random(3, 2, seed=i), tau=4, node=i,
-                                  training={"epochs": 2, "loss": [0.5, 0.25]})
+                                  training={"epochs": 2, "loss": [0.5, 0.25]}, level_alpha=0.5,
+                                  input_clip=4.0)
                         for i in range(1)], {"tool": "test"})
 
 

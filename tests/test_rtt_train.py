@@ -157,6 +157,34 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     assert (tmp_path / "f.png").stat().st_size > 1000
 
 
+def test_cli_train_level_alpha_writes_a_level_node_that_evaluate_streams(tmp_path, capsys):
+    pytest.importorskip("torch")
+    from wncs_design.network.generate import generate
+    from wncs_design.network.traces import write_trace
+
+    tfile = tmp_path / "tr.csv"
+    write_trace(tfile, generate("wifi-5ghz", 20.0, seed=5))
+    out = tmp_path / "p.h5"
+    r = _wncs(capsys, "rtt", "train", str(tfile), "--hidden", "6", "--tau", "10",
+                         "--epochs", "1", "--node", "2", "--max-windows", "512",
+                         "--level-alpha", "1", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    import h5py
+
+    from wncs_design.formats.predictor import SCHEMA_LEVEL, read_predictor
+    with h5py.File(out, "r") as f:
+        assert f.attrs["schema"] == SCHEMA_LEVEL
+    m = read_predictor(out).nodes[0]
+    assert (m.level_alpha, m.input_clip) == (1.0, 8.0)
+    r = _wncs(capsys, "rtt", "evaluate", str(out), str(tfile), "--node", "2",
+                          "--horizon", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    assert np.isfinite(json.loads(r.stdout)["nodes"][0]["methods"]["gru"]["rmse_ms"])
+    r = _wncs(capsys, "rtt", "train", str(tfile), "--level-alpha", "2", "-o",
+                         str(tmp_path / "q.h5"))
+    assert r.returncode == 2 and "--level-alpha" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_cli_bad_predictor_is_one_line_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.h5"
     bad.write_text("nope")

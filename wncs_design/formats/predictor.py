@@ -1,6 +1,9 @@
 """Predictor files: per node, a GRU (weights, input scaling) or a baseline, with provenance (HDF5).
 
-Schema ``wncs-predictor/2`` (written; ``wncs-predictor/1``, GRU nodes only, still reads)::
+Schema ``wncs-predictor/2`` (written when every GRU node has a fixed input offset),
+``wncs-predictor/3`` (written when a GRU node's input is relative to a running level, which
+readers of /2 must not take for a fixed offset); ``wncs-predictor/1`` (GRU nodes only) still
+reads::
 
     /                       attrs: schema, n_nodes, node_names (comma separated), created
     /provenance             attrs: tool, version, time, trace files + sha256, command facts
@@ -8,7 +11,8 @@ Schema ``wncs-predictor/2`` (written; ``wncs-predictor/1``, GRU nodes only, stil
                                    node, rtt_doubled
       kind "gru"            attrs: cell = "paper-gru-reset-before-matmul", tau, n_lags, hidden,
                                    input_offset_ms, input_scale_ms, sample_period_ms, node,
-                                   rtt_doubled (bool: trained on the doubled RTT1, Section V-D)
+                                   rtt_doubled (bool: trained on the doubled RTT1, Section V-D);
+                                   /3 only: input_level_alpha (a, 0 < a <= 1), input_clip
                             datasets: W_r W_z W_h (hidden, n_lags), U_r U_z U_h (hidden, hidden),
                                       b_r b_z b_h (hidden,), V (hidden,), c (1,)
       kind "ar"             datasets: coef (1 + n_lags,) = [a0, a1 .. aL] of x[t] = a0 + sum a_i x[t-i]
@@ -20,6 +24,13 @@ Schema ``wncs-predictor/2`` (written; ``wncs-predictor/1``, GRU nodes only, stil
 
 Scaling: the GRU sees x = (RTT_ms - input_offset_ms) / input_scale_ms and its output y maps back
 as RTT_ms = input_offset_ms + input_scale_ms * y.
+
+Running level (/3, ``input_level_alpha`` = a > 0): the GRU's series is the RTT relative to an
+exponentially weighted level, z[t] = RTT[t] - l[t] with l[0] = RTT[0] and l[t+1] = l[t] + a z[t]
+(a = 1: l[t+1] = RTT[t], the series of differences), scaled as above and clipped to
++-input_clip; its output is the next z, and the prediction of RTT[t+1] is l[t+1] + z^[t+1]
+(``wncs_design.runtime.gru``). Whatever the network's typical RTT, the cell sees the same
+range of inputs, so a level its training data lacked does not put it out of range.
 """
 
 from __future__ import annotations
@@ -121,7 +132,9 @@ class GruParams:
 
 
 SCHEMA = "wncs-predictor/2"
-SCHEMAS_READ = ("wncs-predictor/1", SCHEMA)
+#: written instead of SCHEMA when a GRU node's input is relative to a running level
+SCHEMA_LEVEL = "wncs-predictor/3"
+SCHEMAS_READ = ("wncs-predictor/1", SCHEMA, SCHEMA_LEVEL)
 #: elements of one GRU weight at most (a 2,000-unit U matrix)
 _MAX_WEIGHTS = 4_000_000
 #: the longest input window [samples] (the paper: 50)
@@ -144,6 +157,11 @@ class NodeModel:
     node: int = 0
     rtt_doubled: bool = False
     training: dict[str, Any] = field(default_factory=dict)
+    #: 0: the input is the RTT itself (fixed offset); 0 < a <= 1: the RTT relative to the running
+    #: level l[t+1] = l[t] + a (RTT[t] - l[t]) (module docstring; 1: differences)
+    level_alpha: float = 0.0
+    #: with a running level, the scaled input is clipped to +-input_clip (None: not clipped)
+    input_clip: float | None = None
 
     kind = "gru"
 
@@ -152,6 +170,21 @@ class NodeModel:
 
     def to_ms(self, y: np.ndarray | float) -> np.ndarray:
         return self.offset_ms + self.scale_ms * np.asarray(y, dtype=np.float64)
+
+
+
+def relative_to_level(x: np.ndarray, alpha: float) -> np.ndarray:
+    """z[t] = x[t] - l[t], l[0] = x[0], l[t+1] = l[t] + alpha z[t]; x itself for alpha = 0. (N,)."""
+    x = np.asarray(x, dtype=np.float64)
+    if alpha == 0.0 or x.size == 0:
+        return x.copy()
+    if alpha == 1.0:
+        return np.diff(x, prepend=x[0])
+    z, lv = [], float(x[0])
+    for v in x.tolist():                      # the runtime's recursion, once over a series
+        z.append(v - lv)
+        lv += alpha * z[-1]
+    return np.array(z)
 
 
 _BASELINE_DATA = {"ar": ("coef",), "markov": ("P", "mean"), "rfc6298": (), "persistence": ()}
@@ -233,7 +266,8 @@ class PredictorFile:
 
 def write_predictor(path: str | os.PathLike, nodes: list[NodeModel | BaselineModel],
                     provenance: dict[str, Any] | None = None) -> None:
-    """Write node models to an HDF5 predictor file atomically (schema ``wncs-predictor/2``)."""
+    """Write node models to an HDF5 predictor file atomically (schema ``wncs-predictor/2``, or
+    ``/3`` when a GRU node's input is relative to a running level)."""
     import h5py
 
     from .._util.atomic import atomic_path
@@ -241,7 +275,8 @@ def write_predictor(path: str | os.PathLike, nodes: list[NodeModel | BaselineMod
     if not nodes:
         raise ValueError("no node models to write")
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["schema"] = SCHEMA
+        level = any(getattr(m, "level_alpha", 0.0) > 0.0 for m in nodes)
+        f.attrs["schema"] = SCHEMA_LEVEL if level else SCHEMA
         f.attrs["n_nodes"] = len(nodes)
         f.attrs["node_names"] = ",".join(m.name for m in nodes)
         f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
@@ -263,6 +298,10 @@ def write_predictor(path: str | os.PathLike, nodes: list[NodeModel | BaselineMod
                 "input_scale_ms": float(m.scale_ms), "sample_period_ms": float(m.sample_period_ms),
                 "node": int(m.node), "rtt_doubled": np.bool_(m.rtt_doubled),
             })
+            if m.level_alpha > 0.0:
+                g.attrs["input_level_alpha"] = float(m.level_alpha)
+                if m.input_clip is not None:
+                    g.attrs["input_clip"] = float(m.input_clip)
             for name, a in m.params.as_dict().items():
                 g.create_dataset(name, data=np.asarray(a, dtype=np.float64))
             write_facts(g.create_group("training"), dict(m.training))
@@ -341,12 +380,39 @@ def read_predictor(path: str | os.PathLike) -> PredictorFile:
             if not (np.isfinite(scale) and scale > 0 and np.isfinite(offset)):
                 raise DataError("input scaling must be finite with scale > 0", file=p,
                                 field=f"{where}.input_scale_ms")
+            alpha, clip = _level_attrs(g, schema, p, where)
             training = _facts(g, "training", p, where)
             nodes.append(NodeModel(
                 name=name, params=params, tau=tau, offset_ms=offset, scale_ms=scale,
-                sample_period_ms=period, node=node, rtt_doubled=doubled, training=training))
+                sample_period_ms=period, node=node, rtt_doubled=doubled, training=training,
+                level_alpha=alpha, input_clip=clip))
         prov = _facts(f, "provenance", p, "")
     return PredictorFile(nodes=nodes, provenance=prov, path=p)
+
+
+def _level_attrs(g: Any, schema: str, p: str, where: str) -> tuple[float, float | None]:
+    """(level_alpha, input_clip) of a GRU node: (0, None) unless /3 names a running level."""
+    if "input_level_alpha" not in g.attrs:
+        if "input_clip" in g.attrs:
+            raise DataError("input_clip without input_level_alpha", file=p,
+                            field=f"{where}.input_clip")
+        return 0.0, None
+    if schema != SCHEMA_LEVEL:
+        raise DataError(f"input_level_alpha needs schema {SCHEMA_LEVEL}, the file says {schema}",
+                        file=p, field=f"{where}.input_level_alpha")
+    try:
+        alpha = _scalar(g.attrs["input_level_alpha"], float)
+        clip = _scalar(g.attrs["input_clip"], float) if "input_clip" in g.attrs else None
+    except (TypeError, ValueError, OverflowError):
+        raise DataError("input_level_alpha and input_clip must be scalar numbers", file=p,
+                        field=where) from None
+    if not 0.0 < alpha <= 1.0:
+        raise DataError(f"input_level_alpha must be in (0, 1], got {alpha}", file=p,
+                        field=f"{where}.input_level_alpha")
+    if clip is not None and not (np.isfinite(clip) and clip > 0):
+        raise DataError(f"input_clip must be a finite number > 0, got {clip}", file=p,
+                        field=f"{where}.input_clip")
+    return alpha, clip
 
 
 def _read_baseline(g, name: str, kind: str, p: str, where: str) -> BaselineModel:

@@ -13,6 +13,8 @@ chronological 80/20 split of every series (training / validation). The paper ran
 epochs; here ``epochs`` (default 30), early stopping on the validation MSE (``patience``) and a
 wall-clock limit keep a model within minutes on two CPU cores. Seeds make runs repeatable
 (``torch.manual_seed``, a seeded shuffling generator, deterministic algorithms).
+Beyond the paper, ``TrainConfig.level_alpha`` > 0 trains the cell on the RTT relative to a
+running level (inputs and target; :func:`wncs_design.formats.predictor.relative_to_level`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError, DependencyError
-from ..formats.predictor import NodeModel
+from ..formats.predictor import NodeModel, relative_to_level
 from ..runtime.gru_cell import GruParams
 from .series import RttSeries, split_index
 
@@ -161,6 +163,10 @@ class TrainConfig:
     under_weight: float = 1.0
     #: torch device ("cuda" or "cpu"; None: cuda when available, else cpu)
     device: str | None = None
+    #: 0: the cell sees the RTT (offset fixed from the training data); 0 < a <= 1: the RTT
+    #: relative to the running level l[t+1] = l[t] + a (RTT[t] - l[t]) (1: differences), so
+    #: RTT levels absent from training stay in range (wncs_design.formats.predictor)
+    level_alpha: float = 0.0
 
 
 def input_scaling(x: np.ndarray, how: str = "robust", h_ms: float = 5.0) -> tuple[float, float]:
@@ -209,23 +215,30 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     torch.use_deterministic_algorithms(True)
     gen = torch.Generator().manual_seed(cfg.seed)
 
-    # scaling from the training parts only
-    tr_parts = [s.x_ms[: split_index(len(s.x_ms), cfg.train_fraction)] for s in series]
-    allx = np.concatenate(tr_parts)
-    offset, scale = input_scaling(allx, cfg.scaling, 1000.0 * h_s)
     if init is not None:
         from dataclasses import replace
 
+        cfg = replace(cfg, hidden=init.params.hidden, tau=init.tau, n_lags=init.params.n_lags,
+                      level_alpha=init.level_alpha,
+                      clip=cfg.clip if init.input_clip is None else init.input_clip)
+    if not 0.0 <= cfg.level_alpha <= 1.0:
+        raise ValueError(f"level_alpha must be in [0, 1], got {cfg.level_alpha}")
+    alpha = float(cfg.level_alpha)
+    zs = [relative_to_level(s.x_ms, alpha) for s in series]     # the series the cell sees
+    # scaling from the training parts only
+    tr_parts = [z[: split_index(len(z), cfg.train_fraction)] for z in zs]
+    allx = np.concatenate(tr_parts)
+    offset, scale = input_scaling(allx, cfg.scaling, 1000.0 * h_s)
+    if init is not None:
         offset, scale = init.offset_ms, init.scale_ms
-        cfg = replace(cfg, hidden=init.params.hidden, tau=init.tau, n_lags=init.params.n_lags)
     xs, tr_idx, va_idx, base = [], [], [], 0
-    for s in series:
+    for s, zr in zip(series, zs, strict=True):
         n = len(s.x_ms)
         sp = split_index(n, cfg.train_fraction)
         H = cfg.rollout
         tr_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, 0, sp - H))
         va_idx.append(base + _window_targets(cfg.tau, cfg.n_lags, sp, n - H))
-        z = (s.x_ms - offset) / scale
+        z = (zr - offset) / scale
         xs.append(z if cfg.clip is None else np.clip(z, -cfg.clip, cfg.clip))
         base += n
     x = torch.from_numpy(np.concatenate(xs).astype(np.float32)).to(dev)
@@ -243,19 +256,29 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     boffs = torch.arange(-(tau + L - 1), 0, device=dev)
     lagidx = (torch.arange(tau)[:, None] + L - 1 - torch.arange(L)[None, :]).to(dev)
 
+    # With a running level (alpha > 0) the rollout's RTT error is not the error of its last z:
+    # RTT^[t+H] - RTT[t+H] = alpha sum_{i<H} (z^_i - z_i) + (z^_H - z_H) (the level follows the
+    # predicted z), so the rollout loss compares that combination of predictions and targets.
+    wts = torch.full((cfg.rollout + 1,), alpha, device=dev)
+    wts[-1] = 1.0
+
     def batch(idx):
         if cfg.rollout:
+            if alpha > 0.0:
+                return x[idx[:, None] + boffs[None]], \
+                    x[idx[:, None] + torch.arange(cfg.rollout + 1, device=dev)[None]] @ wts
             return x[idx[:, None] + boffs[None]], x[idx + cfg.rollout]
         return x[idx[:, None, None] + offs[None]], x[idx]
 
     def predict(Xb):
         if not cfg.rollout:
             return net(Xb)
-        buf = Xb
+        buf, ys = Xb, []
         for _ in range(cfg.rollout + 1):          # Section IV-B: prediction fed back as a lag
             y = net(buf[:, lagidx])
+            ys.append(y)
             buf = torch.cat([buf[:, 1:], y[:, None]], dim=1)
-        return y
+        return torch.stack(ys, dim=1) @ wts if alpha > 0.0 else y
 
     net = Net(cfg.n_lags, cfg.hidden) if init is None else \
         Net.from_params(init.params).to(torch.float32)
@@ -320,7 +343,8 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
         "epochs_run": len(history), "epochs_max": cfg.epochs, "best_epoch": best_epoch,
         "stopped_by": stopped, "val_mse_scaled": best,
         "train_mse_scaled": history[best_epoch - 1][0], "val_rmse_ms": float(np.sqrt(best)) * scale,
-        "seed": cfg.seed, "scaling": cfg.scaling, "clip": "none" if cfg.clip is None else cfg.clip,
+        "seed": cfg.seed, "scaling": cfg.scaling, "level_alpha": alpha,
+        "clip": "none" if cfg.clip is None else cfg.clip,
         "lr": cfg.lr, "batch": cfg.batch, "optimizer": "Adam(amsgrad=True)",
         "loss": ("MSE (26)" if cfg.under_weight == 1.0 else
                  f"squared error, under-prediction weighted {cfg.under_weight:g}")
@@ -340,4 +364,5 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     }
     return NodeModel(name=name, params=net.to_params(), tau=cfg.tau, offset_ms=offset,
                      scale_ms=scale, sample_period_ms=1000.0 * h_s, node=node,
-                     rtt_doubled=any(s.doubled for s in series), training=training)
+                     rtt_doubled=any(s.doubled for s in series), training=training,
+                     level_alpha=alpha, input_clip=cfg.clip if alpha > 0.0 else None)

@@ -16,6 +16,10 @@ model says ``rtt_doubled``, Section V-D: the network traces already hold it doub
 the H-step rollout (default H = 7, :class:`wncs_design.runtime.gru_rollout.FastRollout`), smooths
 y_GRU[k+H] with (27)-(29) (r = 0.05, q = 20), and returns H^_k = max(5, Round(yhat / h)) (30),
 floored at the constant delay of 5 samples (Section V-C; ``floor=None`` turns the floor off).
+A node whose file gives a running level (``level_alpha`` > 0, schema ``wncs-predictor/3``) is
+fed z = RTT - l (scaled, clipped to +-``input_clip``) and predicts l + z^ (a few float
+operations per tick more; :mod:`wncs_design.formats.predictor`); its smoother (27)-(29) acts
+on the predicted change from the level l[k+1], so the smoothed prediction follows the level.
 A non-finite sample is replaced by the node's previous one (hold). After an update,
 ``last_rollout_ms`` (nodes, H+1) holds y_GRU[k..k+H] and ``last_smoothed_ms`` (nodes,) yhat.
 The first update fills the history with its sample (about 50 chain steps, a few ms once);
@@ -75,6 +79,11 @@ class GruPredictor:
         self._scale = np.array([m.scale_ms for m in self.models])
         self._off_c, self._scale_c = self._off[:, None], self._scale[:, None]
         self._off_list, self._scale_list = self._off.tolist(), self._scale.tolist()
+        # running-level inputs (formats.predictor): per node alpha (0: fixed offset) and clip
+        self._alpha = [float(m.level_alpha) for m in self.models]
+        self._clip = [math.inf if m.input_clip is None else float(m.input_clip)
+                      for m in self.models]
+        self._relative = any(a > 0.0 for a in self._alpha)
         # nodes with the same shapes share one stacked engine
         groups: dict[tuple[int, int, int], list[int]] = {}
         for i, m in enumerate(self.models):
@@ -119,6 +128,7 @@ class GruPredictor:
             eng.started = False
         M = len(self.models)
         self._last = [math.nan] * M                # the last finite RTT per node (ms)
+        self._level = [math.nan] * M               # running level l[k+1] per node (ms)
         self._raw = np.full((M, self.horizon + 1), np.nan)   # last rollout, scaled units
         self._yhat: list[float] | None = None      # smoother state (27)-(29), per node
         self._smoothed = [math.nan] * M
@@ -126,9 +136,18 @@ class GruPredictor:
 
     @property
     def last_rollout_ms(self) -> np.ndarray:
-        """y_GRU[k..k+H] of the last update in ms, (nodes, H+1) (NaN before the first)."""
+        """y_GRU[k..k+H] of the last update in ms, (nodes, H+1) (NaN before the first); for a
+        running-level node the RTTs l[j] + z^[j] that the predicted z^ give."""
         y = self._raw * self._scale_c
         y += self._off_c
+        if self._relative:
+            for i, a in enumerate(self._alpha):
+                if a > 0.0:
+                    lv = self._level[i]
+                    for j in range(y.shape[1]):
+                        z = y[i, j]
+                        y[i, j] = lv + z
+                        lv += a * z
         return y
 
     @property
@@ -164,7 +183,15 @@ class GruPredictor:
             if not math.isfinite(v):            # hold the node's previous sample
                 v = last[i] if math.isfinite(last[i]) else off[i]   # nothing held: the offset
             last[i] = v
-            xs.append((v - off[i]) / scale[i])
+            a = self._alpha[i]
+            if a > 0.0:                         # relative to the running level l[k]
+                lv = self._level[i]
+                z = 0.0 if math.isnan(lv) else v - lv          # l[0] = RTT[0]
+                self._level[i] = v if (math.isnan(lv) or a == 1.0) else lv + a * z   # l[k+1]
+                c = self._clip[i]
+                xs.append(min(max((z - off[i]) / scale[i], -c), c))
+            else:
+                xs.append((v - off[i]) / scale[i])
         if self._one is not None:
             raw = self._one.step(xs)
         else:
@@ -173,6 +200,17 @@ class GruPredictor:
             for idx, eng in self._engines:
                 raw[idx] = eng.step(xa[idx])
         self._raw = raw
+        if self._relative:                      # l[k+1+H] + z^[k+1+H] per node (Python floats)
+            out = []
+            for row, s, o, a, lv in zip(raw.tolist(), scale, off, self._alpha, self._level,
+                                        strict=True):
+                if a > 0.0:
+                    for v in row[:-1]:
+                        lv += a * (v * s + o)
+                    out.append(lv + (row[-1] * s + o))
+                else:
+                    out.append(row[-1] * s + o)
+            return out
         return [v * s + o for v, s, o in zip(raw[:, -1].tolist(), scale, off, strict=True)]
 
     def rollout_ms(self, rtt_ms: Sequence[float] | float) -> np.ndarray:
@@ -183,6 +221,11 @@ class GruPredictor:
     def update(self, rtt_ms: Sequence[float] | float) -> np.ndarray | int:
         """One control tick: RTTs seen now (ms) -> predicted horizon H^_k in samples (30)."""
         y = self._feed(rtt_ms)
+        if self._relative:
+            # a running-level node: (27)-(29) smooth the predicted change from the level l[k+1]
+            # (the cell's own output), not the level itself, which the last samples give
+            base = [lv if a > 0.0 else 0.0 for lv, a in zip(self._level, self._alpha, strict=True)]
+            y = [v - b for v, b in zip(y, base, strict=True)]
         # (27)-(29) on Python floats (the same numbers as KalmanSmoother)
         if not self.smooth:
             yh = y
@@ -193,6 +236,8 @@ class GruPredictor:
             K = pr / (pr + self.q)                                      # (27)
             yh = self._yhat = [a + K * (b - a) for a, b in zip(self._yhat, y, strict=True)]  # (28)
             self._p = (1.0 - K) * pr                                    # (29)
+        if self._relative:
+            yh = [v + b for v, b in zip(yh, base, strict=True)]
         self._smoothed = yh
         H = [math.floor(v / h + 0.5) for v, h in zip(yh, self._h_list, strict=True)]  # (30), half-up
         if self.floor is not None:
