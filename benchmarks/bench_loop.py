@@ -25,9 +25,12 @@ from R since e5dd928, bisected up to the corner limit before); the whole `wncs c
 (all laws, the falsifier's worst cases of B-D, the stored (14) certificate re-verified)
 16.1-18.3 s wall, 23.5 s with --workers 1; on the three tanks' gains (2 inputs) 68 s (87 s
 before the upward search). The robust form gives the vertex SDP's verdicts on the edge boxes
-(R = 4 certified, margin 2.8e-6 against 2.4e-6; R = 5 not, t = -3.2e-7 against -4.9e-7). The
-< 10 s target is NOT met: about 1.8 s CPU per Clarabel solve (single thread) is 2/3 of it,
-the rest the linear maps (one block evaluation per decision variable). The numpy re-check
+(R = 4 certified, margin 2.8e-6 against 2.4e-6; R = 5 not, t = -3.2e-7 against -4.9e-7).
+Since the linear maps are built in one batched evaluation (``analysis.linear_maps_batched``,
+bit-identical maps, 2.9 s to under 0.2 s of CPU for the 12 boxes): `wncs certify GAINS --law A
+--no-idealised`, idle, 3 runs alternated with the commit before: 9.5-10.8 s wall against
+10.5-12.3 s. The < 10 s target is met only in some runs: the 19 Clarabel solves (about 0.5 s
+each) are 80 % of the CPU, the constant-delay corner radii (dense eigenvalues) 9 %. The numpy re-check
 takes 0.05-0.4 s. Single delay: 0.1-3.3 s for 2 SDPs.
 """
 

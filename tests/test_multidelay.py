@@ -129,3 +129,26 @@ def test_robust_and_exact_modes_certify_and_verify_the_vertices(mode):
     assert again.certified and not any(k.startswith("lam_") for k in c.values)
     with pytest.raises(ValueError, match="mode"):
         md.analyze(sys, "wirtinger", mode="fast")
+
+
+@pytest.mark.parametrize("crit, robust", [("jensen", False), ("wirtinger_fixed", False),
+                                          ("wirtinger", False), ("wirtinger", True)])
+def test_batched_linear_maps_are_the_per_basis_maps_bit_for_bit(crit, robust):
+    """The SDP's coefficient matrices, built in one batched evaluation (criteria.BatchBackend),
+    equal those of one numpy evaluation per basis matrix: three delays (lo 0, 1 and 2; a
+    two-row signal), vertex and robust blocks."""
+    from wncs_design.lmi.analysis import linear_maps_batched, linear_maps_of
+
+    rng = np.random.default_rng(0)
+    nz = 7
+    sys = md.MultiDelaySystem(0.3 * rng.standard_normal((nz, nz)), tuple(
+        md.Delay(rng.standard_normal((nz, r)), rng.standard_normal((r, nz)), lo, hi, nm)
+        for r, lo, hi, nm in ((1, 1, 4, "a"), (1, 2, 5, "b"), (2, 0, 3, "c"))))
+    f = md.robust_blocks if robust else md.blocks
+    specs = (md.robust_variables if robust else md.variables)(crit, sys)
+    bk = criteria.NumpyBackend()
+    i1, m1 = linear_maps_of(specs, lambda V: f(crit, sys, V, bk))
+    i2, m2 = linear_maps_batched(specs, lambda V, b: f(crit, sys, V, b))
+    assert i1 == i2 and list(m1) == list(m2)
+    for k in m1:
+        assert m1[k][0] == m2[k][0] and np.array_equal(m1[k][1], m2[k][1]), k

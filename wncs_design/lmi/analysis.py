@@ -95,8 +95,15 @@ def linear_maps(
     variables: one entry per i <= j) and maps[name] = (N_b, C_b).
     """
     specs = criteria.variables(criterion, A.shape[0], d_m)
-    # every basis matrix in one batched evaluation (criteria.BatchBackend): the same products
-    # as one numpy evaluation per basis matrix (linear_maps_of), about 10 times faster
+    return linear_maps_batched(specs, lambda V, bk: criteria.blocks(criterion, A, A_d, d_m, d_M,
+                                                                     V, bk))
+
+
+def linear_maps_batched(specs, blocks_of: Callable[[dict, Any], dict]
+                        ) -> tuple[list[tuple[str, int, int]], dict[str, tuple[int, np.ndarray]]]:
+    """:func:`linear_maps_of` in one batched evaluation: ``blocks_of(V, bk)`` on stacks of every
+    basis matrix with ``criteria.BatchBackend`` (the same products as one numpy evaluation per
+    basis matrix, about 10 times faster; tests/test_lmi.py compares the bits)."""
     index = [(v.name, i, j) for v in specs for i in range(v.shape[0])
              for j in range(i if v.symmetric else 0, v.shape[1])]
     k = len(index)
@@ -106,7 +113,7 @@ def linear_maps(
         V[name][col, i, j] = 1.0
         if sym[name]:
             V[name][col, j, i] = 1.0
-    B = criteria.blocks(criterion, A, A_d, d_m, d_M, V, criteria.BatchBackend(k))
+    B = blocks_of(V, criteria.BatchBackend(k))
     return index, {name: (M.shape[-1], np.ascontiguousarray(
         np.broadcast_to(M, (k, *M.shape[-2:])).reshape(k, -1).T)) for name, M in B.items()}
 

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import criteria, verify
-from .analysis import linear_maps_of
+from .analysis import linear_maps_batched
 from .multidelay_sdp import jacobi, solve
 
 #: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
@@ -212,11 +212,11 @@ def blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
     P = V["P"]
     if not _flags(criterion)[1]:  # Jensen + reciprocally convex: Phi does not depend on tau
         cross = Gm(vertices(sys)[0]).T @ P @ HD
-        out["-Phi"] = bk.sym(-(Psi + cross + cross.T))
+        out["-Phi"] = bk.sym(-(Psi + cross + bk.tr(cross)))
         return out
     for tau in vertices(sys):
         cross = Gm(tau).T @ P @ HD if _nonzero(P) else 0.0 * Psi
-        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + cross.T))
+        out[f"-Phi(tau={','.join(map(str, tau))})"] = bk.sym(-(Psi + cross + bk.tr(cross)))
     return out
 
 
@@ -279,7 +279,7 @@ def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
             else:
                 Om = np.vstack([s.E1 - s.Ed, s.Ed - s.E2])
                 Rt = R2
-            RCC = bk.bmat([[Rt, X], [X.T, Rt]])
+            RCC = bk.bmat([[Rt, X], [bk.tr(X), Rt]])
             out[f"RCC_{j}>=0"] = bk.sym(RCC)
             if _nonzero(R2) or _nonzero(X):
                 Psi = Psi - Om.T @ RCC @ Om
@@ -302,7 +302,7 @@ def _pieces(criterion: str, sys: MultiDelaySystem, V: dict, bk):
                                            - s.E1 - s.Ed))
         return np.vstack(rows)
 
-    assert HD.shape[0] == P.shape[0] and N >= nz
+    assert HD.shape[0] == P.shape[-2] and N >= nz
     ranges, off = [], nz
     for j, (d, s) in enumerate(zip(sys.delays, segs, strict=True)):
         if wf and d.lo > 0:
@@ -338,16 +338,19 @@ def robust_blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
     X = -Psi
     if _nonzero(P):
         cross = Gm(mid).T @ P @ HD
-        X = X - (cross + cross.T)
+        X = X - (cross + bk.tr(cross))
     Bs, lams = [], []
     for j, off, c in ranges:
         r = c.shape[0]
-        lam = V[f"lam_{j}"][0, 0]
+        lam = V[f"lam_{j}"][..., :1, :1]            # (1, 1), or a stack (k, 1, 1): broadcasts
         X = X - lam * (c.T @ c)
-        Bs.append(HD.T @ P[:, off:off + r])
-        lams += [lam] * r
-    B = np.hstack(Bs)
-    out["-Phi(robust)"] = bk.sym(bk.bmat([[X, B], [B.T, np.diag(lams)]]))
+        Bs.append(HD.T @ P[..., :, off:off + r])
+        lams.append((lam, r))
+    B = np.concatenate(Bs, axis=-1)
+    # diag(lam_j I_rj) as a block matrix (np.diag of the same products for one matrix)
+    L = bk.bmat([[lam * np.eye(r) if i == j else np.zeros((r, q)) for j, (_, q) in
+                  enumerate(lams)] for i, (lam, r) in enumerate(lams)])
+    out["-Phi(robust)"] = bk.sym(bk.bmat([[X, B], [bk.tr(B), L]]))
     return out
 
 
@@ -357,8 +360,8 @@ def robust_blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
 def linear_maps(criterion: str, sys: MultiDelaySystem):
     """Each block as a linear map of the stacked decision vector (cf. ``analysis.linear_maps``):
     (index [(name, i, j)], {block: (N_b, C_b (N_b^2, nv))})."""
-    bk = criteria.NumpyBackend()
-    return linear_maps_of(variables(criterion, sys), lambda V: blocks(criterion, sys, V, bk))
+    return linear_maps_batched(variables(criterion, sys),
+                               lambda V, bk: blocks(criterion, sys, V, bk))
 
 
 # ----------------------------------------------------------------------------- verification
@@ -543,7 +546,7 @@ def _passes(criterion, sys, ss, sz, sv, solver, passes, robust) -> MultiCertific
     bk = criteria.NumpyBackend()
     if robust:
         specs = robust_variables(criterion, sys)
-        maps = linear_maps_of(specs, lambda V: robust_blocks(criterion, ss, V, bk))
+        maps = linear_maps_batched(specs, lambda V, b: robust_blocks(criterion, ss, V, b))
     else:
         specs = variables(criterion, sys)
         maps = linear_maps(criterion, ss)
