@@ -29,8 +29,11 @@ before the upward search). The robust form gives the vertex SDP's verdicts on th
 Since the linear maps are built in one batched evaluation (``analysis.linear_maps_batched``,
 bit-identical maps, 2.9 s to under 0.2 s of CPU for the 12 boxes): `wncs certify GAINS --law A
 --no-idealised`, idle, 3 runs alternated with the commit before: 9.5-10.8 s wall against
-10.5-12.3 s. The < 10 s target is met only in some runs: the 19 Clarabel solves (about 0.5 s
-each) are 80 % of the CPU, the constant-delay corner radii (dense eigenvalues) 9 %. The numpy re-check
+10.5-12.3 s. The constant-delay corner radii (9 % of the CPU, dense eigenvalues of the
+whole-state lifted matrix) are now taken on ``multidelay.buffered_matrix`` (only the delayed
+signals buffered: 10 + 2 R against 10 (R + 1) rows): 3 more alternated pairs, 9.8-11.5 s
+against 11.7-13.0 s (a slower hour of the host), the same output. The < 10 s target is met
+only in some runs: the 19 Clarabel solves (about 0.5 s each) are most of the rest. The numpy re-check
 takes 0.05-0.4 s. Single delay: 0.1-3.3 s for 2 SDPs.
 """
 

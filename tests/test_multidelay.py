@@ -152,3 +152,29 @@ def test_batched_linear_maps_are_the_per_basis_maps_bit_for_bit(crit, robust):
     assert i1 == i2 and list(m1) == list(m2)
     for k in m1:
         assert m1[k][0] == m2[k][0] and np.array_equal(m1[k][1], m2[k][1]), k
+
+
+def test_buffered_matrix_has_the_lifted_matrix_spectral_radius():
+    """The corner radius (necessary condition) on the buffered realization against the dense
+    eigenvalues of the whole-state lifted matrix: several delays, a two-row signal, zero delay,
+    random systems on both sides of radius 1."""
+    rng = np.random.default_rng(4)
+    radii = []
+    nz = 6
+    for trial in range(12):
+        sys = md.MultiDelaySystem(rng.uniform(0.1, 0.5) * rng.standard_normal((nz, nz)) / 2.5,
+                                  tuple(md.Delay(0.12 * rng.standard_normal((nz, r)),
+                                                 rng.standard_normal((r, nz)), 0, 9, nm)
+                                        for r, nm in ((1, "a"), (2, "b"), (1, "c"))))
+        taus = tuple(int(t) for t in rng.integers(0, 10, 3))
+        if trial == 0:
+            taus = (0, 0, 0)
+        full = float(np.abs(np.linalg.eigvals(md.lifted_matrix(sys, taus))).max())
+        small = md.buffered_matrix(sys, taus)
+        assert small.shape[0] == nz + 1 * taus[0] + 2 * taus[1] + 1 * taus[2]
+        rho = float(np.abs(np.linalg.eigvals(small)).max())
+        assert rho == pytest.approx(full, rel=1e-9, abs=1e-12), (taus, rho, full)
+        md._RADIUS.clear()
+        assert md.corner_radius(sys, taus) == rho
+        radii.append(rho)
+    assert min(radii) < 0.95 and max(radii) > 1.0

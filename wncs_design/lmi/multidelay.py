@@ -402,18 +402,42 @@ def lifted_matrix(sys: MultiDelaySystem, taus: tuple[int, ...]) -> np.ndarray:
     return M
 
 
+def buffered_matrix(sys: MultiDelaySystem, taus: tuple[int, ...]) -> np.ndarray:
+    """The same constant-delay system on [z[k]; per delay j: v_j[k-1], .., v_j[k - tau_j]]
+    (nz + sum_j r_j tau_j): only the delayed signals are buffered, not the whole state, so it
+    is much smaller than ``lifted_matrix`` (r_j = 1 against nz for the running loop). Both have
+    the nonzero eigenvalues of det(lambda I - A0 - sum_j lambda^-tau_j B_j C_j) = 0 (tested)."""
+    nz = sys.nz
+    n = nz + sum(d.r * int(t) for d, t in zip(sys.delays, taus, strict=True))
+    M = np.zeros((n, n))
+    M[:nz, :nz] = sys.A0
+    off = nz
+    for d, t in zip(sys.delays, taus, strict=True):
+        r, t = d.r, int(t)
+        if t == 0:
+            M[:nz, :nz] += d.B @ d.C
+            continue
+        M[off:off + r, :nz] = d.C                        # v_j[k] enters the buffer
+        M[:nz, off + (t - 1) * r:off + t * r] += d.B     # v_j[k - tau_j] drives z
+        for i in range(1, t):                            # the buffer shifts
+            M[off + i * r:off + (i + 1) * r, off + (i - 1) * r:off + i * r] = np.eye(r)
+        off += r * t
+    return M
+
+
 _RADIUS: dict = {}
 
 
 def corner_radius(sys: MultiDelaySystem, taus: tuple[int, ...]) -> float:
-    """Spectral radius of ``lifted_matrix(sys, taus)``, memoized on the system's matrices and
+    """Spectral radius of ``lifted_matrix(sys, taus)``, computed on the smaller
+    ``buffered_matrix`` (the same nonzero eigenvalues), memoized on the system's matrices and
     the delays (the region search asks the same corners of one loop again and again)."""
     key = (sys.A0.tobytes(), tuple(d.B.tobytes() + d.C.tobytes() for d in sys.delays),
            tuple(int(t) for t in taus))
     if key not in _RADIUS:
         if len(_RADIUS) > 4096:
             _RADIUS.clear()
-        _RADIUS[key] = float(np.abs(np.linalg.eigvals(lifted_matrix(sys, taus))).max())
+        _RADIUS[key] = float(np.abs(np.linalg.eigvals(buffered_matrix(sys, taus))).max())
     return _RADIUS[key]
 
 
