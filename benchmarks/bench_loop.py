@@ -31,7 +31,7 @@ bit-identical maps, 2.9 s to under 0.2 s of CPU for the 12 boxes): `wncs certify
 --no-idealised`, idle, 3 runs alternated with the commit before: 9.5-10.8 s wall against
 10.5-12.3 s. The constant-delay corner radii (9 % of the CPU, dense eigenvalues of the
 whole-state lifted matrix) are now taken on ``multidelay.buffered_matrix`` (only the delayed
-signals buffered: 10 + 2 R against 10 (R + 1) rows): 3 more alternated pairs, 9.8-11.5 s
+signals buffered: 42 against 99 rows at the R = 9 corner): 3 more alternated pairs, 9.8-11.5 s
 against 11.7-13.0 s (a slower hour of the host), the same output. The < 10 s target is met
 only in some runs: the 19 Clarabel solves (about 0.5 s each) are most of the rest. The numpy re-check
 takes 0.05-0.4 s. Single delay: 0.1-3.3 s for 2 SDPs.
