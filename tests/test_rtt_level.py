@@ -196,3 +196,16 @@ def test_smoother_of_a_level_node_acts_on_the_change_from_the_level():
         assert sm.last_smoothed_ms[0] == pytest.approx(x[t] + yhat, abs=1e-9)
     assert abs(sm.last_smoothed_ms[0] - 300.0) < 30.0
 
+
+
+def test_continued_training_keeps_the_running_level_and_scaling():
+    pytest.importorskip("torch")
+    from wncs_design.rtt.train import TrainConfig, train_node
+
+    s = _shift_series(n=600, seed=2)
+    cfg = TrainConfig(hidden=4, tau=8, epochs=1, seed=0, level_alpha=0.5, clip=3.0)
+    m1 = train_node([s], cfg, progress=False)
+    m2 = train_node([s], TrainConfig(hidden=9, epochs=1, seed=1), init=m1, progress=False)
+    assert (m2.level_alpha, m2.input_clip, m2.params.hidden) == (0.5, 3.0, 4)
+    assert (m2.offset_ms, m2.scale_ms) == (m1.offset_ms, m1.scale_ms)
+    assert m2.training["level_alpha"] == 0.5

@@ -193,7 +193,8 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
     """Train one node's predictor on one or more series; returns a NodeModel (float64).
 
     init: continue from this model's weights and input scaling (fine-tuning, longer runs in
-    several sittings); its hidden size, tau and n_lags override ``cfg``'s.
+    several sittings); its hidden size, tau, n_lags and running level (level_alpha, clip)
+    override ``cfg``'s.
     """
     torch = _torch()
     from tqdm.auto import tqdm
