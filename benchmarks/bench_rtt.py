@@ -6,15 +6,19 @@ with each rollout engine: the compiled float32 kernel (``CompiledRollout``, the 
 when it was built), numpy float32 and numpy float64 (``FastRollout``), the bare engines' step,
 plus the literal loop (``rollout_reference``) for scale, the float32-float64 difference of the
 rollout (scaled units), and whether the two give the same horizons. The compiled update is
-also timed against nodes whose input is relative to a running level (``level_alpha`` 1), tick
-by tick in turn. Both wall-clock time and the thread's CPU time are printed: on a shared
-machine the wall figure includes time the CPU was taken away (steal, other processes); the
-CPU figure is the predictor's own cost. The load average is printed before and after each
-figure. ``--paced-ticks`` also times the compiled update paced at the control period (5 ms;
-sleep, then spin the last 0.3 ms, as `wncs hil` waits): on this VM a paced tick costs about
-1.3-1.6x a back-to-back one (caches lose the predictor's data in 5 ms; see bench_runtime.py).
-Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_rtt.py`` (``--blas-threads``
-also times one against the default BLAS thread count inside the process).
+also timed against nodes whose input is relative to a running level (``level_alpha`` 1) and,
+where this CPU gets the AVX-512 build (``_gru_v4``), its step against the baseline build's,
+each tick by tick in turn. Measured once and not built: an x86-64-v3 (AVX2 + FMA) build of the
+same source, on this VM's AVX2-only AMD EPYC, was 2.5 times slower than the SSE2 baseline
+(1.97-2.22 ms against 0.79-1.13 ms per step, 4 interleaved runs; presumably the 16-float
+vectors need more registers than AVX2 has). Both wall-clock time and the thread's CPU time are
+printed: on a shared machine the wall figure includes time the CPU was taken away (steal, other
+processes); the CPU figure is the predictor's own cost. The load average is printed before and
+after each figure. ``--paced-ticks`` also times the compiled update paced at the control period
+(5 ms; sleep, then spin the last 0.3 ms, as `wncs hil` waits): on this VM a paced tick costs
+about 1.3-1.6x a back-to-back one (caches lose the predictor's data in 5 ms; see
+bench_runtime.py). Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_rtt.py``
+(``--blas-threads`` also times one against the default BLAS thread count inside the process).
 """
 
 from __future__ import annotations
@@ -161,6 +165,19 @@ def main() -> None:
             rel, horizon=H, engine="compiled").update, xs)
         cr = CompiledRollout([m.params for m in models], tau=tau, horizon=H)
         _report("CompiledRollout.step", cr.step, (xs - 20.0) / 40.0)
+        # the kernel this CPU gets against the baseline build (x86-64: SSE2), tick by tick
+        import importlib
+
+        from wncs_design.runtime.gru_rollout import kernel
+
+        chosen = kernel()
+        if chosen.__name__ != "wncs_design.runtime._gru":
+            base = importlib.import_module("wncs_design.runtime._gru")
+            _ab(f"  CompiledRollout.step, baseline _gru vs {chosen.__name__.rsplit('.', 1)[1]}",
+                CompiledRollout([m.params for m in models], tau=tau, horizon=H,
+                                kernel=base).step,
+                CompiledRollout([m.params for m in models], tau=tau, horizon=H).step,
+                (xs - 20.0) / 40.0)
         # the real-time split: update() timed with prepare() run after each tick (untimed),
         # then prepare() timed on its own
         pp = GruPredictor(models, horizon=H, engine="compiled")
