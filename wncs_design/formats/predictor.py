@@ -172,7 +172,6 @@ class NodeModel:
         return self.offset_ms + self.scale_ms * np.asarray(y, dtype=np.float64)
 
 
-
 def relative_to_level(x: np.ndarray, alpha: float) -> np.ndarray:
     """z[t] = x[t] - l[t], l[0] = x[0], l[t+1] = l[t] + alpha z[t]; x itself for alpha = 0. (N,)."""
     x = np.asarray(x, dtype=np.float64)

@@ -320,7 +320,7 @@ def robust_variables(criterion: str, sys: MultiDelaySystem) -> list[criteria.Var
 
 
 def robust_blocks(criterion: str, sys: MultiDelaySystem, V: dict, bk) -> dict:
-    """One LMI that implies -Phi(tau) > 0 on the whole box ("wirtinger"; numpy backend).
+    """One LMI that implies -Phi(tau) > 0 on the whole box ("wirtinger"; numpy or batch backend).
 
     Phi is affine in tau: with tau_j = mid_j + delta_j d12_j / 2, |delta_j| <= 1,
     Phi(tau) = Phi(mid) + sum_j delta_j sym(a_j b_j'), a_j = c_j' (N, r_j) constant and
