@@ -226,12 +226,11 @@ def train_node(series: Sequence[RttSeries], cfg: TrainConfig, name: str = "node1
         raise ValueError(f"level_alpha must be in [0, 1], got {cfg.level_alpha}")
     alpha = float(cfg.level_alpha)
     zs = [relative_to_level(s.x_ms, alpha) for s in series]     # the series the cell sees
-    # scaling from the training parts only
-    tr_parts = [z[: split_index(len(z), cfg.train_fraction)] for z in zs]
-    allx = np.concatenate(tr_parts)
-    offset, scale = input_scaling(allx, cfg.scaling, 1000.0 * h_s)
     if init is not None:
         offset, scale = init.offset_ms, init.scale_ms
+    else:                                   # scaling from the training parts only
+        tr_parts = [z[: split_index(len(z), cfg.train_fraction)] for z in zs]
+        offset, scale = input_scaling(np.concatenate(tr_parts), cfg.scaling, 1000.0 * h_s)
     xs, tr_idx, va_idx, base = [], [], [], 0
     for s, zr in zip(series, zs, strict=True):
         n = len(s.x_ms)

@@ -143,11 +143,8 @@ class GruPredictor:
         if self._relative:
             for i, a in enumerate(self._alpha):
                 if a > 0.0:
-                    lv = self._level[i]
-                    for j in range(y.shape[1]):
-                        z = y[i, j]
-                        y[i, j] = lv + z
-                        lv += a * z
+                    y[i] = _level_carried(self._raw[i].tolist(), self._scale_list[i],
+                                          self._off_list[i], a, self._level[i])
         return y
 
     @property
@@ -201,16 +198,9 @@ class GruPredictor:
                 raw[idx] = eng.step(xa[idx])
         self._raw = raw
         if self._relative:                      # l[k+1+H] + z^[k+1+H] per node (Python floats)
-            out = []
-            for row, s, o, a, lv in zip(raw.tolist(), scale, off, self._alpha, self._level,
-                                        strict=True):
-                if a > 0.0:
-                    for v in row[:-1]:
-                        lv += a * (v * s + o)
-                    out.append(lv + (row[-1] * s + o))
-                else:
-                    out.append(row[-1] * s + o)
-            return out
+            return [_level_carried(row, s, o, a, lv)[-1] if a > 0.0 else row[-1] * s + o
+                    for row, s, o, a, lv in zip(raw.tolist(), scale, off, self._alpha,
+                                                self._level, strict=True)]
         return [v * s + o for v, s, o in zip(raw[:, -1].tolist(), scale, off, strict=True)]
 
     def rollout_ms(self, rtt_ms: Sequence[float] | float) -> np.ndarray:
@@ -243,6 +233,18 @@ class GruPredictor:
         if self.floor is not None:
             H = [max(self.floor, v) for v in H]                         # Section V-C
         return H[0] if self.n_nodes == 1 else np.array(H, dtype=np.int64)
+
+
+def _level_carried(row: list[float], scale: float, off: float, alpha: float,
+                   level: float) -> list[float]:
+    """A running-level node's rollout in ms: RTT^[j] = l[j] + z^[j], z^[j] = off + scale row[j]
+    (row: the scaled rollout, H + 1 values), l[j + 1] = l[j] + alpha z^[j] from l = ``level``."""
+    out = []
+    for v in row:
+        z = v * scale + off
+        out.append(level + z)
+        level += alpha * z
+    return out
 
 
 def _pick_engine(engine: str, dtype: np.dtype) -> str:
