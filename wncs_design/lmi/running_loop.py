@@ -142,7 +142,7 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
     mode : the SDP of each box tried (``multidelay.MODES``; "robust": one block per box, the
     fast default). exact_edge : then also the vertex SDP (2^J blocks, slow) at the next square
     box(es) while it certifies them (the robust form can only certify less).
-    workers, scheduler : the trade-off points are independent bisections, run on the executor
+    workers, scheduler : the trade-off points are independent searches, run on the executor
     (``_util.executor.map_tasks``: a local process pool of ``workers``, default the CPUs, or the
     Dask ``scheduler``); the boxes tried, hence the result, do not depend on either."""
     law = law.upper()
@@ -187,7 +187,7 @@ def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60
     reg.certified, reg.box, reg.certificate = True, [R, R], certs[(R, R)]
     reg.channel_names = [d.name for d in system_for(gains, law, lo, [R, R], split2)[1].delays]
     # trade-off: for R2 below the square R, the largest R1 (>= R: the square box holds [R, R2]),
-    # below the first R1 whose corners diverge; one bisection per R2, on the executor
+    # below the first R1 whose corners diverge; one upward search per R2, on the executor
     pts = sorted({max(rtt_min, R - k * max(1, (R - rtt_min) // max(tradeoff_points, 1)))
                   for k in range(1, tradeoff_points + 1)} - {R})
     jobs = []
