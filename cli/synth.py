@@ -289,6 +289,19 @@ def _falsifier_worst_case(gs, law: str, entry: dict, pool: dict | None = None) -
             "worst_sequence": wc["worst_sequence"], "falsifier": wc}
 
 
+def _input_margin_line(r: dict) -> str:
+    """The law-T line on robustness at the plant input (``lmi.law_t.input_margin``)."""
+    if r.get("input_margin") is None:
+        return ("robustness at the plant input: not certified "
+                f"({r.get('input_margin_reason') or 'not computed'})")
+    m = r["input_margin"]
+    return (f"robust at the plant input (the gain file's model otherwise): stable for any "
+            f"actuator gain error within +-{100 * m:.2f} %, constant or time-varying, or "
+            f"unmodelled stable input dynamics of H-inf norm < {m:.4f} (small gain; "
+            f"||T_u||inf <= {r['input_hinf_bound']:.4g} certified by a numpy-verified "
+            f"bounded-real matrix, computed peak {r['input_hinf_peak']:.4g})")
+
+
 def _certify_gains(source, gs, rows, laws, loop_criterion, rtt_min, tradeoff_points,
                    output, as_json, t_rtt_max=None, falsify_uncertified=True,
                    exact_edge=False, mode="search", pool=None) -> None:
@@ -322,6 +335,13 @@ def _certify_gains(source, gs, rows, laws, loop_criterion, rtt_min, tradeoff_poi
                             "spectral_radius": tc.rho, "separation_error": tc.separation_error,
                             "lyapunov_steps": tc.steps, "margin": tc.margin if tc.ok else None,
                             "margin_required": tc.required})
+            im = reg.input_margin
+            if im is not None:   # robustness at the plant input (lmi.law_t.input_margin)
+                out[-1].update({"input_margin": im.margin if im.ok else None,
+                                "input_gain_range": [1 - im.margin, 1 + im.margin] if im.ok else None,
+                                "input_hinf_bound": im.gamma if im.ok else None,
+                                "input_hinf_peak": im.gamma_peak,
+                                "input_margin_reason": "" if im.ok else im.message})
         if not reg.certified and falsify_uncertified:
             out[-1].update(_falsifier_worst_case(gs, law, entries[law], pool))
     if output:
@@ -344,6 +364,7 @@ def _certify_gains(source, gs, rows, laws, loop_criterion, rtt_min, tradeoff_poi
                        f"({r['rtt2_max_ms']:g} ms), any delay sequence inside, by rho(A_T) = "
                        f"{r['spectral_radius']:.6f} and a {r['lyapunov_steps']}-step Lyapunov "
                        f"matrix (margin {r['margin']:.3g})")
+            click.echo("    " + _input_margin_line(r))
         elif r["certified"]:
             curve = ", ".join(f"R2={a['rtt2_max_samples']}: R1<={a['rtt1_max_samples']}"
                               for a in r["tradeoff"])

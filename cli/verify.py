@@ -27,6 +27,7 @@ def verify(gains: str, as_json: bool) -> None:
         hi = [int(v) for v in entry.get("rtt_max_samples", [-1, -1])]
         rows.append({"law": law, "stored_certified": bool(entry.get("certified")),
                      "verified": chk.ok, "margin": chk.margin, "message": chk.message,
+                     "input_margin": chk.input_margin,
                      "rtt_max_samples": hi, "rtt_max_ms": [v * 1000.0 * gs.h for v in hi]})
     failed = [r for r in rows if r["stored_certified"] and not r["verified"]]
     ok = bool(rows) and not failed and any(r["verified"] for r in rows)
@@ -40,7 +41,10 @@ def verify(gains: str, as_json: bool) -> None:
             if r["verified"]:
                 click.echo(f"  law {r['law']}: certified rtt1 <= {r['rtt_max_samples'][0]}, "
                            f"rtt2 <= {r['rtt_max_samples'][1]} samples, re-verified in numpy "
-                           f"(margin {r['margin']:.3g})")
+                           f"(margin {r['margin']:.3g})"
+                           + ("" if r["input_margin"] is None else
+                              f"; robust to actuator gain errors within "
+                              f"+-{100 * r['input_margin']:.2f} %, re-verified"))
             elif r["stored_certified"]:
                 click.echo(f"  law {r['law']}: FAILED re-verification ({r['message']})")
             else:

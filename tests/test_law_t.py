@@ -269,13 +269,21 @@ def test_cli_certify_law_t_and_verify(tmp_path):
     assert (t["lag_actuator_samples"], t["lag_sensor_samples"]) == (5, 10)
     assert (t["rtt1_max_samples"], t["rtt2_max_samples"]) == (11, 10)
     assert t["rtt2_max_ms"] == pytest.approx(50.0) and t["spectral_radius"] < 1
+    # robustness at the plant input: r = 1 / the certified bound on ||T_u||inf, >= the peak
+    assert t["input_margin"] == pytest.approx(1.0 / t["input_hinf_bound"])
+    assert t["input_hinf_peak"] <= t["input_hinf_bound"] <= 1.2 * t["input_hinf_peak"]
+    assert t["input_gain_range"] == pytest.approx([1 - t["input_margin"], 1 + t["input_margin"]])
     r = subprocess.run([*wncs, "verify", str(g)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "law T: certified rtt1 <= 11, rtt2 <= 10 samples, re-verified in numpy" in r.stdout
+    assert f"robust to actuator gain errors within +-{100 * t['input_margin']:.2f} %, re-verified" \
+        in r.stdout
     r = subprocess.run([*wncs, "certify", str(g), "--law", "T", "--no-idealised"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "certified rtt1 <= 11 (55 ms), rtt2 <= 10 (50 ms)" in r.stdout
+    assert (f"stable for any actuator gain error within +-{100 * t['input_margin']:.2f} %, "
+            "constant or time-varying") in r.stdout
     assert "idealised (14): not searched (--idealised none)" in r.stdout
     assert "d in [" not in r.stdout
     # the Controller built on that file runs law T at the certified lags, its monitor certified

@@ -5,7 +5,8 @@ the spec's deployed law and against the baseline's certified RTT box.
 
 Rules: a stored entry that claims "certified" and does not re-verify FAILS; the deployed law T
 (``deployment.law``) without a re-verified certificate FAILS (law T exists to be certified); a
-certified box smaller than the baseline's on either link FAILS; anything else is information
+certified box smaller than the baseline's on either link FAILS, and so does law T's certified
+input margin (``lmi.law_t.input_margin``) below the baseline's; anything else is information
 ("not certified" laws A-D are the paper's, certified only as the idealised model (14)).
 """
 
@@ -51,11 +52,13 @@ def loop_items(gs, baseline=None, deployed_law: str | None = None) -> list:
     items = []
     stored = dict(gs.running_loop or {})
     laws = sorted(stored) + ([deployed_law] if deployed_law and deployed_law not in stored else [])
-    base_boxes = {}
+    base_boxes, base_margins = {}, {}
     if baseline is not None:
         for law, entry in (baseline.running_loop or {}).items():
-            if rl.verify_entry(baseline, law, entry).ok:
+            bchk = rl.verify_entry(baseline, law, entry)
+            if bchk.ok:
                 base_boxes[law] = _box(entry)
+                base_margins[law] = bchk.input_margin
     for law in laws:
         tag = " (deployed)" if law == deployed_law else ""
         name = f"running loop {law}{tag}"
@@ -72,6 +75,9 @@ def loop_items(gs, baseline=None, deployed_law: str | None = None) -> list:
         if chk.ok:
             msg = (f"certified {_describe(box, gs.h)}, any delay sequence inside, re-verified in "
                    f"numpy (margin {chk.margin:.3g})")
+            if chk.input_margin is not None:
+                msg += (f"; robust to actuator gain errors within +-{100 * chk.input_margin:.2f} "
+                        "% (small gain, re-verified)")
             items.append(CheckItem(name, True, box, message=msg))
         elif claimed or law == "T" and law == deployed_law:
             items.append(CheckItem(name, False, None,
@@ -86,4 +92,14 @@ def loop_items(gs, baseline=None, deployed_law: str | None = None) -> list:
                                    kind="baseline",
                                    message=f"certified box {_describe(bb, gs.h)} -> "
                                            f"{_describe(box, gs.h)}"))
+        if base_margins.get(law) is not None:
+            bm = float(base_margins[law])
+            now = chk.input_margin if chk.ok else None
+            # the same gains give the same margin to ~1e-10 (a fresh synthesis differs from the
+            # baseline's in the 12th digit); a real regression is far larger than 1e-6 relative
+            ok = now is not None and now >= bm * (1.0 - 1e-6)
+            items.append(CheckItem(f"running loop {law} input margin vs baseline", ok, now,
+                                   baseline=bm, kind="baseline",
+                                   message=f"certified actuator gain error +-{100 * bm:.3f} % -> "
+                                           + ("none" if now is None else f"+-{100 * now:.3f} %")))
     return items

@@ -19,6 +19,11 @@ and later ones excluded: the runtime monitor flags them). Its certificate:
    lambda_max 1, lambda_min(P) >= 64 size eps ||P|| and
    lambda_min(P - (A_s^K)' P A_s^K) >= MARGIN_ABS + 64 size eps ||.||, with A_T rebuilt from the
    gain file (no solver). The stored P, sz, K and the lags are what ``wncs verify`` needs.
+4. robustness at the plant input (``input_margin``): a certified bound gamma >= ||T_u||_inf of
+   the loop seen from the plant input, so by the small-gain theorem the loop stays stable for
+   every actuator gain error within +-1/gamma (constant or time-varying) or unmodelled stable
+   input dynamics of H-inf norm < 1/gamma; its bounded-real matrix is stored and re-verified
+   like P (``verify_input_margin``).
 """
 
 from __future__ import annotations
@@ -157,3 +162,189 @@ def verify(gains, lags: tuple[int, int], P: np.ndarray, sz: np.ndarray,
                                      f"loop ({A.shape[0]} states)")
     ok, margin, _, msg = _check(A, P, sz, int(steps))
     return ok, margin, msg
+
+
+# ------------------------------------------------------------------ robustness at the plant input
+#: the bounds gamma on ||T_u||_inf tried, as multiples of the computed peak (first that verifies)
+INPUT_GAMMA_FACTORS = (1.01, 1.05, 1.2)
+#: lifting steps K tried for the bounded-real certificate (the K-tick lifted system has the same
+#: H-infinity norm and a better-conditioned storage function; module doc of ``input_margin``)
+INPUT_LIFT_STEPS = (1, 8, 32)
+#: regularisations eps of the bounded-real Riccati equation tried (Q = C'C + eps I)
+INPUT_EPS = (1e-6, 1e-4)
+
+
+@dataclass
+class InputMargin:
+    """Robustness of law T's running loop at the plant input (``input_margin``).
+
+    gamma_peak: ||T_u||_inf as computed (``hinf_norm``, SLICOT AB13DD) at
+    theta_peak [rad/sample]; gamma: the bound certified by a numpy-verified bounded-real
+    matrix P (nz, nz, balanced coordinates sz) of the ``steps``-tick lifted loop; margin
+    r = 1 / gamma (0 when not ok); check, required: the verification's worst eigenvalue and
+    what it had to reach; ok."""
+
+    lags: tuple[int, int]
+    gamma_peak: float
+    theta_peak: float
+    gamma: float
+    margin: float
+    P: np.ndarray | None
+    sz: np.ndarray | None
+    steps: int
+    check: float
+    required: float
+    ok: bool
+    message: str = ""
+
+
+def input_channel(mdl: loop.LoopModel, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(B_u (nz, m), C_u (m, nz)) of law T's model: v = C_u z is the command acting on the plant
+    at tick k (u[k - La - L] from the command buffer, or the law's u[k] when La + L = 0), and
+    x[k+1] = Ad x + Bd v; a plant whose input is v + Delta(v) has z[k+1] = A_T z + B_u Delta(v)."""
+    nz, m = mdl.nz, int(mdl.facts["m"])
+    D = int(mdl.facts["La"]) + int(mdl.facts["L"])
+    if D >= 1:
+        Cu = np.zeros((m, nz))
+        s = mdl.parts["ubuf"].start + (D - 1) * m
+        Cu[:, s:s + m] = np.eye(m)
+    else:
+        Cu = np.asarray(mdl.Fu, float)
+    Bu = np.zeros((nz, m))
+    Bu[mdl.parts["x"]] = np.asarray(Bd, float).reshape(-1, m)
+    return Bu, Cu
+
+
+def hinf_norm(A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: float = 1e-10) -> tuple[float, float]:
+    """(||C (zI - A)^-1 B||_inf, the frequency of the peak [rad/sample]) of a stable
+    discrete-time system, by SLICOT's AB13DD (through slycot, as python-control's ``linfnorm``
+    calls it with the same arguments; imported directly: ``import control`` costs about 3 s
+    here, slycot 0.3 s), relative accuracy ``tol``."""
+    from slycot import ab13dd
+
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    gpeak, fpeak = ab13dd("D", "I", "S", "Z", n, m, p, np.asarray(A, float), np.eye(n),
+                          np.asarray(B, float), np.asarray(C, float), np.zeros((p, m)), tol)
+    return float(gpeak), float(fpeak)
+
+
+def _lifted(A, B, C, K: int):
+    """The K-tick lifted system (A^K, B_K, C_K, D_K) of (A, B, C, 0): the same H-inf norm."""
+    nz, m = B.shape
+    p = C.shape[0]
+    Ap = [np.eye(nz)]
+    for _ in range(K):
+        Ap.append(A @ Ap[-1])
+    BK = np.hstack([Ap[K - 1 - j] @ B for j in range(K)])
+    CK = np.vstack([C @ Ap[i] for i in range(K)])
+    DK = np.zeros((p * K, m * K))
+    for i in range(1, K):
+        for j in range(i):
+            DK[i * p:(i + 1) * p, j * m:(j + 1) * m] = C @ Ap[i - 1 - j] @ B
+    return Ap[K], BK, CK, DK
+
+
+def _check_brl(A, B, C, gamma: float, P, sz, K: int) -> tuple[bool, float, float, str]:
+    """numpy check of the bounded-real inequality of the K-lifted, balanced loop:
+    P > 0 and [[A'PA - P + C'C, A'PB + C'D], [., B'PB + D'D - gamma^2 I]] < 0, both beyond
+    SAFETY times the rounding bound 64 size eps ||.|| (P normalized to lambda_max 1)."""
+    sz = np.asarray(sz, float)
+    As = A * (1.0 / sz)[:, None] * sz[None, :]
+    AK, BK, CK, DK = _lifted(As, B / sz[:, None], C * sz[None, :], int(K))
+    P = 0.5 * (P + P.T)
+    lam = np.linalg.eigvalsh(P)
+    if not np.all(np.isfinite(lam)) or lam.max() <= 0:
+        return False, float("nan"), float("nan"), "P is not positive"
+    s = float(lam.max())
+    eps = np.finfo(float).eps
+    AP = AK.T @ P
+    top = np.hstack([AP @ AK - P + CK.T @ CK, AP @ BK + CK.T @ DK])
+    bot = np.hstack([(AP @ BK + CK.T @ DK).T, BK.T @ P @ BK + DK.T @ DK
+                     - gamma ** 2 * np.eye(BK.shape[1])])
+    M = np.vstack([top, bot]) / s
+    M = 0.5 * (M + M.T)
+    lm = np.linalg.eigvalsh(M)
+    worst = float(lm.max())
+    req = SAFETY * 64 * M.shape[0] * eps * float(np.abs(lm).max())
+    req_p = SAFETY * 64 * P.shape[0] * eps
+    if lam.min() / s < req_p:
+        return False, worst, req, f"P not positive definite with margin ({lam.min() / s:.3g} < {req_p:.3g})"
+    if worst > -req:
+        return False, worst, req, f"bounded-real inequality fails the margin ({-worst:.3g} < {req:.3g})"
+    return True, worst, req, "P > 0 and the bounded-real inequality < 0 with margin"
+
+
+def input_margin(gains, lags: tuple[int, int] | None = None) -> InputMargin:
+    """How large a model error at the plant input law T's running loop tolerates.
+
+    With v the command acting on the plant (``input_channel``) and T_u(z) = C_u (zI - A_T)^-1 B_u
+    the loop seen from the plant input, the small-gain theorem keeps the loop stable for every
+    plant whose input is v + Delta(v) with Delta of l2 gain below r = 1 / ||T_u||_inf: a
+    constant or time-varying gain error in (1 - r, 1 + r), or unmodelled stable dynamics of
+    H-inf norm below r (the plant x+ = Ad x + Bd (1 + Delta) v; the gain file's Ad, Bd, C
+    otherwise). ||T_u||_inf is computed by SLICOT's AB13DD (``hinf_norm``); the
+    bound gamma used for r is then CERTIFIED: a bounded-real matrix P of the K-tick lifted loop
+    (same H-inf norm; K = 1, 8, 32 tried), from the Riccati equation with Q = C'C + eps I, in
+    balanced coordinates, re-verified in numpy (``_check_brl``) for the first gamma of
+    ``INPUT_GAMMA_FACTORS`` x the peak that passes. The check's margin is SAFETY times the
+    rounding bound 64 size eps ||.||, not ``lmi.verify``'s absolute 1e-9: P spans about ten
+    decades on these loops (the prediction of an unstable plant over N steps), which no
+    absolute margin of a normalized P survives. Never raises on failure (ok False, margin 0).
+    """
+    mdl = model(gains, lags)
+    la_ls = (int(mdl.facts["La"]), int(mdl.facts["Ls"]))
+    A = mdl.A0
+    Bu, Cu = input_channel(mdl, gains.Bd)
+
+    def fail(msg, peak=float("nan"), theta=float("nan")):
+        return InputMargin(la_ls, peak, theta, float("inf"), 0.0, None, None, 0, float("nan"),
+                           float("nan"), False, msg)
+
+    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    if not rho < 1.0:
+        return fail(f"rho(A_T) = {rho:.6f} >= 1: no margin")
+    peak, theta = hinf_norm(A, Bu, Cu)
+    if not np.isfinite(peak) or peak <= 0:
+        return fail(f"||T_u||_inf not computed ({peak})", peak, theta)
+    _, (sz, _) = sl.matrix_balance(A, permute=False, separate=True)
+    sz = np.asarray(sz, float)
+    As = A * (1.0 / sz)[:, None] * sz[None, :]
+    Bs, Cs = Bu / sz[:, None], Cu * sz[None, :]
+    last = "no bound tried"
+    for fac in INPUT_GAMMA_FACTORS:
+        gamma = peak * fac
+        for K in INPUT_LIFT_STEPS:
+            AK, BK, CK, DK = _lifted(As, Bs, Cs, K)
+            for eps in INPUT_EPS:
+                try:
+                    P = sl.solve_discrete_are(AK, BK, CK.T @ CK + eps * np.eye(A.shape[0]),
+                                              DK.T @ DK - gamma ** 2 * np.eye(BK.shape[1]),
+                                              s=CK.T @ DK)
+                except (np.linalg.LinAlgError, ValueError) as e:
+                    last = f"Riccati at gamma {gamma:.4g}, K {K}, eps {eps:g}: {e}"
+                    continue
+                P = 0.5 * (P + P.T)
+                ok, chk, req, msg = _check_brl(A, Bu, Cu, gamma, P, sz, K)
+                if ok:                  # P as solved: the inequality is not homogeneous in P
+                    return InputMargin(la_ls, peak, theta, gamma, 1.0 / gamma, P, sz, K, chk,
+                                       req, True, msg)
+                last = f"gamma {gamma:.4g}, K {K}, eps {eps:g}: {msg}"
+    return fail(f"no bound certified ({last})", peak, theta)
+
+
+def verify_input_margin(gains, lags: tuple[int, int], gamma: float, P: np.ndarray,
+                        sz: np.ndarray, steps: int) -> tuple[bool, float, str]:
+    """Re-check a stored input-margin certificate against law T's running loop rebuilt from the
+    gain file (no solver) -> (ok, worst eigenvalue, message)."""
+    mdl = model(gains, (int(lags[0]), int(lags[1])))
+    A = mdl.A0
+    P, sz = np.asarray(P, float), np.asarray(sz, float).ravel()
+    if P.shape != A.shape or sz.shape != (A.shape[0],):
+        return False, float("nan"), (f"stored P {P.shape} / sz {sz.shape} do not fit the running "
+                                     f"loop ({A.shape[0]} states)")
+    gamma = float(gamma)
+    if not (np.isfinite(gamma) and gamma > 0):
+        return False, float("nan"), f"stored gamma {gamma} is not a positive number"
+    Bu, Cu = input_channel(mdl, gains.Bd)
+    ok, chk, _, msg = _check_brl(A, Bu, Cu, gamma, P, sz, int(steps))
+    return ok, chk, msg

@@ -79,6 +79,7 @@ class Region:
     split2: str = "uplink"
     channel_names: list[str] = field(default_factory=list)
     t_certificate: law_t.LawTCertificate | None = None   # law T only
+    input_margin: law_t.InputMargin | None = None        # law T only: robustness at the plant input
 
 
 def system_for(gains, law: str, rtt_lo, rtt_hi, split2: str = "uplink"):
@@ -123,12 +124,14 @@ def _gallop(test, lo: int, hi: int) -> int:
 
 def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "uplink") -> Region:
     """Law T: the box its lags cover (``runtime.lawt.box_for_lags``), certified by
-    ``lmi.law_t.certify`` (rho(A_T) < 1 and a numpy-verified Lyapunov matrix)."""
+    ``lmi.law_t.certify`` (rho(A_T) < 1 and a numpy-verified Lyapunov matrix), with the loop's
+    certified robustness at the plant input (``lmi.law_t.input_margin``) when it is certified."""
     c = law_t.certify(gains, lags)
     box = list(rt_lawt.box_for_lags(c.lags[0], c.lags[1], split2))
+    im = law_t.input_margin(gains, c.lags) if c.ok else None
     return Region("T", bool(c.ok), [0, 0], box=box if c.ok else None, tradeoff=[(box[1], box[0])],
                   criterion="lyapunov", reason="" if c.ok else c.message, split2=split2,
-                  t_certificate=c)
+                  t_certificate=c, input_margin=im)
 
 
 def certified_region(gains, law: str = "A", *, rtt_min: int = 1, r_cap: int = 60,
@@ -273,15 +276,28 @@ def _law_t_entry(out: dict, reg: Region, h: float) -> dict:
     out["tradeoff_rtt1_samples"] = np.asarray([box[0]], dtype=np.int64)
     out["sz"] = np.asarray(c.sz, float)
     out["matrices"] = {"P": np.asarray(c.P, float)}
+    im = reg.input_margin
+    if im is not None and im.ok:       # robustness at the plant input (lmi.law_t.input_margin)
+        out["input_margin"] = float(im.margin)
+        out["input_hinf_bound"] = float(im.gamma)
+        out["input_hinf_peak"] = float(im.gamma_peak)
+        out["input_peak_rad_per_sample"] = float(im.theta_peak)
+        out["input_lift_steps"] = int(im.steps)
+        out["input_sz"] = np.asarray(im.sz, float)
+        out["matrices"]["P_input"] = np.asarray(im.P, float)
     return out
 
 
 @dataclass
 class EntryCheck:
+    """ok: the stored entry re-verified; input_margin: law T's re-verified robustness at the
+    plant input r (None when the entry stores none)."""
+
     law: str
     ok: bool
     margin: float = float("nan")
     message: str = ""
+    input_margin: float | None = None
 
 
 def verify_entry(gains, law: str, entry: dict) -> EntryCheck:
@@ -322,6 +338,17 @@ def _verify_t(gains, entry: dict) -> EntryCheck:
                               f"{lags} (expected {want})")
         ok, margin, msg = law_t.verify(gains, lags, entry["matrices"]["P"], entry["sz"],
                                        int(entry["lyapunov_steps"]))
+        if not ok or "input_margin" not in entry:
+            return EntryCheck("T", ok, margin, msg)
+        gamma = float(entry["input_hinf_bound"])
+        if float(entry["input_margin"]) != 1.0 / gamma:
+            return EntryCheck("T", False, margin, f"stored input margin {entry['input_margin']} "
+                              f"is not 1 / the stored bound {gamma}")
+        ok_u, _, msg_u = law_t.verify_input_margin(gains, lags, gamma,
+                                                   entry["matrices"]["P_input"],
+                                                   entry["input_sz"], int(entry["input_lift_steps"]))
     except (KeyError, TypeError, ValueError) as e:
         return EntryCheck("T", False, message=f"incomplete entry ({e})")
-    return EntryCheck("T", ok, margin, msg)
+    if not ok_u:
+        return EntryCheck("T", False, margin, f"input margin: {msg_u}")
+    return EntryCheck("T", True, margin, f"{msg}; input margin: {msg_u}", 1.0 / gamma)

@@ -160,12 +160,21 @@ def _certified_vs_simulated(gs: GainSet, check: CheckResult, runs: list[dict], s
                  (f"certified for d(k) in {dly((m.d_m, m.d_M), h)} (idealised (14))" if
                   m.certified else "NOT certified (idealised (14))"), "not simulated (a model)"])
     status.append("pass" if m.certified else "fail")
+    from ..lmi.running_loop import verify_entry
+
     for law in laws:
         rl = (gs.running_loop or {}).get(law) or {}
-        if rl and rl.get("certified"):
+        chk = verify_entry(gs, law, rl) if rl and rl.get("certified") else None
+        if chk is not None and chk.ok:
             lo, hi = rl.get("rtt_min_samples"), rl.get("rtt_max_samples")
             cert = (f"running loop certified for per-node RTT boxes min {fmt(np.asarray(lo))}, "
                     f"max {fmt(np.asarray(hi))} samples (x {h * 1e3:g} ms)")
+            if chk.input_margin is not None:
+                cert += (f"; robust to any actuator gain error within "
+                         f"+-{100 * chk.input_margin:.2f} %, constant or time-varying (small "
+                         "gain on the certified ||T_u||inf; the gain file's model otherwise)")
+        elif chk is not None:
+            cert = f"running-loop certificate stored but it does NOT re-verify ({chk.message})"
         elif rl:
             cert = f"running-loop certificate present but not verified ({rl.get('reason', '')})"
         else:

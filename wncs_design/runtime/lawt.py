@@ -28,9 +28,10 @@ SPLITS = ("uplink", "half")
 #: default box of law T [samples per link]: 20 samples = 100 ms at h = 5 ms (issue 14's goal;
 #: La = 10, Ls = 20 by the simulator's split). Larger lags are certified as easily (50: the
 #: paper's congestion peaks) but the prediction over Ls + La + L - 1 steps of the unstable
-#: plant makes the loop less robust to model error (simulated, default gains, constant RTT R:
-#: input gain x0.9..x1.2 holds at R = 20, only x0.95..x1.05 at R = 50) and noisier (rms
-#: tracking 2.3 deg at R = 20, 5.1 deg at R = 50 with 1 deg noise on alpha)
+#: plant makes the loop less robust to model error (default gains, ``lmi.law_t.input_margin``:
+#: any actuator gain error within +-8.65 % certified at R = 20, +-2.85 % at R = 50; exact
+#: constant-gain limits x0.911..x1.642 and x0.970..x1.094) and noisier (rms tracking 2.3 deg at
+#: R = 20, 5.1 deg at R = 50 with 1 deg noise on alpha, simulated)
 DEFAULT_RTT_BOX = 20
 
 
