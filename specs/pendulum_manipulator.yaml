@@ -70,6 +70,8 @@ deployment:
   law: T                          # timestamped commands at a fixed lag (beyond the paper): its
   t_rtt_max: 20                   # running loop is certified for rtt1 <= 21, rtt2 <= 20 samples
                                   # (100 ms; 50 also certifies, less robust: runtime/lawt.py)
+  kalman: margin                  # K of (16) for (beta W, V) maximising law T's certified input
+                                  # margin (design/kalman_margin.py); spec: the (W, V) filter
 
 simulation:
   duration: 60.0

@@ -52,10 +52,12 @@ def test_growth_rate_of_a_known_exponential():
     assert growth_rate(over, 25)[0] == pytest.approx(0.5 * 29 / 30, rel=1e-6)
 
 
-def test_constant_limit_of_law_a_by_brute_force(gs):
-    """The issue's table: law A of the default gains is stable at constant 13/13 and diverges
-    at 14/14 (both links). The real Controller on the noise-free plant shows the same edge."""
-    prob = Problem(gs, "A", 800, 0, window=30)
+def test_constant_limit_of_law_a_by_brute_force():
+    """The issue's table: law A of the default gains of then (K of the spec's own filter) is
+    stable at constant 13/13 and diverges at 14/14 (both links). The real Controller on the
+    noise-free plant shows the same edge."""
+    prob = Problem(read_gains(GAINS.with_name("baseline_spec_kalman.h5")), "A", 800, 0,
+                   window=30)
     r13, _ = run_candidate(prob, _const(800, 13, 13))
     r14, ratio = run_candidate(prob, _const(800, 14, 14))
     assert r13 < 0 < r14 and ratio > 1

@@ -31,6 +31,7 @@ from wncs_design.runtime.lawt import (
 from wncs_design.sim.simulate import LinkDelays, run_simulation
 
 BASE = "tests/data/baseline_default.h5"
+SPEC_KALMAN = "tests/data/baseline_spec_kalman.h5"   # the same F0, G; K of the spec's (W, V)
 
 
 @pytest.fixture(scope="module")
@@ -196,10 +197,13 @@ def _switching(n, lo, hi, period, phase):
     return np.where(((t + phase) // period) % 2 == 0, lo, hi).astype(float)
 
 
-def test_simulated_cases_of_the_issue(gs):
+def test_simulated_cases_of_the_issue():
     """Law T (lags covering 50) holds the issue's switching case where law D diverges near 3 s
     (links switching 2 <-> 50 samples every 0.3 s, out of phase); T with lags covering 70
-    holds constant 70/70; T with lags too small for the switching RTTs (2, 5 samples) diverges."""
+    holds constant 70/70; T with lags too small for the switching RTTs (2, 5 samples) diverges.
+    On the gains the issue was observed with: K of the spec's own filter (deployment.kalman:
+    spec; law T's margin-chosen K of the current baseline also keeps law D here)."""
+    gs = read_gains(SPEC_KALMAN)
     n, per = int(6.0 / gs.h), int(0.3 / gs.h)
     d = LinkDelays.from_samples(_switching(n, 2, 50, per, 0), _switching(n, 2, 50, per, per))
     res = run_simulation(gs, d, ["D", "T"], controller_options={"lag_actuator": 25,
@@ -236,7 +240,8 @@ def test_spec_deployment_keys(tmp_path):
             "B: [[1.0]], C: [[1.0]]}\n")
     p = tmp_path / "s.yaml"
     p.write_text(base + "deployment: {law: T, t_rtt_max: 20}\n")
-    assert load_spec(p).deployment == {"law": "T", "t_rtt_max": 20, "t_lags": (10, 20)}
+    assert load_spec(p).deployment == {"law": "T", "t_rtt_max": 20, "t_lags": (10, 20),
+                                       "kalman": "margin"}
     p.write_text(base)
     assert load_spec(p).deployment["t_lags"] == (10, 20)
     for bad, field in (("{law: Q}", "deployment.law"), ("{t_rtt_max: -3}", "deployment.t_rtt_max"),

@@ -488,7 +488,7 @@ def test_paper_spec_setup_reproduces_the_figures_before():
 
     su = setup_from_spec(load_spec(default_spec_path()))
     assert su.reference == paper_setup().reference and su.node_rows == ((0,), (1,))
-    gs = read_gains(Path(__file__).parent / "data" / "baseline_default.h5")
+    gs = read_gains(Path(__file__).parent / "data" / "baseline_spec_kalman.h5")  # the figures' K
     sev, seed, dur, start = CASES["moderate"]
     d = LinkDelays.from_trace(make_trace(sev, seed, dur, gs.h, start), gs.h)
     res = run_simulation(gs, d, ["A", "D"], seed=seed, predictors="persistence", setup=su)

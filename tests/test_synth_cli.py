@@ -101,7 +101,11 @@ def test_synth_is_synth_lmi_then_tune_g_then_kalman(tmp_path: Path, paper_spec):
     assert g.d_M == b.d_M == out["d_M"] and out["certified"] and g.certificate["certified"]
     np.testing.assert_array_equal(g.F0, b.F0)
     np.testing.assert_allclose(g.G, b.G, rtol=0, atol=1e-12)
-    K = steady_state_kalman(g.Ad, g.Bd, g.C, paper_spec.design.kalman_W, paper_spec.design.kalman_V)
+    # the spec deploys law T (deployment.kalman: margin by default): K is the Kalman gain of
+    # (16) for (beta W, V), beta the one recorded, chosen for law T's certified input margin
+    beta = g.provenance["kalman"]["law_t_choice"]["beta"]
+    K = steady_state_kalman(g.Ad, g.Bd, g.C, beta * paper_spec.design.kalman_W,
+                            paper_spec.design.kalman_V)
     np.testing.assert_allclose(g.K, K, rtol=1e-12, atol=1e-14)
     assert {"tune_g", "kalman"} <= set(g.provenance)
     assert g.tuning["bracket"] is not None and out["rho"] < 1.0

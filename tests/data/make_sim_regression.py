@@ -27,7 +27,9 @@ def fingerprint(a):
 
 
 def run(case):
-    gs = read_gains(HERE / "baseline_default.h5")
+    # the gains the figures were made with: the baseline of then, K of the spec's own filter
+    # (the current baseline's K is chosen for law T's input margin, deployment.kalman: margin)
+    gs = read_gains(HERE / "baseline_spec_kalman.h5")
     sev, seed, dur, start = CASES[case]
     tr = make_trace(sev, seed, dur, gs.h, start)
     d = LinkDelays.from_trace(tr, gs.h)

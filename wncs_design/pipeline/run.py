@@ -10,6 +10,8 @@ identify      fit (31) from the spec's ``logs`` (only when named)   spec_identif
 synth         delay-robust F0 by LMIs, certified d_M, F1, H0, G, K  gains_lmi.h5
 tune          G minimizing rho(Phi(d_M)) of (15)                    gains_tuned.h5
 kalman        steady-state Kalman gain K of (16) from the spec      gains.h5 (final)
+              (law T deployed: the (beta W, V) gain maximising its
+              certified input margin), law T certified
 analyze       (d, H) sweep of rho(Phi) (15) and rho(Phi') (41)      sweep.h5
 predictor     RTT predictor per node (selected on a generated       predictor.json,
               trace of the network), closed loop of law C           predictor.h5

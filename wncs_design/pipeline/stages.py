@@ -254,7 +254,10 @@ def tune(gs: Any, spec: Any = None, *, d: int | None = None,
 
 def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     """The kalman stage: the steady-state Kalman gain K of (16) for the spec's noise weights
-    (:func:`wncs_design.lti.kalman.steady_state_kalman`). Returns (GainSet with K replaced,
+    (:func:`wncs_design.lti.kalman.steady_state_kalman`); when the spec deploys law T with
+    ``deployment.kalman: margin`` (the default), the gain of the family (beta W, V) that
+    maximises law T's certified input margin (:mod:`wncs_design.design.kalman_margin`). Returns
+    (GainSet with K replaced,
     max |K_new - K_old| or NaN when the shapes differ). A running-loop certificate was for the
     old K: it is dropped; when the spec deploys law T (``deployment.law``), law T's running loop
     is certified for the final gains at the spec's lags (``lmi.running_loop.law_t_region``)."""
@@ -263,12 +266,21 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     from ..formats.gainfile import provenance
     from ..lti.kalman import steady_state_kalman
 
-    K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, spec.design.kalman_W, spec.design.kalman_V)
+    dep = getattr(spec, "deployment", None) or {}
+    W, V = spec.design.kalman_W, spec.design.kalman_V
+    choice = None
+    if dep.get("law") == "T" and dep.get("kalman", "margin") == "margin":
+        from ..design.kalman_margin import choose_kalman_for_law_t
+
+        choice = choose_kalman_for_law_t(gs, W, V, tuple(dep["t_lags"]))
+        K = choice.K
+    else:
+        K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
     prov = dict(gs.provenance or {})
-    prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state")
+    prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state",
+                                **({"law_t_choice": choice.facts()} if choice else {}))
     change = float(np.max(np.abs(K - gs.K))) if gs.K.shape == K.shape else float("nan")
     gs = gs.replace(K=K, provenance=prov, running_loop={})
-    dep = getattr(spec, "deployment", None) or {}
     if dep.get("law") == "T":
         from ..lmi import running_loop as rl
 

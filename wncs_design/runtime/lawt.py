@@ -28,10 +28,11 @@ SPLITS = ("uplink", "half")
 #: default box of law T [samples per link]: 20 samples = 100 ms at h = 5 ms (issue 14's goal;
 #: La = 10, Ls = 20 by the simulator's split). Larger lags are certified as easily (50: the
 #: paper's congestion peaks) but the prediction over Ls + La + L - 1 steps of the unstable
-#: plant makes the loop less robust to model error (default gains, ``lmi.law_t.input_margin``:
-#: any actuator gain error within +-8.65 % certified at R = 20, +-2.85 % at R = 50; exact
-#: constant-gain limits x0.911..x1.642 and x0.970..x1.094) and noisier (rms tracking 2.3 deg at
-#: R = 20, 5.1 deg at R = 50 with 1 deg noise on alpha, simulated)
+#: plant makes the loop less robust to model error (default gains, K for law T's margin,
+#: ``lmi.law_t.input_margin``: any actuator gain error within +-17.78 % certified at R = 20,
+#: +-5.76 % at R = 50; exact constant-gain limits x0.780..x1.296 and x0.928..x1.065) and
+#: noisier (rms tracking 2.3 deg at R = 20, 5.1 deg at R = 50 with 1 deg noise on alpha,
+#: simulated with the spec's own filter)
 DEFAULT_RTT_BOX = 20
 
 

@@ -172,6 +172,10 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("t_rtt_max", "integer >= 0", "law T: the round trip R on both links its lags "
               "cover, La = floor(R / 2), Ls = R (the simulator's split; every delay sequence "
               "inside is one LTI loop)", "20", unit="samples"),
+        Field("kalman", "string", "law T: the filter gain K of (16). margin: the Kalman gain "
+              "for (beta W, V), beta on a fixed grid, that maximises law T's certified input "
+              "margin at t_rtt_max (design.kalman_margin); spec: the Kalman gain for (W, V)",
+              "margin", allowed=("margin", "spec")),
         NOTE)),
     "simulation": ("simulation", (
         Field("duration", "number > 0", "seconds simulated by `wncs run`", "60", unit="s"),

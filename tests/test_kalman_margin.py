@@ -1,0 +1,69 @@
+"""Law T's Kalman gain chosen for its certified input margin (design.kalman_margin; issue 14,
+item 4): never worse than the spec's own filter, the best of what it tried, a fixed count of
+evaluations, and the stage and the spec key that select it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wncs_design.design import kalman_margin as km
+from wncs_design.errors import SpecError
+from wncs_design.formats.gainfile import read_gains
+from wncs_design.lmi import law_t
+from wncs_design.lti.kalman import steady_state_kalman
+from wncs_design.pipeline import stages
+
+BASE = "tests/data/baseline_default.h5"
+
+
+@pytest.fixture(scope="module")
+def choice(paper_spec):
+    gs = read_gains(BASE)
+    return gs, km.choose_kalman_for_law_t(gs, paper_spec.design.kalman_W,
+                                          paper_spec.design.kalman_V, (10, 20))
+
+
+def test_choice_is_the_best_tried_and_beats_the_spec_filter(choice, paper_spec):
+    gs, c = choice
+    assert len(c.scores) == len(km.GRID_EXPONENTS) + len(km.REFINE)
+    assert c.margin == max(r for _, r in c.scores)
+    assert c.spec_margin == dict(c.scores)[0.0] > 0
+    assert c.margin >= c.spec_margin
+    # measured on the default gains: the spec's filter +-8.65 %, the chosen one about twice
+    assert c.margin > 1.5 * c.spec_margin
+    K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, c.beta * paper_spec.design.kalman_W,
+                            paper_spec.design.kalman_V)
+    np.testing.assert_array_equal(c.K, K)
+    # the margin is law T's certified one for that K (an independent call)
+    im = law_t.input_margin(gs.replace(K=c.K), (10, 20))
+    assert im.ok and im.margin == c.margin
+
+
+def test_kalman_stage_follows_the_spec_key(paper_spec, choice):
+    gs, c = choice
+    import dataclasses
+
+    g1, _ = stages.kalman(gs, paper_spec)
+    np.testing.assert_array_equal(g1.K, c.K)
+    assert g1.provenance["kalman"]["law_t_choice"]["beta"] == c.beta
+    assert g1.running_loop["T"]["input_margin"] == pytest.approx(c.margin)
+    spec2 = dataclasses.replace(paper_spec, deployment=dict(paper_spec.deployment, kalman="spec"))
+    g2, _ = stages.kalman(gs, spec2)
+    np.testing.assert_array_equal(g2.K, steady_state_kalman(gs.Ad, gs.Bd, gs.C,
+                                                            paper_spec.design.kalman_W,
+                                                            paper_spec.design.kalman_V))
+    assert "law_t_choice" not in g2.provenance["kalman"]
+    assert g2.running_loop["T"]["input_margin"] == pytest.approx(c.spec_margin)
+
+
+def test_spec_key_is_checked(tmp_path, default_spec_file):
+    from wncs_design.spec.loader import load_spec
+
+    text = open(default_spec_file).read()
+    assert "  kalman: margin" in text
+    text = text.replace("  kalman: margin", "  kalman: best")
+    p = tmp_path / "s.yaml"
+    p.write_text(text)
+    with pytest.raises(SpecError, match=r"deployment\.kalman.*margin, spec.*'best'"):
+        load_spec(p)

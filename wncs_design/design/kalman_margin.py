@@ -1,0 +1,82 @@
+"""The Kalman gain K of law T's running loop, chosen for its certified robustness (issue 14,
+item 4: synthesis for the loop that runs).
+
+Law T's running loop is stable for every delay sequence inside its lags whatever K (with the
+exact model its spectrum is the delay-free loop's and the filter's), so what a choice of K can
+buy is robustness to model error. The family: K(beta) = the steady-state Kalman gain (16) for
+process noise beta W and the spec's measurement noise V, beta on the grid
+10^(e/2), e = -12..4 (1e-6 .. 100, beta = 1 is the spec's own filter), then beta x 10^(+-1/4)
+around the best grid point: 19 evaluations, a count, not a time. The objective is law T's
+certified input margin at the spec's lags (``lmi.law_t.input_margin``: stable for every
+actuator gain error within +-r); a beta whose filter Riccati equation has no solution, or whose
+loop does not certify, scores 0. Ties keep the beta nearest 1 (the spec's noise model).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InfeasibleError
+from ..lmi import law_t
+from ..lti.kalman import steady_state_kalman
+
+#: the grid of beta: 10^(e/2), e = -12..4; then the best x 10^(+-1/4)
+GRID_EXPONENTS = tuple(e / 2 for e in range(-12, 5))
+REFINE = (-0.25, 0.25)
+
+
+@dataclass
+class KalmanChoice:
+    """beta chosen, its K (n, p) and certified margin r; ``scores``: (log10 beta, r) of every
+    evaluation in order; ``spec_margin``: r with the spec's own filter (beta = 1)."""
+
+    beta: float
+    K: np.ndarray
+    margin: float
+    spec_margin: float
+    scores: list[tuple[float, float]] = field(default_factory=list)
+
+    def facts(self) -> dict:
+        return {"family": "Kalman (16) for (beta W, V)", "objective": "law T input margin",
+                "beta": float(self.beta), "margin": float(self.margin),
+                "spec_margin": float(self.spec_margin),
+                "log10_beta_tried": [s[0] for s in self.scores],
+                "margins_tried": [s[1] for s in self.scores]}
+
+
+def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
+                            lags: tuple[int, int]) -> KalmanChoice:
+    """The K of the family (module doc) that maximises law T's certified input margin at
+    ``lags`` (La, Ls) for the gains ``gs`` (F0, G, F1 as they are)."""
+    W, V = np.asarray(W, float), np.asarray(V, float)
+    cache: dict[float, tuple[float, np.ndarray | None]] = {}
+
+    def score(e: float) -> float:
+        if e not in cache:
+            try:
+                K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W * 10.0 ** e, V)
+            except InfeasibleError:
+                cache[e] = (0.0, None)
+            else:
+                im = law_t.input_margin(gs.replace(K=K), lags)
+                cache[e] = (float(im.margin) if im.ok else 0.0, K)
+        return cache[e][0]
+
+    def best() -> float:
+        # largest margin; ties: the exponent nearest 0 (beta nearest 1), then the smaller
+        return max(cache, key=lambda e: (cache[e][0], -abs(e), -e))
+
+    for e in GRID_EXPONENTS:
+        score(e)
+    e0 = best()
+    for d in REFINE:
+        score(e0 + d)
+    e = best()
+    r, K = cache[e]
+    if K is None:
+        raise InfeasibleError("no Kalman gain of the family (beta W, V) gives law T a "
+                              "certified input margin")
+    return KalmanChoice(10.0 ** e, K, r, cache[0.0][0],
+                        [(float(k), float(v[0])) for k, v in cache.items()])
