@@ -27,9 +27,11 @@ def choice(paper_spec):
 def test_choice_is_the_best_tried_and_beats_the_spec_filter(choice, paper_spec):
     gs, c = choice
     assert len(c.scores) == len(km.GRID_EXPONENTS) + len(km.REFINE)
-    assert c.margin == max(r for _, r in c.scores)
+    best = max(r for _, r in c.scores)
+    assert dict(c.scores)[np.log10(c.beta)] == best          # the best computed candidate
+    # certified: a little below the computed 1 / ||T_u||inf (the bound is >= 1.01 x the peak)
+    assert best / 1.2 <= c.margin < best
     assert c.spec_margin == dict(c.scores)[0.0] > 0
-    assert c.margin >= c.spec_margin
     # measured on the default gains: the spec's filter +-8.65 %, the chosen one about twice
     assert c.margin > 1.5 * c.spec_margin
     K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, c.beta * paper_spec.design.kalman_W,
@@ -54,7 +56,7 @@ def test_kalman_stage_follows_the_spec_key(paper_spec, choice):
                                                             paper_spec.design.kalman_W,
                                                             paper_spec.design.kalman_V))
     assert "law_t_choice" not in g2.provenance["kalman"]
-    assert g2.running_loop["T"]["input_margin"] == pytest.approx(c.spec_margin)
+    assert c.spec_margin / 1.2 <= g2.running_loop["T"]["input_margin"] < c.spec_margin
 
 
 def test_spec_key_is_checked(tmp_path, default_spec_file):

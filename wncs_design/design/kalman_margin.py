@@ -7,9 +7,13 @@ buy is robustness to model error. The family: K(beta) = the steady-state Kalman 
 process noise beta W and the spec's measurement noise V, beta on the grid
 10^(e/2), e = -12..4 (1e-6 .. 100, beta = 1 is the spec's own filter), then beta x 10^(+-1/4)
 around the best grid point: 19 evaluations, a count, not a time. The objective is law T's
-certified input margin at the spec's lags (``lmi.law_t.input_margin``: stable for every
-actuator gain error within +-r); a beta whose filter Riccati equation has no solution, or whose
-loop does not certify, scores 0. Ties keep the beta nearest 1 (the spec's noise model).
+input margin at the spec's lags (``lmi.law_t.input_margin``: stable for every actuator gain
+error within +-r): each candidate is scored by r = 1 / ||T_u||inf as computed (SLICOT AB13DD,
+``lmi.law_t.hinf_norm``, 0 when the loop is not stable or the filter Riccati equation has no
+solution), and the candidates are then certified best first until one certifies
+(``input_margin``: the bounded-real matrix re-verified in numpy; its r is a little below the
+computed one, the bound being 1.01 x the peak or more). Ties keep the beta nearest 1 (the
+spec's noise model).
 """
 
 from __future__ import annotations
@@ -29,8 +33,9 @@ REFINE = (-0.25, 0.25)
 
 @dataclass
 class KalmanChoice:
-    """beta chosen, its K (n, p) and certified margin r; ``scores``: (log10 beta, r) of every
-    evaluation in order; ``spec_margin``: r with the spec's own filter (beta = 1)."""
+    """beta chosen, its K (n, p) and CERTIFIED margin r; ``scores``: (log10 beta, computed
+    r = 1 / ||T_u||inf) of every candidate in order; ``spec_margin``: the computed r of the
+    spec's own filter (beta = 1)."""
 
     beta: float
     K: np.ndarray
@@ -41,14 +46,14 @@ class KalmanChoice:
     def facts(self) -> dict:
         return {"family": "Kalman (16) for (beta W, V)", "objective": "law T input margin",
                 "beta": float(self.beta), "margin": float(self.margin),
-                "spec_margin": float(self.spec_margin),
+                "spec_margin_computed": float(self.spec_margin),
                 "log10_beta_tried": [s[0] for s in self.scores],
-                "margins_tried": [s[1] for s in self.scores]}
+                "margins_computed": [s[1] for s in self.scores]}
 
 
 def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
                             lags: tuple[int, int]) -> KalmanChoice:
-    """The K of the family (module doc) that maximises law T's certified input margin at
+    """The K of the family (module doc) with the largest certified input margin of law T at
     ``lags`` (La, Ls) for the gains ``gs`` (F0, G, F1 as they are)."""
     W, V = np.asarray(W, float), np.asarray(V, float)
     cache: dict[float, tuple[float, np.ndarray | None]] = {}
@@ -60,23 +65,31 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
             except InfeasibleError:
                 cache[e] = (0.0, None)
             else:
-                im = law_t.input_margin(gs.replace(K=K), lags)
-                cache[e] = (float(im.margin) if im.ok else 0.0, K)
+                mdl = law_t.model(gs.replace(K=K), lags)
+                if np.max(np.abs(np.linalg.eigvals(mdl.A0))) < 1.0:
+                    Bu, Cu = law_t.input_channel(mdl, gs.Bd)
+                    peak, _ = law_t.hinf_norm(mdl.A0, Bu, Cu)
+                    cache[e] = (1.0 / peak if np.isfinite(peak) and peak > 0 else 0.0, K)
+                else:
+                    cache[e] = (0.0, K)
         return cache[e][0]
 
-    def best() -> float:
-        # largest margin; ties: the exponent nearest 0 (beta nearest 1), then the smaller
-        return max(cache, key=lambda e: (cache[e][0], -abs(e), -e))
+    def ranked() -> list[float]:
+        # largest margin first; ties: the exponent nearest 0 (beta nearest 1), then the smaller
+        return sorted(cache, key=lambda e: (-cache[e][0], abs(e), e))
 
     for e in GRID_EXPONENTS:
         score(e)
-    e0 = best()
+    e0 = ranked()[0]
     for d in REFINE:
         score(e0 + d)
-    e = best()
-    r, K = cache[e]
-    if K is None:
-        raise InfeasibleError("no Kalman gain of the family (beta W, V) gives law T a "
-                              "certified input margin")
-    return KalmanChoice(10.0 ** e, K, r, cache[0.0][0],
-                        [(float(k), float(v[0])) for k, v in cache.items()])
+    scores = [(float(k), float(v[0])) for k, v in cache.items()]
+    for e in ranked():
+        r, K = cache[e]
+        if r <= 0.0 or K is None:
+            break
+        im = law_t.input_margin(gs.replace(K=K), lags)
+        if im.ok:
+            return KalmanChoice(10.0 ** e, K, float(im.margin), cache[0.0][0], scores)
+    raise InfeasibleError("no Kalman gain of the family (beta W, V) gives law T a certified "
+                          "input margin")
