@@ -24,11 +24,14 @@ from .options import echo_json, json_option, scheduler_option, seed_option, work
 @seed_option(0, help="Seeds x0, the random walks and the search.")
 @click.option("--predictors", default="persistence", show_default=True,
               help="RTT predictors of laws B, C ('persistence', 'const:N', a predictor file).")
+@click.option("--plant-gain", type=float, default=1.0, show_default=True,
+              help="The plant's input is this times the command: a model error the controller "
+                   "does not know (law T's certified input margin: `wncs certify`).")
 @scheduler_option()
 @workers_option()
 @json_option()
-def falsify_cmd(gains, law, rtt1, rtt2, horizon, iterations, batch, seed, predictors, scheduler,
-                workers, as_json) -> None:
+def falsify_cmd(gains, law, rtt1, rtt2, horizon, iterations, batch, seed, predictors,
+                plant_gain, scheduler, workers, as_json) -> None:
     """Falsifier of the running loop: constant, switching, sawtooth, random-walk and searched
     RTT sequences inside a band, run on the runtime Controller with the noise-free linear
     plant; prints the worst growth rate of the state norm and its sequence."""
@@ -45,7 +48,7 @@ def falsify_cmd(gains, law, rtt1, rtt2, horizon, iterations, batch, seed, predic
         band = (b1, parse_band(rtt2, "--rtt2") if rtt2 is not None else b1)
     res = falsify(gs, law, band, horizon=horizon, seed=seed, iterations=iterations,
                   batch=batch, predictors=predictors, scheduler=scheduler, workers=workers,
-                  progress=None if as_json else True)
+                  progress=None if as_json else True, plant_gain=plant_gain)
     s = res.summary()
     if as_json:
         echo_json(s)
@@ -55,7 +58,8 @@ def falsify_cmd(gains, law, rtt1, rtt2, horizon, iterations, batch, seed, predic
                else "no growth found (evidence, not a certificate)")
     click.echo(f"falsify law {res.law}: rtt1 {s['rtt1'][0]}:{s['rtt1'][1]}, rtt2 "
                f"{s['rtt2'][0]}:{s['rtt2'][1]} samples ({s['band_source']}), {s['evaluated']} "
-               f"sequences of {res.horizon} ticks, seed {res.seed}")
+               f"sequences of {res.horizon} ticks, seed {res.seed}"
+               + ("" if res.plant_gain == 1.0 else f", plant input gain x{res.plant_gain:g}"))
     click.echo(f"worst growth rate {w['rate']:+.3g} /sample ({w['rate_per_s']:+.3g} /s): "
                f"{verdict}")
     runs = " ".join(f"{a}/{b}x{n}" for a, b, n in w["runs"][:12])

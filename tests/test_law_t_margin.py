@@ -164,3 +164,22 @@ def test_entry_stored_reverified_and_judged_against_the_baseline(gs, tmp_path):
     items = {i.name: i for i in loop_items(worse, baseline=read_gains(BASE), deployed_law="T")}
     assert items["running loop T (deployed)"].ok
     assert not items["running loop T input margin vs baseline"].ok
+
+
+def test_falsifier_with_a_plant_gain_error(gs, margins):
+    """`wncs falsify --plant-gain`: the runtime Controller against a plant whose input gain is
+    off. Inside the certified margin no sequence in the certified box grows; at x0.6, beyond
+    the exact limit, every one grows at the model's rate log rho(A_T + (g - 1) B_u C_u)."""
+    from wncs_design.sim.falsify import falsify
+
+    r = margins[(10, 20)].margin
+    kw = dict(horizon=1200, families=("constant", "switching"), max_constant=2,
+              periods=(6, 60), workers=1, progress=False)
+    inside = falsify(gs, "T", ((0, 21), (0, 20)), plant_gain=1 - 0.95 * r, **kw)
+    assert not inside.grows and inside.summary()["plant_gain"] == 1 - 0.95 * r
+    out = falsify(gs, "T", ((0, 21), (0, 20)), plant_gain=0.6, **kw)
+    mdl, Bu, Cu = _channel(gs, (10, 20))
+    rate = np.log(_rho(mdl.A0 - 0.4 * Bu @ Cu))
+    assert out.grows and out.worst.rate == pytest.approx(rate, rel=0.05)
+    with pytest.raises(Exception, match="plant gain must be a number > 0"):
+        falsify(gs, "T", ((0, 21), (0, 20)), plant_gain=-1.0, **kw)

@@ -68,6 +68,7 @@ class Problem:
     split2: str = "uplink"
     predictors: str = "persistence"
     window: int = 25
+    plant_gain: float = 1.0     # the plant's input is plant_gain x the command (model error)
 
     def x0(self) -> np.ndarray:
         rng = np.random.default_rng(self.seed)
@@ -103,7 +104,8 @@ class Candidate:
 @dataclass
 class FalsifyResult:
     """A search's outcome: the band [samples] and where it came from, the number of distinct
-    sequences run, the worst candidate and the worst rate of each family [1/sample]."""
+    sequences run, the worst candidate, the worst rate of each family [1/sample] and the
+    plant's input gain (1: the gain file's model)."""
 
     law: str
     band: Band
@@ -114,6 +116,7 @@ class FalsifyResult:
     evaluated: int
     worst: Candidate
     by_family: dict[str, float] = field(default_factory=dict)
+    plant_gain: float = 1.0
 
     @property
     def grows(self) -> bool:
@@ -125,6 +128,7 @@ class FalsifyResult:
             "law": self.law, "rtt1": [lo1, hi1], "rtt2": [lo2, hi2],
             "band_source": self.band_source, "h": self.h, "horizon": self.horizon,
             "seed": self.seed, "evaluated": self.evaluated, "grows": self.grows,
+            "plant_gain": self.plant_gain,
             "worst_rate": self.worst.rate, "worst_rate_per_s": self.worst.rate / self.h,
             "worst_by_family": self.by_family,
             "measure": "slope of log max-envelope of ||[x; xhat]|| over the last half "
@@ -171,7 +175,8 @@ def run_candidate(problem: Problem, qq: tuple[np.ndarray, np.ndarray]) -> tuple[
     z = np.zeros(T)
     C = np.atleast_2d(np.asarray(gs.C, float))
     lim = STOP_GROWTH * np.maximum(np.linalg.norm(C, axis=1), 1e-300)
-    lp = simulate_loops({"c": ctrl}, gs.Ad, gs.Bd, C, gs.L, delays, np.zeros(T), z,
+    Bd = np.asarray(gs.Bd, float) * float(problem.plant_gain)   # the Controller keeps gs.Bd
+    lp = simulate_loops({"c": ctrl}, gs.Ad, Bd, C, gs.L, delays, np.zeros(T), z,
                         diverge=lim, x0=problem.x0())["c"]
     norms = np.sqrt(np.sum(lp.X**2, axis=1) + np.sum(lp.XH**2, axis=1))
     return growth_rate(norms, problem.window)
@@ -338,6 +343,7 @@ def falsify(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool | None = None,
+    plant_gain: float = 1.0,
 ) -> FalsifyResult:
     """Search delay sequences in ``band`` for growth of the running loop of ``law``.
 
@@ -346,7 +352,9 @@ def falsify(
     budget (candidates), over sequences piecewise constant on ``segment`` ticks.
     predictors : for laws B, C ("persistence", "oracle" is not available here: no trace).
     families : a subset of FAMILIES. periods : of the switching family [ticks]. Identical
-    sequences run once.
+    sequences run once. plant_gain : the plant's input is plant_gain x the command (a model
+    error the Controller does not know; law T's certified input margin, ``lmi.law_t``, says
+    how far from 1 it may be).
     Returns the worst candidate (largest growth rate) and the worst rate of each family.
     """
     law = law.upper()
@@ -364,7 +372,9 @@ def falsify(
     if horizon < 8 * _window(band):
         raise InputError(f"horizon {horizon} too short for the band: at least {8 * _window(band)}")
     T = int(horizon)
-    prob = Problem(gains, law, T, seed, split2, predictors, _window(band))
+    if not (np.isfinite(plant_gain) and plant_gain > 0):
+        raise InputError(f"plant gain must be a number > 0, got {plant_gain}")
+    prob = Problem(gains, law, T, seed, split2, predictors, _window(band), float(plant_gain))
     fn = functools.partial(run_candidate, prob)
     make = {"constant": lambda: constant_family(band, T, max_constant),
             "switching": lambda: switching_family(band, T, periods),
@@ -418,7 +428,8 @@ def falsify(
         by_family["optimizer"] = cur.rate
     if cur.rate > best.rate:
         best = cur
-    return FalsifyResult(law, band, source, float(gains.h), T, seed, evaluated, best, by_family)
+    return FalsifyResult(law, band, source, float(gains.h), T, seed, evaluated, best, by_family,
+                         float(plant_gain))
 
 
 #: the small deterministic budget of ``worst_case`` (``wncs certify`` for uncertified laws)
