@@ -18,8 +18,9 @@ wall), verify 0.02-0.07 s CPU; R = 50 (lags 25, 50; nz 189, K = 8, margin 9.5e-9
 Idle (load average 1.0), 3 runs: R = 20 certify 0.03-0.04 s CPU (0.02 s wall); R = 50 certify
 0.22-0.26 s CPU (0.11-0.13 s wall), verify 0.02 s CPU.
 With the input margin (2026-12-17, idle, load average 0.4-1.8, 3 runs; the baseline's K chosen
-for it): R = 20 certify 0.40-0.53 s wall (+-17.78 %, lifted K = 1), verify 0.01-0.05 s; R = 50
-certify 5.1-6.1 s wall (+-5.76 %, K = 32 after K = 1 and 8 fail), verify 0.07-0.10 s; the
+for it): R = 20 certify 0.40-0.55 s wall (+-17.78 %, lifted K = 1), verify 0.01-0.05 s; R = 50
+certify 5.1-6.1 s wall (+-5.76 %, K = 32 after K = 1 and 8 fail), 7.4-8.7 s since eps = 1e-2
+joined the regularisations tried (the gallery's maglev certifies with it), verify 0.06-0.10 s; the
 kalman choice at R = 20: 9.6-10.8 s wall certifying all 19 candidates, 2.6-2.9 s scoring them
 by the computed norm and certifying the best only.
 """

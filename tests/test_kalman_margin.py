@@ -69,3 +69,34 @@ def test_spec_key_is_checked(tmp_path, default_spec_file):
     p.write_text(text)
     with pytest.raises(SpecError, match=r"deployment\.kalman.*margin, spec.*'best'"):
         load_spec(p)
+
+
+def test_maglev_keeps_the_spec_filter_when_only_it_certifies():
+    """The gallery's unstable maglev at R = 5: the six best computed candidates' bounded-real
+    certificates fail, the spec's own filter's passes: it is kept, with its certified margin."""
+    from wncs_design.design.gainset import nominal_gainset
+    from wncs_design.spec.loader import load_spec
+
+    spec = load_spec("specs/examples/maglev.yaml")
+    gs = nominal_gainset(spec)
+    c = km.choose_kalman_for_law_t(gs, spec.design.kalman_W, spec.design.kalman_V, (2, 5))
+    assert c.certified and c.beta == 1.0 and 0 < c.margin < c.spec_margin
+    assert c.margin == law_t.input_margin(gs.replace(K=c.K), (2, 5)).margin
+
+
+def test_nothing_certified_keeps_the_spec_filter_and_claims_nothing(choice, paper_spec,
+                                                                    monkeypatch):
+    gs, _ = choice
+    fail = law_t.InputMargin((10, 20), 1.0, 0.0, float("inf"), 0.0, None, None, 0, float("nan"),
+                             float("nan"), False, "forced")
+    monkeypatch.setattr(law_t, "input_margin", lambda *_a, **_k: fail)
+    c = km.choose_kalman_for_law_t(gs, paper_spec.design.kalman_W, paper_spec.design.kalman_V,
+                                   (10, 20))
+    assert not c.certified and c.beta == 1.0 and c.margin == 0.0
+    np.testing.assert_array_equal(c.K, steady_state_kalman(gs.Ad, gs.Bd, gs.C,
+                                                           paper_spec.design.kalman_W,
+                                                           paper_spec.design.kalman_V))
+    assert c.facts()["certified"] is False
+    with pytest.warns(UserWarning, match="no Kalman gain of the family"):
+        g1, _ = stages.kalman(gs, paper_spec)
+    assert "input_margin" not in g1.running_loop["T"]      # nothing claimed

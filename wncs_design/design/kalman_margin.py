@@ -12,8 +12,10 @@ error within +-r): each candidate is scored by r = 1 / ||T_u||inf as computed (S
 ``lmi.law_t.hinf_norm``, 0 when the loop is not stable or the filter Riccati equation has no
 solution), and the candidates are then certified best first until one certifies
 (``input_margin``: the bounded-real matrix re-verified in numpy; its r is a little below the
-computed one, the bound being 1.01 x the peak or more). Ties keep the beta nearest 1 (the
-spec's noise model).
+computed one, the bound being 1.01 x the peak or more), at most MAX_CERTIFY of them, then the
+spec's own filter (beta = 1); when none certifies, the spec's own filter is kept and nothing
+is claimed. Ties keep the beta
+nearest 1 (the spec's noise model).
 """
 
 from __future__ import annotations
@@ -29,23 +31,29 @@ from ..lti.kalman import steady_state_kalman
 #: the grid of beta: 10^(e/2), e = -12..4; then the best x 10^(+-1/4)
 GRID_EXPONENTS = tuple(e / 2 for e in range(-12, 5))
 REFINE = (-0.25, 0.25)
+#: candidates certified at most, best computed margin first (each try solves up to 18 Riccati
+#: equations): a count, so that a plant whose certificates fail costs a bounded time
+MAX_CERTIFY = 6
 
 
 @dataclass
 class KalmanChoice:
     """beta chosen, its K (n, p) and CERTIFIED margin r; ``scores``: (log10 beta, computed
     r = 1 / ||T_u||inf) of every candidate in order; ``spec_margin``: the computed r of the
-    spec's own filter (beta = 1)."""
+    spec's own filter (beta = 1); ``certified`` False: none of the MAX_CERTIFY best candidates
+    certified, and K is the spec's own filter (margin 0)."""
 
     beta: float
     K: np.ndarray
     margin: float
     spec_margin: float
     scores: list[tuple[float, float]] = field(default_factory=list)
+    certified: bool = True
 
     def facts(self) -> dict:
         return {"family": "Kalman (16) for (beta W, V)", "objective": "law T input margin",
                 "beta": float(self.beta), "margin": float(self.margin),
+                "certified": bool(self.certified),
                 "spec_margin_computed": float(self.spec_margin),
                 "log10_beta_tried": [s[0] for s in self.scores],
                 "margins_computed": [s[1] for s in self.scores]}
@@ -84,12 +92,17 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
     for d in REFINE:
         score(e0 + d)
     scores = [(float(k), float(v[0])) for k, v in cache.items()]
-    for e in ranked():
+    top = ranked()[:MAX_CERTIFY]
+    for e in top + ([0.0] if 0.0 not in top else []):   # then the spec's own filter
         r, K = cache[e]
         if r <= 0.0 or K is None:
-            break
+            continue
         im = law_t.input_margin(gs.replace(K=K), lags)
         if im.ok:
             return KalmanChoice(10.0 ** e, K, float(im.margin), cache[0.0][0], scores)
-    raise InfeasibleError("no Kalman gain of the family (beta W, V) gives law T a certified "
-                          "input margin")
+    # none certifies: the spec's own filter, with no certified margin (the caller warns)
+    K = cache[0.0][1]
+    if K is None:
+        raise InfeasibleError("the filter Riccati equation of (16) has no stabilising solution "
+                              "for the spec's (W, V)")
+    return KalmanChoice(1.0, K, 0.0, cache[0.0][0], scores, certified=False)

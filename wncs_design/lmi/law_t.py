@@ -171,7 +171,7 @@ INPUT_GAMMA_FACTORS = (1.01, 1.05, 1.2)
 #: H-infinity norm and a better-conditioned storage function; module doc of ``input_margin``)
 INPUT_LIFT_STEPS = (1, 8, 32)
 #: regularisations eps of the bounded-real Riccati equation tried (Q = C'C + eps I)
-INPUT_EPS = (1e-6, 1e-4)
+INPUT_EPS = (1e-6, 1e-4, 1e-2)
 
 
 @dataclass

@@ -274,6 +274,12 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
 
         choice = choose_kalman_for_law_t(gs, W, V, tuple(dep["t_lags"]))
         K = choice.K
+        if not choice.certified:
+            import warnings
+
+            warnings.warn("deployment.kalman: margin: no Kalman gain of the family (beta W, V) "
+                          "gave law T a certified input margin; the spec's own filter is kept",
+                          stacklevel=2)
     else:
         K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
     prov = dict(gs.provenance or {})
