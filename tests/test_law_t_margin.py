@@ -154,6 +154,11 @@ def test_entry_stored_reverified_and_judged_against_the_baseline(gs, tmp_path):
     bad = dict(g2.running_loop["T"])
     bad["matrices"] = {"P": bad["matrices"]["P"]}
     assert "incomplete" in rl.verify_entry(g2, "T", bad).message
+    # a hostile file cannot make the re-check lift the loop over 10^6 ticks, or divide by 0
+    bad = dict(g2.running_loop["T"], input_lift_steps=10**6)
+    assert "lifting steps" in rl.verify_entry(g2, "T", bad).message
+    bad = dict(g2.running_loop["T"], input_sz=np.zeros(84))
+    assert "balancing scales" in rl.verify_entry(g2, "T", bad).message
     # wncs check: the same gains hold the baseline's margin; slower gains lose it and fail
     same = {i.name: i for i in loop_items(g2, baseline=read_gains(BASE), deployed_law="T")}
     assert same["running loop T input margin vs baseline"].ok

@@ -345,6 +345,11 @@ def verify_input_margin(gains, lags: tuple[int, int], gamma: float, P: np.ndarra
     gamma = float(gamma)
     if not (np.isfinite(gamma) and gamma > 0):
         return False, float("nan"), f"stored gamma {gamma} is not a positive number"
+    if int(steps) not in INPUT_LIFT_STEPS:      # a hostile file must not make the lift huge
+        return False, float("nan"), (f"stored lifting steps {steps} not one of "
+                                     f"{INPUT_LIFT_STEPS}")
+    if not np.all(np.isfinite(sz)) or np.any(sz == 0):
+        return False, float("nan"), "stored balancing scales are not finite and nonzero"
     Bu, Cu = input_channel(mdl, gains.Bd)
     ok, chk, _, msg = _check_brl(A, Bu, Cu, gamma, P, sz, int(steps))
     return ok, chk, msg
