@@ -100,3 +100,33 @@ def test_nothing_certified_keeps_the_spec_filter_and_claims_nothing(choice, pape
     with pytest.warns(UserWarning, match="no Kalman gain of the family"):
         g1, _ = stages.kalman(gs, paper_spec)
     assert "input_margin" not in g1.running_loop["T"]      # nothing claimed
+
+
+def test_choice_is_the_same_across_processes_and_blas_threads():
+    """The choice is a count of evaluations, not a time: two processes with 1 and 2 BLAS
+    threads pick the same beta and a bit-identical K."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = ("import hashlib, numpy as np\n"
+            "from wncs_design.formats.gainfile import read_gains\n"
+            "from wncs_design.spec.loader import load_spec\n"
+            "from wncs_design.design.kalman_margin import choose_kalman_for_law_t\n"
+            f"gs = read_gains({BASE!r})\n"
+            "s = load_spec('specs/pendulum_manipulator.yaml')\n"
+            "c = choose_kalman_for_law_t(gs, s.design.kalman_W, s.design.kalman_V, (10, 20))\n"
+            "print(c.beta, hashlib.sha256(np.ascontiguousarray(c.K).tobytes()).hexdigest())\n")
+    outs = []
+    for threads in (1, 2):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads),
+                   MKL_NUM_THREADS=str(threads))
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        outs.append(r.stdout.split())
+    assert outs[0] == outs[1]
+    assert float(outs[0][0]) == 1e-3
+    K = read_gains(BASE).K
+    assert outs[0][1] == hashlib.sha256(np.ascontiguousarray(K).tobytes()).hexdigest()
