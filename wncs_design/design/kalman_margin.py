@@ -41,7 +41,8 @@ class KalmanChoice:
     """beta chosen, its K (n, p) and CERTIFIED margin r; ``scores``: (log10 beta, computed
     r = 1 / ||T_u||inf) of every candidate in order; ``spec_margin``: the computed r of the
     spec's own filter (beta = 1); ``certified`` False: none of the MAX_CERTIFY best candidates
-    certified, and K is the spec's own filter (margin 0)."""
+    certified, and K is the spec's own filter (margin 0); ``certificate``: the chosen K's
+    ``lmi.law_t.InputMargin`` (None when not certified)."""
 
     beta: float
     K: np.ndarray
@@ -49,6 +50,7 @@ class KalmanChoice:
     spec_margin: float
     scores: list[tuple[float, float]] = field(default_factory=list)
     certified: bool = True
+    certificate: law_t.InputMargin | None = None     # the chosen K's, when certified
 
     def facts(self) -> dict:
         return {"family": "Kalman (16) for (beta W, V)", "objective": "law T input margin",
@@ -73,13 +75,7 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
             except InfeasibleError:
                 cache[e] = (0.0, None)
             else:
-                mdl = law_t.model(gs.replace(K=K), lags)
-                if np.max(np.abs(np.linalg.eigvals(mdl.A0))) < 1.0:
-                    Bu, Cu = law_t.input_channel(mdl, gs.Bd)
-                    peak, _ = law_t.hinf_norm(mdl.A0, Bu, Cu)
-                    cache[e] = (1.0 / peak if np.isfinite(peak) and peak > 0 else 0.0, K)
-                else:
-                    cache[e] = (0.0, K)
+                cache[e] = (law_t.computed_input_margin(gs.replace(K=K), lags), K)
         return cache[e][0]
 
     def ranked() -> list[float]:
@@ -99,7 +95,8 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
             continue
         im = law_t.input_margin(gs.replace(K=K), lags)
         if im.ok:
-            return KalmanChoice(10.0 ** e, K, float(im.margin), cache[0.0][0], scores)
+            return KalmanChoice(10.0 ** e, K, float(im.margin), cache[0.0][0], scores,
+                                certificate=im)
     # none certifies: the spec's own filter, with no certified margin (the caller warns)
     K = cache[0.0][1]
     if K is None:

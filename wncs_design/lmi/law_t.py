@@ -300,12 +300,9 @@ def input_margin(gains, lags: tuple[int, int] | None = None) -> InputMargin:
         return InputMargin(la_ls, peak, theta, float("inf"), 0.0, None, None, 0, float("nan"),
                            float("nan"), False, msg)
 
-    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    if not rho < 1.0:
-        return fail(f"rho(A_T) = {rho:.6f} >= 1: no margin")
-    peak, theta = hinf_norm(A, Bu, Cu)
-    if not np.isfinite(peak) or peak <= 0:
-        return fail(f"||T_u||_inf not computed ({peak})", peak, theta)
+    peak, theta, why = _peak(A, Bu, Cu)
+    if why:
+        return fail(why, peak, theta)
     _, (sz, _) = sl.matrix_balance(A, permute=False, separate=True)
     sz = np.asarray(sz, float)
     As = A * (1.0 / sz)[:, None] * sz[None, :]
@@ -330,6 +327,25 @@ def input_margin(gains, lags: tuple[int, int] | None = None) -> InputMargin:
                                        req, True, msg)
                 last = f"gamma {gamma:.4g}, K {K}, eps {eps:g}: {msg}"
     return fail(f"no bound certified ({last})", peak, theta)
+
+
+def _peak(A: np.ndarray, Bu: np.ndarray, Cu: np.ndarray) -> tuple[float, float, str]:
+    """(||T_u||_inf, its frequency, "") of a stable loop; else (nan or the value, nan, why)."""
+    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    if not rho < 1.0:
+        return float("nan"), float("nan"), f"rho(A_T) = {rho:.6f} >= 1: no margin"
+    peak, theta = hinf_norm(A, Bu, Cu)
+    if not np.isfinite(peak) or peak <= 0:
+        return peak, theta, f"||T_u||_inf not computed ({peak})"
+    return peak, theta, ""
+
+
+def computed_input_margin(gains, lags: tuple[int, int]) -> float:
+    """1 / ||T_u||_inf of law T's loop as computed (AB13DD), NOT certified; 0 when the loop is
+    not stable (the ranking score of ``design.kalman_margin``; ``input_margin`` certifies)."""
+    mdl = model(gains, lags)
+    peak, _, why = _peak(mdl.A0, *input_channel(mdl, gains.Bd))
+    return 0.0 if why else 1.0 / peak
 
 
 def verify_input_margin(gains, lags: tuple[int, int], gamma: float, P: np.ndarray,

@@ -122,13 +122,19 @@ def _gallop(test, lo: int, hi: int) -> int:
     return _bisect(test, lo, hi)
 
 
-def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "uplink") -> Region:
+def law_t_region(gains, lags: tuple[int, int] | None = None, split2: str = "uplink",
+                 input_margin: law_t.InputMargin | None = None) -> Region:
     """Law T: the box its lags cover (``runtime.lawt.box_for_lags``), certified by
     ``lmi.law_t.certify`` (rho(A_T) < 1 and a numpy-verified Lyapunov matrix), with the loop's
-    certified robustness at the plant input (``lmi.law_t.input_margin``) when it is certified."""
+    certified robustness at the plant input (``lmi.law_t.input_margin``) when it is certified;
+    ``input_margin``: one already certified for these gains at these lags (the kalman stage's
+    choice), used instead of certifying it again."""
     c = law_t.certify(gains, lags)
     box = list(rt_lawt.box_for_lags(c.lags[0], c.lags[1], split2))
-    im = law_t.input_margin(gains, c.lags) if c.ok else None
+    im = None
+    if c.ok:
+        im = (input_margin if input_margin is not None and input_margin.lags == c.lags
+              else law_t.input_margin(gains, c.lags))
     return Region("T", bool(c.ok), [0, 0], box=box if c.ok else None, tradeoff=[(box[1], box[0])],
                   criterion="lyapunov", reason="" if c.ok else c.message, split2=split2,
                   t_certificate=c, input_margin=im)

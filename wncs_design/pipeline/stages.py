@@ -290,7 +290,8 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
     if dep.get("law") == "T":
         from ..lmi import running_loop as rl
 
-        reg = rl.law_t_region(gs, tuple(dep["t_lags"]))
+        reg = rl.law_t_region(gs, tuple(dep["t_lags"]),
+                              input_margin=choice.certificate if choice else None)
         gs = gs.replace(running_loop={"T": rl.certificate_entry(reg, gs.h)})
     return gs, change
 
