@@ -11,8 +11,9 @@ average is printed, the machine is shared):
 - ``synth`` (with ``--synth``): the default synthesis of (14) (``synthesize_gainset`` on
   specs/pendulum_manipulator.yaml); target < 20 s with d_M >= 36.
 
-- ``sdp`` (alone, with ``--sdp``; after only): one margin SDP through cvxpy and handed to
-  Clarabel directly, on the benchmark and on the paper plant.
+- ``sdp`` (alone, with ``--sdp``; after only): one margin SDP through cvxpy, handed to
+  Clarabel directly, and solved by ``lmi.ipm`` (the default since issue 16's Schur-complement
+  solver), on the benchmark and on the paper plant: seconds and t* of each.
 
 ``wncs certify`` is also timed as a command line (wall and CPU seconds, imports included)
 in each tree. Each also reports the number of SDP solves and the mean seconds per solve
@@ -113,14 +114,14 @@ def child(kind: str) -> dict:
         for name, (A, A_d, d_m, d_M) in cases.items():
             s = scaling.balancing_scales(A, A_d)
             Az, Adz = scaling.to_balanced(A, A_d, s)
-            for how in ("cvxpy", "direct"):
+            for how in ("cvxpy", "direct", "ipm"):
                 t1, c1 = time.perf_counter(), time.process_time()
                 prob = analysis.CertProblem("wirtinger", Az, Adz, d_m, d_M, block_scales={})
                 if how == "cvxpy":
                     prob.problem.solve(solver="CLARABEL")
                     st, tt = prob.problem.status, float(prob.t.value)
                 else:
-                    st, tt, _ = prob.solve("CLARABEL")
+                    st, tt, _ = prob.solve("CLARABEL" if how == "direct" else "IPM")
                 out[f"{name} {how}"] = {"s": time.perf_counter() - t1,
                                         "cpu_s": time.process_time() - c1, "status": st, "t": tt}
     else:

@@ -62,12 +62,15 @@ def _upper(_ctx: click.Context, _param: click.Parameter, value: tuple[str, ...]
     return tuple(v.upper() for v in value) or None
 
 
-def solver_option(help: str = "SDP solver(s), in order (default: CLARABEL, then SCS)."
+def solver_option(help: str = "SDP solver(s), in order (default: {default})."
                   ) -> Decorator:
     """``--solver`` NAME, repeatable (parameter ``solvers``: upper-case names, None when not
-    given: the library's ``lmi.analysis.DEFAULT_SOLVERS``)."""
+    given: the library's ``lmi.solvers.DEFAULT_SOLVERS``, which ``{default}`` in ``help``
+    names)."""
+    from wncs_design.lmi.solvers import describe
+
     return click.option("--solver", "solvers", multiple=True, callback=_upper, metavar="NAME",
-                        help=help)
+                        help=help.format(default=describe()))
 
 
 def criterion_option(help: str, multiple: bool = False, dest: str = "criterion") -> Decorator:

@@ -40,8 +40,7 @@ def _quiet_solver_warnings() -> None:
                    "gain file's provenance).")
 @click.option("--baseline", type=click.Path(dir_okay=False), default=None,
               help="Baseline gain file to compare the margins with.")
-@solver_option("SDP solver(s) for the certificate, in order "
-              "(default: CLARABEL, then SCS).")
+@solver_option("SDP solver(s) for the certificate, in order (default: {default}).")
 @click.option("--title", default=None, help="Report title.")
 @json_option("Print what was written as JSON.")
 def report_cmd(gains, inputs, output, spec, baseline, solvers, title, as_json) -> None:
@@ -108,8 +107,7 @@ def _split_inputs(inputs: tuple[str, ...]) -> tuple[str | None, list[str]]:
                    "provenance, when it exists).")
 @click.option("--no-spec", is_flag=True, help="Ignore any spec: options and defaults only.")
 @criterion_option("LMI criterion (default: the gain file's certificate criterion).")
-@solver_option("SDP solver(s), in order (default: CLARABEL, "
-              "then SCS).")
+@solver_option()
 @click.option("--search", is_flag=True,
               help="When the certificate fails, search the largest d_M still certified.")
 @click.option("--junit", type=click.Path(dir_okay=False), default=None,

@@ -82,6 +82,9 @@ def versions() -> dict[str, Any]:
     for name, dist in PACKAGES:
         out[name] = _version(dist)
     out["cvxpy_solvers"] = _cvxpy_solvers() if out["cvxpy"] else None
+    from wncs_design.lmi.solvers import describe
+
+    out["sdp_solvers_default"] = describe()      # IPM is built in (wncs_design.lmi.ipm)
     out["casadi_ipopt"] = _ipopt() if out["casadi"] else None
     out["gru_rollout_compiled"] = _compiled_rollout()
     return out

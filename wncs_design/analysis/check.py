@@ -215,7 +215,8 @@ def certify(gs: GainSet, d_M: int | None = None, criterion: str | None = None,
         ``"jensen"`` or ``"wirtinger"`` (``wncs_design.lmi.criteria.CRITERIA``; default: the
         gain file's certificate criterion, else wirtinger).
     solvers : tuple of str, optional
-        SDP solvers tried in order until one verifies (default: CLARABEL, then SCS).
+        SDP solvers tried in order until one verifies (default:
+        ``lmi.solvers.DEFAULT_SOLVERS``: IPM, then CLARABEL, then SCS).
     reuse : bool
         First re-verify the matrices stored in the gain file (:func:`reverify_stored`, numpy
         only); solve the SDP only when that fails.

@@ -16,7 +16,7 @@ from .search import nominal_time_constant
 
 def margin_and_gradient(
     criterion: str, Az: np.ndarray, Bz: np.ndarray, Fz: np.ndarray, d_m: int, d_M: int,
-    solver: str = "CLARABEL",
+    solver: str = analysis.DEFAULT_SOLVERS[0],
     block_scales: dict[str, np.ndarray] | None = None,
     maps: tuple | None = None,
     gradient: bool = True,

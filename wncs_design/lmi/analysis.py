@@ -12,9 +12,11 @@ rounding of T' M T, and the reported margin is relative (blocks normalized to ma
 over the LKF blocks). Measured on the paper plant (LQR gain, [5, 25], wirtinger): the previous
 plain form gave margin 2.5e-8 with Clarabel "optimal_inaccurate"; the equilibrated form gives
 1.2e-6, "optimal" (one Jacobi re-solve, which ``analyze`` does when |t| < 1e-5).
-t > 0 is only the solver's claim: ``verify.verify_certificate`` decides, in numpy. Clarabel is
-the default; SCS is tried if Clarabel fails or claims t > 0 with matrices that do not verify
-(statuses such as ``optimal_inaccurate`` are kept, never taken at face value).
+t > 0 is only the solver's claim: ``verify.verify_certificate`` decides, in numpy. The default
+solver is ``lmi.ipm`` (a dense primal-dual interior-point method on the Schur complement, this
+package's own: about 2x faster than Clarabel on these SDPs, and accurate to its tolerance on the
+unscaled problem); Clarabel, then SCS, are tried if it fails or claims t > 0 with matrices that
+do not verify (statuses such as ``optimal_inaccurate`` are kept, never taken at face value).
 
 ``max_certified_dM`` exploits monotonicity in d_M (a certificate for [d_m, D] covers every
 smaller range): a bisection between the last certified value and the first constant-delay
@@ -35,8 +37,8 @@ import numpy as np
 
 from ..errors import SolverError
 from . import criteria, scaling, sdp, verify
+from .solvers import DEFAULT_SOLVERS, DIRECT_SOLVERS
 
-DEFAULT_SOLVERS = ("CLARABEL", "SCS")
 _SOLVER_OPTS: dict[str, dict[str, Any]] = {
     "CLARABEL": {},
     "SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 5000},
@@ -188,8 +190,8 @@ class CertProblem:
     D_b M_b D_b >= t I for EVERY block, scaled LKF blocks <= I, t <= 1: the same feasible set
     (congruence), but all blocks on one scale, so the interior-point solve is accurate and t is
     a relative margin (``verify`` checks exactly this form).
-    Each block is the linear map C_b v (``linear_maps``), assembled once; Clarabel gets the conic
-    form directly (``sdp.solve_direct``), other solvers the same problem through cvxpy.
+    Each block is the linear map C_b v (``linear_maps``), assembled once; IPM and Clarabel get
+    it directly (``sdp.solve_direct``), other solvers the same problem through cvxpy.
     """
 
     def __init__(
@@ -274,14 +276,14 @@ class CertProblem:
 
     def solve(self, solver: str) -> tuple[str, float, dict]:
         """Solve; returns (status, t, values). Solver failures come back as status strings.
-        CLARABEL is called directly (``sdp.solve_direct``), other solvers through cvxpy;
+        IPM and CLARABEL are called directly (``sdp.solve_direct``), others through cvxpy;
         ``self.duals`` receives the block constraints' duals Z_b (N_b, N_b)."""
         import warnings
 
-        if solver == "CLARABEL":
+        if solver in DIRECT_SOLVERS:
             try:
                 status, t, v, self.duals = sdp.solve_direct(self.data, self.traces,
-                                                            len(self.index))
+                                                            len(self.index), solver)
             except Exception as e:  # noqa: BLE001 - a solver failure is an attempt's status
                 return f"solver_error: {e}".splitlines()[0][:200], float("nan"), {}
             if v is None or not np.isfinite(t):
@@ -490,7 +492,7 @@ class MaxDelayResult:
 
 
 def screen_margin(A: np.ndarray, A_d: np.ndarray, d_m: int, d_M: int,
-                  criterion: str = "jensen", solver: str = "CLARABEL") -> float:
+                  criterion: str = "jensen", solver: str = DEFAULT_SOLVERS[0]) -> float:
     """The criterion's SDP margin t* from ONE equilibrated solve in balanced coordinates, no
     re-equilibration and no verification: a ranking score (e.g. for the LQR-weight scan), never
     a certificate. -inf when the solve fails. Measured on the paper plant's scan: 0.14 s per

@@ -528,7 +528,7 @@ MODES = ("exact", "robust", "robust+exact")
 
 
 def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
-            solver: str = "CLARABEL", passes: int = 3,
+            solver: str = "IPM", passes: int = 3,
             check_necessary: bool = True, mode: str = "robust+exact") -> MultiCertificate:
     """Certify ``sys`` for every delay sequence in its bands: solve the equilibrated SDP
     (re-equilibrating at the solution up to ``passes`` times while the margin is small) and

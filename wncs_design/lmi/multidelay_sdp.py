@@ -1,6 +1,7 @@
-"""The SDP of ``multidelay``: its equilibrated margin problem handed to Clarabel (directly,
-``lmi.sdp.solve_direct``; other solvers through cvxpy), and the power-of-two Jacobi scalings
-of its blocks."""
+"""The SDP of ``multidelay``: its equilibrated margin problem handed to ``lmi.ipm`` or Clarabel
+directly (``lmi.sdp.solve_direct``; IPM falls back to Clarabel when it returns no point or an
+unconverged one; other solvers through cvxpy), and the power-of-two Jacobi scalings of its
+blocks."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def jacobi(Bl: dict) -> dict[str, np.ndarray]:
     return out
 
 
-def solve(maps, block_scales, specs, positive, solver="CLARABEL"):
+def solve(maps, block_scales, specs, positive, solver="IPM"):
     """Maximize t s.t. D_b M_b(v) D_b >= t I for every block of ``maps`` (scaled by
     ``block_scales``; columns balanced by powers of two), the traces of the ``positive`` blocks
     summing to their total size, t <= 1. -> (status, t, {variable: matrix} or {})."""
@@ -45,7 +46,7 @@ def solve(maps, block_scales, specs, positive, solver="CLARABEL"):
         Cm[name] = (N, C * np.kron(D, D)[:, None])
     norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cm.values()))
     col = np.exp2(np.round(-np.log2(np.where(norms > 0, norms, 1.0))))
-    if solver == "CLARABEL":  # the same problem handed to Clarabel directly (no cvxpy compile)
+    if solver in ("IPM", "CLARABEL"):   # the problem handed to the solver directly (no cvxpy)
         from .sdp import solve_direct
 
         blks, trs = [], []
@@ -56,7 +57,9 @@ def solve(maps, block_scales, specs, positive, solver="CLARABEL"):
             blks.append((name, N, C, True, False))
             if name in positive:
                 trs.append((C[np.arange(N) * (N + 1)].sum(axis=0), N))
-        status, t, x, _ = solve_direct(blks, trs, len(index))
+        status, t, x, _ = solve_direct(blks, trs, len(index), solver)
+        if solver == "IPM" and (x is None or not status.startswith("optimal")):
+            status, t, x, _ = solve_direct(blks, trs, len(index), "CLARABEL")
         if x is None:
             return status, float("nan"), {}
         return status, t, unpack(index, col * x, specs)

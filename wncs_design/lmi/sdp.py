@@ -84,12 +84,15 @@ def status_name(st) -> str:
 
 
 def solve_direct(blocks: list[tuple[str, int, np.ndarray, bool, bool]],
-                 traces: list[tuple[np.ndarray, int]] | None, nv: int
+                 traces: list[tuple[np.ndarray, int]] | None, nv: int, solver: str = "CLARABEL"
                  ) -> tuple[str, float, np.ndarray | None, list[np.ndarray]]:
     """Maximize t s.t. each block (name, N, C, strict, upper_I): M(v) [- t I] >= 0 (and
     I - M >= 0 when upper_I), sum of the traces rows . v = total, t <= 1.
 
+    solver: "CLARABEL" (its conic form, below) or "IPM" (``lmi.ipm``, the LMI form).
     Returns (status, t, v or None, duals Z_b of the block constraints (N, N))."""
+    if solver == "IPM":
+        return _solve_ipm(blocks, traces, nv)
     import clarabel
 
     rows, b, cones = [], [], []
@@ -141,3 +144,43 @@ def solve_direct(blocks: list[tuple[str, int, np.ndarray, bool, bool]],
         duals.append(smat(z[off:off + m], N))
         off += m
     return status, float(x[-1]), x[:-1], duals
+
+
+def _solve_ipm(blocks, traces, nv):
+    """:func:`solve_direct` by ``lmi.ipm.solve_lmi``: y = [v; t], one LMI block per block
+    constraint (F_i = sym(vec^-1 C e_i), -I on t when strict), one per LKF <= I, and t <= 1."""
+    from .ipm import solve_lmi
+
+    m = nv + 1
+    F0, F, nblk = [], [], len(blocks)
+    sym = []
+    for _name, N, C, strict, _upper in blocks:
+        f = np.zeros((m, N, N))
+        Ci = C.T.reshape(nv, N, N)
+        f[:nv] = 0.5 * (Ci + Ci.transpose(0, 2, 1))
+        sym.append(f[:nv])
+        if strict:
+            f[nv] = -np.eye(N)
+        F0.append(np.zeros((N, N)))
+        F.append(f)
+    for (_name, N, _C, _strict, upper), fs in zip(blocks, sym, strict=True):
+        if upper:
+            f = np.zeros((m, N, N))
+            f[:nv] = -fs
+            F0.append(np.eye(N))
+            F.append(f)
+    f = np.zeros((m, 1, 1))
+    f[nv] = -1.0
+    F0.append(np.ones((1, 1)))
+    F.append(f)
+    c = np.zeros(m)
+    c[nv] = 1.0
+    a, beta = None, 0.0
+    if traces:
+        a = np.zeros(m)
+        a[:nv] = sum(r for r, _ in traces)
+        beta = float(sum(N for _, N in traces))
+    res = solve_lmi(F0, F, c, a, beta)
+    if not np.all(np.isfinite(res.y)):
+        return res.status, float("nan"), None, []
+    return res.status, float(res.y[nv]), res.y[:nv], res.X[:nblk]

@@ -1,0 +1,111 @@
+"""The package's interior-point method (``lmi.ipm``, issue 16): analytic optima, agreement with
+Clarabel on the criteria's own SDPs (and a feasible point at least as good), statuses instead
+of exceptions, bit-identical repeats, and the fallback to Clarabel when it fails."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wncs_design.lmi import analysis, ipm, scaling, sdp
+
+EX_A = np.array([[0.8, 0.0], [0.05, 0.9]])
+EX_AD = np.array([[-0.1, 0.0], [-0.2, -0.1]])
+
+
+def test_two_by_two_analytic_optimum():
+    """max t s.t. [[1, t], [t, 1]] >= 0: t* = 1 (eigenvalues 1 +- t)."""
+    F = np.array([[[0.0, 1.0], [1.0, 0.0]]])
+    r = ipm.solve_lmi([np.eye(2)], [F], np.array([1.0]))
+    assert r.status == "optimal"
+    assert r.y[0] == pytest.approx(1.0, abs=1e-7)
+
+
+def test_smallest_eigenvalue_with_an_equality():
+    """max t s.t. A + diag(y) - t I >= 0, sum(y) = 0: the optimum spreads y so that every
+    diagonal entry of A + diag(y) is equal when A is diagonal, t* = mean(diag A); and with
+    y fixed at 0 by the equality alone (one variable), t* = lambda_min(A)."""
+    d = np.array([3.0, -1.0, 0.5, 2.0])
+    n = d.size
+    F = np.zeros((n + 1, n, n))
+    for i in range(n):
+        F[i, i, i] = 1.0
+    F[n] = -np.eye(n)
+    a = np.r_[np.ones(n), 0.0]
+    r = ipm.solve_lmi([np.diag(d)], [F], np.r_[np.zeros(n), 1.0], a, 0.0)
+    assert r.status == "optimal"
+    assert r.y[n] == pytest.approx(d.mean(), abs=1e-7)
+    assert abs(r.y[:n].sum()) < 1e-9                       # the equality holds exactly
+    rng = np.random.default_rng(3)
+    B = rng.standard_normal((5, 5))
+    A = B + B.T
+    r = ipm.solve_lmi([A], [-np.eye(5)[None]], np.array([1.0]))
+    assert r.y[0] == pytest.approx(np.linalg.eigvalsh(A)[0], abs=1e-7)
+
+
+def _cert_problems():
+    """The margin SDPs analyze solves on the 2-state benchmark (both criteria, equilibrated
+    and plain forms) at a certified and an uncertified d_M."""
+    s = scaling.balancing_scales(EX_A, EX_AD)
+    Az, Adz = scaling.to_balanced(EX_A, EX_AD, s)
+    out = []
+    for crit, d_M in (("jensen", 17), ("jensen", 19), ("wirtinger", 20), ("wirtinger", 23)):
+        out.append(analysis.CertProblem(crit, Az, Adz, 2, d_M, block_scales={}))
+        out.append(analysis.CertProblem(crit, Az, Adz, 2, d_M))
+    return out
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_agrees_with_clarabel_and_its_point_is_feasible(k):
+    """On the criteria's SDPs: the IPM's point satisfies every block (numpy eigenvalues, no
+    solver's word), the trace equality and t <= 1; its t* is at least Clarabel's less 1e-7
+    (both solve the same problem; the IPM stops on the unscaled residuals), and within 1e-5
+    of it."""
+    prob = _cert_problems()[k]
+    nv = len(prob.index)
+    st_i, t_i, v_i, duals = sdp.solve_direct(prob.data, prob.traces, nv, "IPM")
+    st_c, t_c, _, _ = sdp.solve_direct(prob.data, prob.traces, nv, "CLARABEL")
+    assert st_i == "optimal" and st_c.startswith("optimal")
+    assert t_i >= t_c - 1e-7 and abs(t_i - t_c) < 1e-5
+    assert t_i <= 1.0 + 1e-12
+    for (_name, N, C, strict, upper), Z in zip(prob.data, duals, strict=True):
+        M = (C @ v_i).reshape(N, N)
+        M = 0.5 * (M + M.T)
+        assert np.linalg.eigvalsh(M - (t_i if strict else 0.0) * np.eye(N))[0] > -1e-8
+        if upper:
+            assert np.linalg.eigvalsh(np.eye(N) - M)[0] > -1e-8
+        assert np.linalg.eigvalsh(0.5 * (Z + Z.T))[0] > -1e-8     # a PSD multiplier
+    if prob.traces:
+        tr = sum(r for r, _ in prob.traces) @ v_i
+        assert tr == pytest.approx(float(sum(N for _, N in prob.traces)), rel=1e-10)
+
+
+def test_same_bits_twice():
+    prob = _cert_problems()[4]
+    a = sdp.solve_direct(prob.data, prob.traces, len(prob.index), "IPM")
+    b = sdp.solve_direct(prob.data, prob.traces, len(prob.index), "IPM")
+    assert a[1] == b[1] and np.array_equal(a[2], b[2])
+
+
+def test_bad_data_gives_a_status_not_an_exception():
+    F = np.array([[[np.nan, 1.0], [1.0, 0.0]]])
+    r = ipm.solve_lmi([np.eye(2)], [F], np.array([1.0]))
+    assert r.status in ("numerical_error", "max_iters")
+    r = ipm.solve_lmi([-np.eye(2)], [np.zeros((1, 2, 2))], np.array([1.0]))   # infeasible
+    assert r.status != "optimal"
+
+
+def test_analyze_falls_back_to_clarabel_when_the_ipm_fails(monkeypatch):
+    monkeypatch.setattr(sdp, "_solve_ipm", lambda *_a: ("numerical_error", float("nan"), None, []))
+    cert = analysis.analyze(EX_A, EX_AD, 2, 20, "wirtinger")
+    assert cert.certified and cert.solver == "CLARABEL"
+    assert cert.attempts[0]["solver"] == "IPM" and cert.attempts[0]["status"] == "numerical_error"
+
+
+def test_literature_figures_with_the_ipm_alone():
+    """The benchmark's maximal d_M (Jensen 17, Wirtinger 20 at d_m = 2) with IPM as the only
+    solver: the figures do not come from a fallback."""
+    res = analysis.max_certified_dM_all(EX_A, EX_AD, 2, ("jensen", "wirtinger"),
+                                        solvers=("IPM",))
+    assert {k: r.d_M for k, r in res.items()} == {"jensen": 17, "wirtinger": 20}
+    assert all(r.certificate.solver == "IPM" for r in res.values())
