@@ -49,8 +49,8 @@ design:
   G_bracket: [-0.05, 0.05]
   criterion: wirtinger
   solver:
-    name: CLARABEL
-    fallback: SCS
+    name: IPM                     # wncs_design.lmi.ipm; Clarabel, then SCS, when it fails
+    fallback: CLARABEL
 
 network:
   nodes:

@@ -109,3 +109,23 @@ def test_literature_figures_with_the_ipm_alone():
                                         solvers=("IPM",))
     assert {k: r.d_M for k, r in res.items()} == {"jensen": 17, "wirtinger": 20}
     assert all(r.certificate.solver == "IPM" for r in res.values())
+
+
+def test_spec_names_the_synthesis_solvers(tmp_path):
+    from test_specs import GOOD
+
+    from wncs_design.design.synthesis import spec_solvers
+    from wncs_design.errors import SpecError
+    from wncs_design.spec.loader import default_spec_path, load_spec
+
+    assert spec_solvers(load_spec(default_spec_path()).design) == ("IPM", "CLARABEL", "SCS")
+    p = tmp_path / "s.yaml"
+    p.write_text(GOOD)
+    assert spec_solvers(load_spec(p).design) == ("IPM", "CLARABEL", "SCS")   # names none
+    p.write_text(GOOD + "  solver: {name: scs}\n")
+    assert spec_solvers(load_spec(p).design) == ("SCS", "IPM", "CLARABEL")
+    p.write_text(GOOD + "  solver: {name: clarabel, fallback: SCS}\n")
+    assert spec_solvers(load_spec(p).design) == ("CLARABEL", "SCS", "IPM")
+    p.write_text(GOOD + "  solver: {name: 3}\n")
+    with pytest.raises(SpecError, match=r"design\.solver\.name"):
+        load_spec(p)

@@ -35,8 +35,10 @@ the whole default synthesis then took about 48 s on an idle machine (when its st
 budgeted in seconds, and so gave 34 under load and 36 on an idle machine). Every stage is now
 budgeted in counts (grids, SDPs, steps), the start is the spec's LQR gain and the solver runs on
 one thread, so the same spec gives the same gains on every machine (``time_budget_s`` remains
-an optional upper bound that stops early; the gain file records the budget). Nelder-Mead from
-the LQR gain alone had reached
+an optional upper bound that stops early; the gain file records the budget). Today (issue 16):
+d in [5, 36], 99 SDPs in 19-22 s with ``lmi.ipm`` against 96 in 40 s with Clarabel, the same F0
+to 5e-12 relative (``benchmarks/bench_lmi.py --synth``). Nelder-Mead from the LQR gain alone
+had reached
 26 after ~130 s, 28 after ~300 s and 29 after ~510 s. Before the equilibration (trace
 normalization) t* was 0 at v = 0 for every infeasible target, which is why the former
 gradient ascent stalled at t* ~ -1e-9.
@@ -71,7 +73,7 @@ from .search import (
 __all__ = ["DEFAULT_ALPHAS", "DEFAULT_MAX_ITERS", "QuadraticMaps", "ScaleEntry", "ScanEntry",
            "SynthesisResult", "default_grid", "improve", "improve_nelder_mead", "lqr_gain",
            "lqr_scan", "margin_and_gradient", "nominal_time_constant", "scale_search",
-           "synthesize", "synthesize_gainset"]
+           "spec_solvers", "synthesize", "synthesize_gainset"]
 
 # The default improvement budget after the gain-scale search, in units of 10 Nelder-Mead margin
 # SDPs (``max_iters``; 10 x max_iters SDPs in total over all targets): a count, not seconds, so
@@ -205,6 +207,14 @@ def synthesize(
                            scale_rows, float(max_time_constant))
 
 
+def spec_solvers(design) -> tuple[str, ...]:
+    """The SDP solvers a spec's ``design.solver`` names, in order: ``name``, its ``fallback``,
+    then the rest of ``lmi.analysis.DEFAULT_SOLVERS`` (all of them when it names none)."""
+    named = [str(design.solver[k]).upper() for k in ("name", "fallback")
+             if design.solver.get(k)]
+    return tuple(dict.fromkeys(named + list(analysis.DEFAULT_SOLVERS)))
+
+
 def synthesize_gainset(
     spec: Any,
     *,
@@ -255,8 +265,8 @@ def synthesize_gainset(
         Bound on the slowest delay-free closed-loop mode [s] (default: the spec's, else 5 x
         the start gain's).
     solvers : sequence of str, optional
-        SDP solvers of every analysis, in order (default ``lmi.analysis.DEFAULT_SOLVERS``;
-        single screening solves use the first).
+        SDP solvers of every analysis, in order (default: the spec's ``design.solver``,
+        :func:`spec_solvers`; single screening solves use the first).
 
     Returns
     -------
@@ -287,7 +297,7 @@ def synthesize_gainset(
     res = synthesize(plant.Ad, plant.Bd, d_m, criterion, F_start=F_lqr, Q=design.Q, R=design.R,
                      scan=scan, max_iters=max_iters, time_budget_s=time_budget_s, d_cap=d_cap,
                      progress=progress, method=method, scale=scale, max_time_constant=tc_max,
-                     solvers=tuple(solvers) if solvers else analysis.DEFAULT_SOLVERS)
+                     solvers=tuple(solvers) if solvers else spec_solvers(design))
     r = res.result
     if r.d_M is None or r.certificate is None or not r.certificate.certified:
         raise InfeasibleError(f"no verified certificate ({criterion}) for d in [{d_m}, {d_m + 1}]")

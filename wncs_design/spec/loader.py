@@ -294,6 +294,8 @@ class DesignSpec:
     max_time_constant_s: slowest mode allowed for the delay-free loop Ad + Bd F0 of a
     synthesized gain (None: 5 x that of the LQR gain), so that delay robustness is not bought
     with a needlessly sluggish loop.
+    solver: the ``design.solver`` mapping (``design.synthesis.spec_solvers``: the SDP solvers
+    it names, in order).
     """
 
     d_m: int
@@ -358,6 +360,10 @@ def _parse_design(ctx: _Ctx, d: Any, plant: PlantSpec) -> DesignSpec:
         raise ctx.error("design.criterion", f"expected a criterion name, got {criterion!r}")
     solver = d.get("solver", {})
     _check_keys(ctx, "design.solver", solver, _schema.keys("design.solver"), set())
+    for k in ("name", "fallback"):
+        if k in solver and not (isinstance(solver[k], str) and solver[k].strip()):
+            raise ctx.error(f"design.solver.{k}", f"expected a solver name (IPM, CLARABEL, SCS "
+                            f"or another of cvxpy's), got {solver[k]!r}")
     tc = d.get("max_time_constant_s")
     if tc is not None:
         tc = _number(ctx, "design.max_time_constant_s", tc)

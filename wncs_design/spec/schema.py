@@ -126,12 +126,15 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("input_noise", "number >= 0", "adds input_noise * Bd Bd' to W", "1000"),
         NOTE)),
     "design.solver": ("design.solver", (
-        Field("name", "string", "SDP solver", "CLARABEL"),
-        Field("fallback", "string", "solver tried when the first fails", "SCS"),
-        Field("eps", "number", "solver tolerance"),
-        Field("max_iters", "integer", "solver iteration budget"),
-        Field("verbose", "boolean", "solver output", "false"),
-        Field("margin", "number", "numpy re-verification margin"),)),
+        Field("name", "string", "SDP solver of the synthesis: IPM (built in), CLARABEL, SCS or "
+              "another of cvxpy's; the rest of the defaults follow it and its fallback", "IPM"),
+        Field("fallback", "string", "solver tried when the first fails or does not verify",
+              "CLARABEL"),
+        Field("eps", "number", "accepted, not used (each solver's own tolerance applies)"),
+        Field("max_iters", "integer", "accepted, not used (each solver's own budget applies)"),
+        Field("verbose", "boolean", "accepted, not used", "false"),
+        Field("margin", "number", "accepted, not used (the numpy re-verification's margins are "
+              "lmi.verify's)"),)),
     "network": ("network", (
         Field("nodes", "list of nodes", "one per network node, in the order of plant.nodes "
               "(section network.nodes[])", required=True),
