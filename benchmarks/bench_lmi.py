@@ -10,6 +10,9 @@ average is printed, the machine is shared):
   (Q = diag(10, 1, 10, 1), R = 1000) and the paper's F0 (V-B); target < 10 s.
 - ``synth`` (with ``--synth``): the default synthesis of (14) (``synthesize_gainset`` on
   specs/pendulum_manipulator.yaml); target < 20 s with d_M >= 36.
+- ``loop`` (with ``--loop``): the certified region of law A's running loop on the CI baseline
+  (``running_loop.certified_region``, box and trade-off, serial: one process), the SDPs of
+  ``wncs certify GAINS --law A``; target < 10 s (issue 14).
 
 - ``sdp`` (alone, with ``--sdp``; after only): one margin SDP through cvxpy, handed to
   Clarabel directly, and solved by ``lmi.ipm`` (the default since issue 16's Schur-complement
@@ -19,7 +22,8 @@ average is printed, the machine is shared):
 in each tree. Each also reports the number of SDP solves and the mean seconds per solve
 (``analysis.CertProblem.solve``). ``--before REV`` runs the same measurements on git revision
 REV (checked out in a temporary worktree, imported through PYTHONPATH) and prints both.
-Plain script: ``.venv/bin/python benchmarks/bench_lmi.py [--synth | --sdp] [--before REV] [--repeat N]``.
+Plain script: ``.venv/bin/python benchmarks/bench_lmi.py [--synth] [--loop] [--sdp] [--before REV]
+[--repeat N]``.
 """
 
 from __future__ import annotations
@@ -124,6 +128,14 @@ def child(kind: str) -> dict:
                     st, tt, _ = prob.solve("CLARABEL" if how == "direct" else "IPM")
                 out[f"{name} {how}"] = {"s": time.perf_counter() - t1,
                                         "cpu_s": time.process_time() - c1, "status": st, "t": tt}
+    elif kind == "loop":
+        from wncs_design.formats.gainfile import read_gains
+        from wncs_design.lmi import running_loop as rl
+
+        reg = rl.certified_region(read_gains(ROOT / "tests" / "data" / "baseline_default.h5"),
+                                  "A", workers=1)
+        out["box"] = list(reg.box or [])
+        out["tradeoff"] = [list(p) for p in reg.tradeoff]
     else:
         raise SystemExit(f"unknown measurement {kind!r}")
     out.update(wall_s=time.perf_counter() - t, cpu_s=time.process_time() - c,
@@ -165,7 +177,8 @@ def main() -> None:
     if "--child" in sys.argv:
         print(json.dumps(child(sys.argv[sys.argv.index("--child") + 1])))
         return
-    kinds = ["certify", "analysis"] + (["synth"] if "--synth" in sys.argv else [])
+    kinds = (["certify", "analysis"] + (["synth"] if "--synth" in sys.argv else [])
+             + (["loop"] if "--loop" in sys.argv else []))
     if "--sdp" in sys.argv:
         kinds = ["sdp"]
     repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 1

@@ -216,7 +216,10 @@ class CertProblem:
                     Tb = verify.difference_basis(N, n)
                 Dv = block_scales.get(name, np.ones(N))
                 Tb = Tb * Dv[None, :]
-                C = np.kron(Tb.T, Tb.T) @ C
+                # vec(Tb' M Tb) = kron(Tb', Tb') vec(M), as batched products (N^3 per column,
+                # not N^4: 28 x 28 blocks)
+                nv = C.shape[1]
+                C = (Tb.T @ C.T.reshape(nv, N, N) @ Tb).reshape(nv, N * N).T
             Cmats[name] = (N, C)
         # variable scaling v = c * w (powers of two) so that every column of the stacked
         # constraint matrix has a norm near 1 (equilibrated form only)
