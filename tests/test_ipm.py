@@ -129,3 +129,46 @@ def test_spec_names_the_synthesis_solvers(tmp_path):
     p.write_text(GOOD + "  solver: {name: 3}\n")
     with pytest.raises(SpecError, match=r"design\.solver\.name"):
         load_spec(p)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_lmis_against_cvxpy_clarabel(seed):
+    """Random bounded LMIs (blocks of 1 to 9 rows, the box |y_i| <= 1 as 1 x 1 blocks, with
+    and without an equality): the optimum agrees with cvxpy + Clarabel's to 1e-6 (relative),
+    and the IPM's point is feasible by numpy's eigenvalues."""
+    import cvxpy as cp
+
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(2, 9))
+    F0, F = [], []
+    for n in rng.integers(1, 10, size=int(rng.integers(1, 4))):
+        B = rng.standard_normal((m, n, n))
+        F.append(0.5 * (B + B.transpose(0, 2, 1)))
+        F0.append(float(n) * np.eye(n))                  # y = 0 strictly feasible
+    for i in range(m):                                   # 1 + y_i >= 0, 1 - y_i >= 0
+        for sgn in (1.0, -1.0):
+            f = np.zeros((m, 1, 1))
+            f[i] = sgn
+            F0.append(np.ones((1, 1)))
+            F.append(f)
+    c = rng.standard_normal(m)
+    a = rng.standard_normal(m) if seed % 2 else None
+    beta = 0.1 * float(rng.standard_normal()) if a is not None else 0.0
+    r = ipm.solve_lmi(F0, F, c, a, beta)
+    assert r.status == "optimal"
+    y = cp.Variable(m)
+    cons = [sum(y[i] * f[i] for i in range(m)) + f0 >> 0 for f0, f in zip(F0, F, strict=True)
+            if f0.shape[0] > 1]
+    cons += [f0[0, 0] + sum(y[i] * f[i, 0, 0] for i in range(m)) >= 0
+             for f0, f in zip(F0, F, strict=True) if f0.shape[0] == 1]
+    if a is not None:
+        cons.append(a @ y == beta)
+    prob = cp.Problem(cp.Maximize(c @ y), cons)
+    prob.solve(solver="CLARABEL")
+    assert prob.status == "optimal"
+    assert float(c @ r.y) == pytest.approx(prob.value, rel=1e-6, abs=1e-7)
+    for f0, f in zip(F0, F, strict=True):
+        S = f0 + np.tensordot(r.y, f, axes=(0, 0))
+        assert np.linalg.eigvalsh(S)[0] > -1e-8
+    if a is not None:
+        assert float(a @ r.y) == pytest.approx(beta, abs=1e-12)
