@@ -14,9 +14,10 @@ plain form gave margin 2.5e-8 with Clarabel "optimal_inaccurate"; the equilibrat
 1.2e-6, "optimal" (one Jacobi re-solve, which ``analyze`` does when |t| < 1e-5).
 t > 0 is only the solver's claim: ``verify.verify_certificate`` decides, in numpy. The default
 solver is ``lmi.ipm`` (a dense primal-dual interior-point method on the Schur complement, this
-package's own: about 2x faster than Clarabel on these SDPs, and accurate to its tolerance on the
-unscaled problem); Clarabel, then SCS, are tried if it fails or claims t > 0 with matrices that
-do not verify (statuses such as ``optimal_inaccurate`` are kept, never taken at face value).
+package's own: 0.14 s against Clarabel's 0.39 s per SDP over the default synthesis, and
+accurate to its tolerance on the unscaled problem); Clarabel, then SCS, are tried if it fails
+or claims t > 0 with matrices that do not verify (statuses such as ``optimal_inaccurate`` are
+kept, never taken at face value).
 
 ``max_certified_dM`` exploits monotonicity in d_M (a certificate for [d_m, D] covers every
 smaller range): a bisection between the last certified value and the first constant-delay

@@ -16,13 +16,16 @@ iteration solves the m x m Schur complement system
 
     M dz = r,   M_ij = sum_b tr(F_{b,i} W_b F_{b,j} W_b),   W_b S_b W_b = X_b,
 
-formed densely (T_b = F_b W_b, M = sum_b <T_{b,i}, T_{b,j}^T>). Why not Clarabel alone: it
-factors the (m + sum N_b(N_b+1)/2)-sized KKT system of the conic form, whose PSD blocks are
-dense; on the Wirtinger criterion of the paper plant (m = 182, blocks up to 28) that is 1,251
-rows and about 35 ms per iteration, against about 4 ms for this Schur complement; and Clarabel
-stops at its tolerances on its internally scaled problem, which on these margin SDPs left t* up
-to 2e-4 below the optimum (measured: benchmarks/bench_lmi.py --sdp). Here the stop is on the
-unscaled residuals and gap (``TOL``), so t* is accurate to about 1e-9 relative.
+formed as the Gram matrix of the packed upper triangles of G_b^T F_{b,i} G_b (W_b = G_b G_b^T),
+so positive semidefinite by construction. Why not Clarabel alone: it factors the
+(m + sum N_b(N_b+1)/2)-sized KKT system of the conic form, whose PSD blocks are dense; on the
+Wirtinger criterion of the paper plant (m = 182, blocks up to 28) that is 1,251 rows and about
+35 ms per iteration, against about 8 ms per iteration here (half of it forming M): 0.14 s
+against 0.39 s per SDP over the default synthesis (``benchmarks/bench_lmi.py --synth``). And
+Clarabel stops at its tolerances on its internally scaled problem: on the SDPs of the paper
+plant's LQR analysis its "optimal" t* was up to 2e-4 below the optimum (``bench_lmi.py --sdp``
+prints one case: t* = 1.5e-7 against 1.1e-6 here). Here the stop is on the unscaled residuals
+and gap (``TOL``).
 
 An answer is evidence, not proof: every caller re-verifies the matrices in numpy
 (``lmi.verify``), and falls back to Clarabel when this method fails.
@@ -46,7 +49,7 @@ TOL = 1e-8
 #: "optimal_inaccurate" when the iterations stop (budget or a failed factorization) with all
 #: three below this
 TOL_INACCURATE = 1e-6
-#: iteration budget (typically 20-35 are used)
+#: iteration budget (15-27 are used on this package's SDPs)
 MAX_ITERS = 100
 #: fraction of the step to the boundary of the cone
 STEP = 0.95
