@@ -166,7 +166,8 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
               "`wncs simulate --help`; ar, markov, rfc6298: fitted on the predictor stage's "
               "trace); default: the spec's simulation.predictors, else selected per node "
               "(spec section rtt).")
-@solver_option("SDP solver(s), in order.")
+@solver_option("SDP solver(s), in order (default: the synthesis takes the spec's design.solver "
+               "name and fallback, then the rest of {default}; the other stages {default}).")
 @progress_option("Progress bars on stderr (default: when stderr is a terminal).")
 @json_option("Print the manifest as JSON.")
 def run_cmd(spec, outdir, force, only, duration, delays, horizons, workers, scheduler,

@@ -61,7 +61,8 @@ def _synth_options(f):
                      help="Slowest mode [s] allowed for the delay-free loop Ad + Bd F0 "
                           "(default: the spec's design.max_time_constant_s, else 5 x the LQR "
                           "gain's)."),
-        solver_option("SDP solver(s) of every analysis, in order (default: {default})."),
+        solver_option("SDP solver(s) of every analysis, in order (default: the spec's "
+                      "design.solver name and fallback, then the rest of {default})."),
     ]
     for o in reversed(opts):
         f = o(f)

@@ -38,6 +38,7 @@ import numpy as np
 from . import criteria, verify
 from .analysis import linear_maps_batched
 from .multidelay_sdp import jacobi, solve
+from .solvers import DIRECT_SOLVERS
 
 #: "wirtinger_fixed": Wirtinger (and an augmented P) on each fixed segment [k - lo_j, k] only,
 #: Jensen + reciprocally convex on the ranges: Phi then does not depend on tau (one -Phi block
@@ -528,7 +529,7 @@ MODES = ("exact", "robust", "robust+exact")
 
 
 def analyze(sys: MultiDelaySystem, criterion: str = DEFAULT_CRITERION,
-            solver: str = "IPM", passes: int = 3,
+            solver: str = DIRECT_SOLVERS[0], passes: int = 3,
             check_necessary: bool = True, mode: str = "robust+exact") -> MultiCertificate:
     """Certify ``sys`` for every delay sequence in its bands: solve the equilibrated SDP
     (re-equilibrating at the solution up to ``passes`` times while the margin is small) and

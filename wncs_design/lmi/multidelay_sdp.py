@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .solvers import DIRECT_SOLVERS
+
 
 def unpack(index, v, specs) -> dict[str, np.ndarray]:
     """Decision vector v -> {variable name: matrix} (the order of ``index``)."""
@@ -32,7 +34,7 @@ def jacobi(Bl: dict) -> dict[str, np.ndarray]:
     return out
 
 
-def solve(maps, block_scales, specs, positive, solver="IPM"):
+def solve(maps, block_scales, specs, positive, solver=DIRECT_SOLVERS[0]):
     """Maximize t s.t. D_b M_b(v) D_b >= t I for every block of ``maps`` (scaled by
     ``block_scales``; columns balanced by powers of two), the traces of the ``positive`` blocks
     summing to their total size, t <= 1. -> (status, t, {variable: matrix} or {})."""
@@ -46,7 +48,7 @@ def solve(maps, block_scales, specs, positive, solver="IPM"):
         Cm[name] = (N, C * np.kron(D, D)[:, None])
     norms = np.sqrt(sum((C**2).sum(axis=0) for _, C in Cm.values()))
     col = np.exp2(np.round(-np.log2(np.where(norms > 0, norms, 1.0))))
-    if solver in ("IPM", "CLARABEL"):   # the problem handed to the solver directly (no cvxpy)
+    if solver in DIRECT_SOLVERS:   # the problem handed to the solver directly (no cvxpy)
         from .sdp import solve_direct
 
         blks, trs = [], []
@@ -57,9 +59,13 @@ def solve(maps, block_scales, specs, positive, solver="IPM"):
             blks.append((name, N, C, True, False))
             if name in positive:
                 trs.append((C[np.arange(N) * (N + 1)].sum(axis=0), N))
-        status, t, x, _ = solve_direct(blks, trs, len(index), solver)
-        if solver == "IPM" and (x is None or not status.startswith("optimal")):
-            status, t, x, _ = solve_direct(blks, trs, len(index), "CLARABEL")
+        # the first direct solver falls back to the others when it returns no converged point
+        order = [solver] + ([s for s in DIRECT_SOLVERS if s != solver]
+                            if solver == DIRECT_SOLVERS[0] else [])
+        for name in order:
+            status, t, x, _ = solve_direct(blks, trs, len(index), name)
+            if x is not None and status.startswith("optimal"):
+                break
         if x is None:
             return status, float("nan"), {}
         return status, t, unpack(index, col * x, specs)
