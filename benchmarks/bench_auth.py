@@ -1,17 +1,19 @@
 """Cost of packet authentication (runtime.auth) on the law-C latency path.
 
 Per tick: two measurement datagrams decoded (and, with auth, opened: HMAC-SHA256 check, sequence
-and address checks), ``Controller.step`` (law C, persistence predictors: the controller's own
-cost), the command encoded (and sealed). Also the latency path of ``wncs hil``, which opens
-datagrams as they arrive during the tick: step and seal only, the seal prepared before the tick
-(``PacketAuth.prepare`` of the command's ``'U' | ts``). Prints p50/p99 of the thread's CPU time
-per tick [us] with authentication off and on, interleaved in blocks so that host load hits both
-alike, and the added cost (p50 and p99 difference), per round and as a range over the rounds.
+and address checks; opened and decoded in one call, ``PacketAuth.open(datagram, addr,
+decode_measurement)``, as the controller of ``wncs hil`` does), ``Controller.step`` (law C,
+persistence predictors: the controller's own cost), the command encoded (and sealed). Also the
+latency path of ``wncs hil``, which opens datagrams as they arrive during the tick: step and
+seal only. Prints p50/p99 of the thread's CPU time per tick [us] with authentication off and
+on, interleaved in blocks so that host load hits both alike, and the added cost (p50 and p99
+difference), per round and as a range over the rounds.
 Then the cost of one 8-byte tag of a 19-byte body by correct constructions of HMAC-SHA256:
 ``hmac.digest`` (one shot), a keyed ``hmac.new`` object ``copy()``-ed per packet, precomputed
 inner/outer SHA-256 states ``copy()``-ed per packet with OpenSSL's (``hashlib``) and CPython's
 built-in SHA-256 (what ``PacketAuth`` uses where importable), each checked against ``hmac.new``;
-and the other parts of ``open`` (``compare_digest``, the trailer's unpacking).
+the other parts of ``open`` (``compare_digest``, the trailer's unpacking), and ``open`` whole,
+alone and with the measurement's decoding (two calls, and one).
 Run: ``.venv/bin/python benchmarks/bench_auth.py [--ticks N] [--rounds R]``.
 """
 
@@ -42,6 +44,7 @@ def constructions(n: int = 50000) -> None:
     import struct
 
     from wncs_design.runtime import auth
+    from wncs_design.runtime.packets import decode_measurement, encode_measurement
 
     key, body = b"benchmark-key-0123456789", bytes(range(19))
     ref = hmac.new(key, body, "sha256").digest()[:8]
@@ -69,6 +72,7 @@ def constructions(n: int = 50000) -> None:
         return h.digest()[:8]
 
     trailer = struct.Struct("<BI")
+    meas = encode_measurement(0, 5, 0.25, 5)
     dgram = body + ref
 
     rows = [("hmac.digest (one shot)", one_shot), ("hmac.new(key).copy()", hmac_copy),
@@ -85,6 +89,14 @@ def constructions(n: int = 50000) -> None:
     it = iter(sealed)
     op = _cpu_us(lambda: rx.open(next(it), "A"), n)
     print(f"  PacketAuth.open (whole, in order) {'':14s} {op:5.2f} us")
+    sealed = [a.seal(meas) for _ in range(n * 7)]
+    it = iter(sealed)
+    op = _cpu_us(lambda: decode_measurement(rx.open(next(it), "A")), n)
+    print(f"  decode_measurement(open(datagram)) {'':13s} {op:5.2f} us")
+    it = iter([a.seal(meas) for _ in range(n * 7)])
+    op = _cpu_us(lambda: rx.open(next(it), "A", decode_measurement), n)
+    print(f"  open(datagram, addr, decode_measurement) {'':7s} {op:5.2f} us")
+    assert rx.dropped == 0 and rx.counts["ok"] == 3 * 7 * n   # every open timed accepted
     print(f"  PacketAuth.seal (whole) {'':24s} {_cpu_us(lambda: a.seal(body[:14]), n):5.2f} us")
 
 
@@ -135,11 +147,10 @@ def tick_cost(ticks: int) -> tuple[float, float, float, float]:
                 raw = [encode_measurement(i, max(kk - 3, 0), 0.01, max(kk - 3, 0)) for i in (0, 1)]
                 if auth:
                     raw = [nodes[i].seal(p) for i, p in enumerate(raw)]
-                    tx.prepare(encode_command(kk, 0.0)[:5])    # before the tick: 'U' | ts
                 t0 = time.thread_time_ns()
-                if auth:
-                    arr = [decode_measurement(p) for p in (rx.open(d, i) for i, d in enumerate(raw))
-                           if p is not None]
+                if auth:    # opened and decoded in one call, as wncs hil's controller does
+                    arr = [a for a in (rx.open(d, i, decode_measurement) for i, d in enumerate(raw))
+                           if a is not None]
                 else:
                     arr = [decode_measurement(d) for d in raw]
                 t1 = time.thread_time_ns()
@@ -163,7 +174,7 @@ def tick_cost(ticks: int) -> tuple[float, float, float, float]:
           f"(target < 10 us)")
     qp = {a: np.percentile(np.array(path[a][1000:]) / 1e3, [50, 99]) for a in (False, True)}
     dp = qp[True] - qp[False]
-    print(f"  latency path as in wncs hil (datagrams opened on arrival; step + prepared seal): off "
+    print(f"  latency path as in wncs hil (datagrams opened on arrival; step + seal): off "
           f"p50/p99 {qp[False][0]:.1f}/{qp[False][1]:.1f} us, on {qp[True][0]:.1f}/{qp[True][1]:.1f}"
           f" us, added p50 {dp[0]:+5.1f} us, p99 {dp[1]:+5.1f} us")
     assert rx.counts["ok"] == 2 * k[True]

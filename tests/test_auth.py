@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from wncs_design.errors import DataError
@@ -111,25 +111,137 @@ def test_every_altered_byte_of_a_sealed_datagram_is_a_bad_tag(i, x):
     assert ctrl.open(bytes(d), "A") is None and ctrl.counts["bad_tag"] == 1
 
 
-def test_prepared_seal_is_the_same_datagram():
-    """``prepare(head)`` before the tick, then ``seal``: the datagram (tag included) equals the
-    one sealed in full, and HMAC-SHA256 by ``hmac``; a packet without that head is sealed in full
-    and the prepared state waits for the one with it."""
+def test_seal_is_hmac_sha256_of_commands_and_polls():
+    """``seal``: HMAC-SHA256 by ``hmac`` of packet | sender | seq, seq advancing mod 2^32."""
     import hmac
 
     from wncs_design.runtime.packets import encode_command, encode_poll
 
-    a, b = PacketAuth(KEY, seq_start=40), PacketAuth(KEY, seq_start=40)
+    a = PacketAuth(KEY, seq_start=SEQ_MOD - 2)
     for k in (5, 6, 2**32 + 7):
-        cmd = encode_command(k, 0.125 * k)
-        a.prepare(cmd[:5])
-        poll = encode_poll(k + 1)
-        assert a.seal(poll) == b.seal(poll)            # another head: sealed in full
-        d = a.seal(cmd)
-        assert d == b.seal(cmd)
-        assert d[-TAG_LEN:] == hmac.new(KEY, d[:-TAG_LEN], "sha256").digest()[:TAG_LEN]
-        assert a._pre is None
+        for p in (encode_poll(k + 1), encode_command(k, 0.125 * k)):
+            d = a.seal(p)
+            assert d[:len(p)] == p and d[len(p)] == 255
+            assert d[-TAG_LEN:] == hmac.new(KEY, d[:-TAG_LEN], "sha256").digest()[:TAG_LEN]
+    assert a.seq == 4
     rx = PacketAuth(KEY, known=(255,))
     assert rx.open(a.seal(encode_command(9, 1.0))) == encode_command(9, 1.0)
     with pytest.raises(ValueError):
         PacketAuth(KEY, sender=256)
+
+
+class _Reference:
+    """``PacketAuth.open`` as first written (issue 17): the model the tests hold it to."""
+
+    def __init__(self, key, known):
+        import hmac
+
+        self.key, self.known, self.hmac = key, frozenset(known), hmac
+        self.newest, self.seen, self.addr = {}, {}, {}
+        self.counts = dict.fromkeys(("ok", "bad_tag", "unknown_node", "replay", "wrong_address"), 0)
+
+    def open(self, datagram, addr=None):
+        import struct
+
+        c, n = self.counts, len(datagram) - TAG_LEN
+        if n < 5:
+            c["bad_tag"] += 1
+            return None
+        body = datagram[:n]
+        tag = self.hmac.new(self.key, body, "sha256").digest()[:TAG_LEN]
+        if not self.hmac.compare_digest(tag, datagram[n:]):
+            c["bad_tag"] += 1
+            return None
+        node, seq = struct.unpack_from("<BI", body, n - 5)
+        if node not in self.known:
+            c["unknown_node"] += 1
+            return None
+        last = self.newest.get(node)
+        ahead = 1 if last is None else (seq - last) % SEQ_MOD
+        fresh = 0 < ahead < SEQ_MOD // 2
+        if not fresh:
+            behind = SEQ_MOD - ahead
+            if behind >= WINDOW or self.seen[node] >> behind & 1:
+                c["replay"] += 1
+                return None
+        if addr is not None and self.addr.setdefault(node, addr) != addr:
+            c["wrong_address"] += 1
+            return None
+        if fresh:
+            self.newest[node] = seq
+            self.seen[node] = ((self.seen.get(node, 0) << ahead) | 1) & ((1 << WINDOW) - 1)
+        else:
+            self.seen[node] |= 1 << behind
+        c["ok"] += 1
+        return body[:n - 5]
+
+
+def _decoded(f, *args):
+    try:
+        return f(*args)
+    except DataError:
+        return "DataError"
+
+
+@given(st.lists(st.tuples(st.sampled_from([0, 1, 0, 1, 2]), st.integers(0, 200), st.integers(0, 7),
+                          st.sampled_from(["A", "A", "B", None]), st.integers(0, 9)),
+                min_size=20, max_size=80),
+       st.integers(0, SEQ_MOD - 1))
+@example([(0, 0, 0, "A", 4), (0, 0, 1, "A", 0), (0, 0, 2, "A", 5), (0, 0, 0, "B", 9),
+          (1, 160, 6, None, 4), (1, 0, 0, "B", 0), (1, 0, 0, "B", 5)], SEQ_MOD - 1)
+def test_open_and_its_decode_path_match_the_reference(ops, seq0):
+    """Random traffic (senders 0-2 of which 0 and 1 are known, sequence numbers that jump ahead,
+    datagrams delivered late (reordered) and again (replayed), a wrong key, two addresses,
+    measurement and other packets, across 2^32): ``open``, ``open(.., decode_measurement)`` and
+    the reference model give the same packets (decoded as ``decode_measurement`` would), drops,
+    counts and window state."""
+    from wncs_design.runtime.packets import encode_command
+
+    tx = {i: PacketAuth(KEY, sender=i, seq_start=seq0) for i in range(3)}
+    forger = PacketAuth(b"another key of 16+ bytes", sender=0)
+    plain, fused, ref = (PacketAuth(KEY, known=(0, 1)), PacketAuth(KEY, known=(0, 1)),
+                         _Reference(KEY, (0, 1)))
+    sent: list[bytes] = []
+    held: list[bytes] = []
+    for node, jump, kind, addr, replay in ops:
+        if replay > 6 and sent:                        # an old datagram again
+            d = sent[-min((replay - 6) * 5, len(sent))]
+        elif replay > 4 and held:                      # one held back: reordered, late
+            d = held.pop(0)
+        else:
+            tx[node].seq = (tx[node].seq + jump * (jump > 150)) % SEQ_MOD   # some lost
+            p = (encode_measurement(node, jump, 0.5 * jump, None if kind == 1 else jump)
+                 if kind < 6 else encode_command(jump, 0.25))
+            d = forger.seal(p) if kind == 7 else tx[node].seal(p)
+            sent.append(d)
+            if replay == 4:
+                held.append(d)
+                continue
+        r = ref.open(d, addr)
+        assert plain.open(d, addr) == r
+        want = None if r is None else _decoded(decode_measurement, r)
+        assert _decoded(fused.open, d, addr, decode_measurement) == want
+    for a in (plain, fused):
+        assert (a.counts, a.newest, a.seen, a.addr) == (ref.counts, ref.newest, ref.seen, ref.addr)
+
+
+def test_open_with_decode_takes_multi_row_and_counts_malformed_as_authentic():
+    """``open(.., decode)`` with ``wncs hil``'s decoder: a 2-row measurement datagram decoded by
+    it; one row by the fused unpacking (the same Arrival); a non-measurement packet raises the
+    decoder's DataError but is authentic (counted ok, its sequence number used)."""
+    from wncs_design.runtime.packets import encode_command
+    from wncs_design.sim.hil_nodes import decode_measurement as hil_decode
+    from wncs_design.sim.hil_nodes import encode_measurement as hil_encode
+
+    node, rx = PacketAuth(KEY, sender=1), PacketAuth(KEY)
+    two = hil_encode(1, 7, [0.5, -0.25], 8)
+    a = rx.open(node.seal(two), "A", hil_decode)
+    assert a == hil_decode(two) and a.value == [0.5, -0.25]
+    one = encode_measurement(1, 9, 0.125)
+    assert rx.open(node.seal(one), "A", hil_decode) == decode_measurement(one)
+    d = node.seal(encode_command(3, 1.0))
+    with pytest.raises(DataError):
+        rx.open(d, "A", hil_decode)
+    assert rx.open(d, "A", hil_decode) is None          # replayed: dropped before decoding
+    assert rx.counts == {"ok": 3, "bad_tag": 0, "unknown_node": 0, "replay": 1,
+                         "wrong_address": 0}

@@ -6,26 +6,33 @@ Authenticated datagram (little-endian)::
 
 tag = HMAC-SHA256(key, packet | sender | seq)[:8] (RFC 2104, from precomputed inner and outer
 SHA-256 states ``copy()``-ed per datagram; CPython's built-in SHA-256 where importable, about
-1.7 us a tag here against 2.6 us with OpenSSL's and 6 us with ``hmac.digest``, whose OpenSSL 3
-call fetches the algorithm each time; benchmarks/bench_auth.py; the tests check the tag against
-``hmac``). An authenticated packet is 13 bytes longer than the plain one:
-command 9 -> 22, poll 5 -> 18, measurement 14 -> 27, RTT request/reply 24 -> 37 bytes.
+0.9 us a tag here, OpenSSL's states 0.9-1.1 us, a copied ``hmac`` object 1.6 us and
+``hmac.digest`` 2.3-2.7 us, whose OpenSSL 3 call fetches the algorithm each time;
+benchmarks/bench_auth.py; the tests check the tag against ``hmac``). An authenticated packet
+is 13 bytes longer than the plain one: command 9 -> 22, poll 5 -> 18, measurement 14 -> 27,
+RTT request/reply 24 -> 37 bytes.
 Sender ids: the nodes 0 .. n-1 of the loop and ``CONTROLLER`` = 255. ``PacketAuth.open``
-drops (returns None) and counts a datagram that is too short or has a bad tag (``bad_tag``), an unknown sender
-(``unknown_node``), a sequence number already seen or older than the sender's newest by
-``WINDOW`` = 64 or more (``replay``; an anti-replay window as IPsec's, RFC 4303: a datagram the
-network merely reordered passes once, and the controller's hold-last rule judges it as without
-a key), or a sender seen from another address than the one it first authenticated from
-(``wrong_address``).
+drops (returns None) and counts a datagram that is too short or has a bad tag (``bad_tag``, the
+tag compared by ``hmac.compare_digest``), an unknown sender (``unknown_node``), a sequence
+number already seen or older than the sender's newest by ``WINDOW`` = 64 or more (``replay``;
+an anti-replay window as IPsec's, RFC 4303: a datagram the network merely reordered passes
+once, and the controller's hold-last rule judges it as without a key), or a sender seen from
+another address than the one it first authenticated from (``wrong_address``).
 A sequence number is the sender's count of sealed datagrams; a restarted sender resumes above its
 old numbers with ``seq_start`` (``wncs hil``: 8 per tick of the clock). The key comes from a file
 or an environment variable (``load_key``; a spec names which: ``network: {auth: {key_env: NAME}}``),
 never from a spec. Used by ``wncs hil``, ``wncs measure`` and ``wncs net relay``.
 
-Latency path: ``prepare(head)`` hashes, before the tick, the first bytes of the next datagram
-(the command's ``'U' | ts``, known before u is computed); the next ``seal`` of a packet starting
-with ``head`` then only hashes the rest (u, the trailer) and finishes both digests (it saves the
-two state copies, 0.1-0.5 us here: little, since SHA-256 compresses only whole 64-byte blocks).
+Cost (benchmarks/bench_auth.py, thread CPU time, hot loop, 2-core VM): ``open`` 2.0-2.8 us,
+``seal`` 1.2-2.3 us; a measurement datagram opened and decoded in one call, ``open(datagram,
+addr, decode_measurement)`` (what ``wncs hil``'s controller does: the packet and the trailer
+unpacked by one struct call), 3.0-4.2 us against 3.4-6.4 us for
+``decode_measurement(open(...))``. Added to the law-C tick (2 opens, 1 seal, p50): +10.6 to
++18.6 us over the runs of 2026-12-17 (the host's speed varied by 2x that day), +4.4 to +8.3 us
+on ``wncs hil``'s latency path (step and seal; the opens come as datagrams arrive). (A
+``prepare(head)`` that hashed the command's ``'U' | ts`` before the tick is gone: the seal it
+shortened was no faster, since SHA-256 compresses only whole 64-byte blocks, and the law-C
+tick with it cost about 1 us more.)
 """
 
 from __future__ import annotations
@@ -34,6 +41,8 @@ import hashlib
 import hmac
 import os
 import struct
+from collections.abc import Callable
+from typing import Any
 
 try:                                    # CPython's own SHA-256: no OpenSSL call per update/copy
     from _sha256 import sha256 as _sha256  # Python 3.11
@@ -44,6 +53,8 @@ except ImportError:                     # pragma: no cover - depends on the inte
         _sha256 = hashlib.sha256
 
 from ..errors import DataError
+from .controller import Arrival
+from .packets import UNKNOWN
 
 TAG_LEN = 8
 _TRAILER = struct.Struct("<BI")
@@ -51,6 +62,14 @@ SEQ_MOD = 1 << 32
 CONTROLLER = 255
 WINDOW = 64
 _WINDOW_MASK = (1 << WINDOW) - 1
+_SEQ_MASK = SEQ_MOD - 1
+_HALF = SEQ_MOD // 2
+_TRAILER_LEN = _TRAILER.size
+_pack_trailer = _TRAILER.pack
+_unpack_trailer = _TRAILER.unpack_from
+_compare_digest = hmac.compare_digest
+_MEAS_LEN = 14                          # a measurement packet, 'Y' | node | ts | sample | value
+_unpack_meas = struct.Struct("<cBIIfBI").unpack_from   # it and the trailer
 #: the drop reasons counted by ``PacketAuth.open``
 DROPS = ("bad_tag", "unknown_node", "replay", "wrong_address")
 
@@ -99,79 +118,71 @@ class PacketAuth:
         self.seen: dict[int, int] = {}     # per sender: bit i set = newest - i was accepted
         self.addr: dict[int, object] = {}
         self.counts = dict.fromkeys(("ok", *DROPS), 0)
-        self._pre: tuple | None = None      # (head, inner state with head hashed, outer copy)
-
-    def _tag(self, body: bytes) -> bytes:
-        i = self._inner.copy()
-        i.update(body)
-        o = self._outer.copy()
-        o.update(i.digest())
-        return o.digest()[:TAG_LEN]
 
     @property
     def dropped(self) -> int:
         """Datagrams dropped so far, all reasons."""
         return sum(self.counts[r] for r in DROPS)
 
-    def prepare(self, head: bytes) -> None:
-        """Hash ``head``, the first bytes of the next packet to seal, now (off the latency path).
-
-        The next :meth:`seal` of a packet that starts with ``head`` hashes only the rest; any
-        other packet is sealed in full (the prepared state is kept for a later one).
-        """
-        i = self._inner.copy()
-        i.update(head)
-        self._pre = (bytes(head), i, self._outer.copy())
-
     def seal(self, packet: bytes) -> bytes:
         """``packet`` with this sender's trailer and tag (the sequence number advances)."""
-        self.seq = seq = (self.seq + 1) % SEQ_MOD
-        body = packet + _TRAILER.pack(self.sender, seq)
-        pre = self._pre
-        if pre is not None and packet.startswith(pre[0]):
-            self._pre = None
-            head, i, o = pre
-            i.update(body[len(head):])
-            o.update(i.digest())
-            return body + o.digest()[:TAG_LEN]
-        return body + self._tag(body)
-
-    def open(self, datagram: bytes, addr: object = None) -> bytes | None:
-        """The inner packet of an authentic, fresh datagram from a known sender, else None."""
-        c = self.counts
-        n = len(datagram) - TAG_LEN          # the body: packet | sender | seq
-        if n < _TRAILER.size:
-            c["bad_tag"] += 1
-            return None
-        body = datagram[:n]
+        self.seq = seq = (self.seq + 1) & _SEQ_MASK
+        body = packet + _pack_trailer(self.sender, seq)
         i = self._inner.copy()
         i.update(body)
         o = self._outer.copy()
         o.update(i.digest())
-        if not hmac.compare_digest(o.digest()[:TAG_LEN], datagram[n:]):
-            c["bad_tag"] += 1
+        return body + o.digest()[:TAG_LEN]
+
+    def open(self, datagram: bytes, addr: object = None,
+             decode: Callable[[bytes], Any] | None = None) -> Any:
+        """The inner packet of an authentic, fresh datagram from a known sender, else None.
+
+        ``decode`` : a measurement decoder (``packets.decode_measurement``, or ``wncs hil``'s
+        multi-row one): ``decode(inner packet)`` is returned instead, its exceptions pass (the
+        datagram is authentic: counted ``ok``); one 14-byte 'Y' packet is unpacked together with
+        the trailer (one struct call) to the ``Arrival`` that ``packets.decode_measurement``
+        returns.
+        """
+        n = len(datagram) - TAG_LEN          # the body: packet | sender | seq
+        if n < _TRAILER_LEN:
+            self.counts["bad_tag"] += 1
             return None
-        node, seq = _TRAILER.unpack_from(body, n - _TRAILER.size)
+        i = self._inner.copy()
+        i.update(datagram[:n])
+        o = self._outer.copy()
+        o.update(i.digest())
+        if not _compare_digest(o.digest()[:TAG_LEN], datagram[n:]):
+            self.counts["bad_tag"] += 1
+            return None
+        n -= _TRAILER_LEN                    # the inner packet
+        if n == _MEAS_LEN and decode is not None:
+            y, node_, ts, sample, value, node, seq = _unpack_meas(datagram)
+        else:
+            y = None
+            node, seq = _unpack_trailer(datagram, n)
         if node not in self.known:
-            c["unknown_node"] += 1
+            self.counts["unknown_node"] += 1
             return None
         last = self.newest.get(node)
-        ahead = 1 if last is None else (seq - last) % SEQ_MOD   # serial-number arithmetic
-        fresh = 0 < ahead < SEQ_MOD // 2
-        if not fresh:
+        ahead = 1 if last is None else (seq - last) & _SEQ_MASK   # serial-number arithmetic
+        if 0 < ahead < _HALF:                # newer than the sender's newest: slides the window
+            if addr is not None and self.addr.setdefault(node, addr) != addr:
+                self.counts["wrong_address"] += 1
+                return None
+            self.newest[node] = seq
+            seen = self.seen
+            seen[node] = ((seen.get(node, 0) << ahead) | 1) & _WINDOW_MASK
+        else:                                # the newest again or older: once, inside the window
             behind = SEQ_MOD - ahead
             if behind >= WINDOW or self.seen[node] >> behind & 1:
-                c["replay"] += 1
+                self.counts["replay"] += 1
                 return None
-        if addr is not None:
-            bound = self.addr.setdefault(node, addr)
-            if bound != addr:
-                c["wrong_address"] += 1
+            if addr is not None and self.addr.setdefault(node, addr) != addr:
+                self.counts["wrong_address"] += 1
                 return None
-        if fresh:
-            self.newest[node] = seq
-            self.seen[node] = ((self.seen.get(node, 0) << ahead) | 1) & _WINDOW_MASK
-        else:
             self.seen[node] |= 1 << behind
-        c["ok"] += 1
-        return body[:n - _TRAILER.size]
+        self.counts["ok"] += 1
+        if y == b"Y":
+            return Arrival(node_, ts, value, None if sample == UNKNOWN else sample)
+        return datagram[:n] if decode is None else decode(datagram[:n])

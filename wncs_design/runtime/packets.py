@@ -54,8 +54,9 @@ def encode_measurement(node: int, ts: int, value: float, sample: int | None = No
 def decode_measurement(b: bytes) -> Arrival:
     """-> Arrival(node, ts, value, sample). Non-finite values pass through: the controller
     rejects them (and counts them) without touching its state."""
-    if len(b) != _MEAS.size or b[:1] != b"Y":
-        raise DataError(f"measurement packet: expected {_MEAS.size} bytes starting with 'Y', "
-                        f"got {len(b)} bytes", field="packet")
-    _, node, ts, sample, value = _MEAS.unpack(b)
-    return Arrival(node, ts, float(value), None if sample == UNKNOWN else sample)
+    if len(b) == _MEAS.size:
+        y, node, ts, sample, value = _MEAS.unpack(b)      # value: a float already
+        if y == b"Y":
+            return Arrival(node, ts, value, None if sample == UNKNOWN else sample)
+    raise DataError(f"measurement packet: expected {_MEAS.size} bytes starting with 'Y', "
+                    f"got {len(b)} bytes", field="packet")

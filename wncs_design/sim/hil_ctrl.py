@@ -40,7 +40,6 @@ from .hil_nodes import (
     decode_measurement,
     drain,
     encode_command,
-    open_,
     seal,
     start,
     udp,
@@ -57,13 +56,13 @@ LOG_NAME = "controller.jsonl"
 def _take(sock, auth: Any, arr: list) -> None:
     """Open and decode the queued measurement datagrams into ``arr`` (the rest is dropped)."""
     for data, addr in drain(sock):
-        data = open_(auth, data, addr)
-        if data is None:
-            continue
-        try:
-            arr.append(decode_measurement(data))
+        try:                # with a key: opened and decoded in one call (PacketAuth.open)
+            a = (decode_measurement(data) if auth is None
+                 else auth.open(data, addr, decode_measurement))
         except Exception:  # noqa: BLE001 - malformed datagram: dropped
             continue
+        if a is not None:   # None: dropped (and counted) by auth
+            arr.append(a)
 
 
 def _auth_state(auth: Any) -> dict[str, Any] | None:
@@ -196,8 +195,6 @@ def controller_proc(cfg: dict, q, sync, restart: tuple[int, int] | None = None,
                 # the polls carry only the tick: sealed before it; datagrams are opened (tag
                 # checked) as they arrive, so the latency path verifies only the late ones
                 polls = [seal(auth, packets.encode_poll(k)) for _ in range(1, nn)]
-                if auth is not None:     # the command's 'U' | ts hashed now, its seal then
-                    auth.prepare(packets.encode_command(k, 0.0)[:5])   # hashes only the rest
                 arr: list = []
                 while wait_until(due, [sock], spin_ns=100_000):
                     _take(sock, auth, arr)
