@@ -14,9 +14,10 @@ of the container, which would fuzz the HDF5 C library rather than our reader.
 
 Every test runs the ``max_examples`` of the hypothesis profile chosen in conftest.py
 (``WNCS_FUZZ_PROFILE``: "ci" = 10,000 cases per test, set by .ci/run, except 2,000 for the
-HDF5 readers and the spec loader (``HEAVY_CASES``); "full" = 10,000 for every test; "dev" =
-300, the default). Each hypothesis example is a batch of cases (hypothesis' own per-example cost
-amortized), so a test runs ceil(cases / batch) examples; the HDF5 and spec cases of a batch run
+HDF5 readers of the gain file, RUN.h5, the predictor and the sweep file (``HEAVY_CASES``);
+"full" = 10,000 for every test; "dev" = 300, the default). Each hypothesis example is a batch
+of cases (hypothesis' own per-example cost amortized), so a test runs ceil(cases / batch)
+examples; the HDF5 and spec cases of a batch run
 in WORKERS forked processes (``_pooled``). The cases actually run are counted in ``CASES``, the
 valid/DataError split of the HDF5 mutation tests in ``OUTCOMES``; both are printed at the end of
 the session.
@@ -55,9 +56,10 @@ atexit.register(shutil.rmtree, _TMP, True)
 def _tmp(name: str) -> Path:
     return _TMP / f"{os.getpid()}-{name}"
 N_CASES = settings.default.max_examples
-#: cases of the HDF5 readers' and the spec loader's tests, about 10 ms of CPU each (h5py's and
-#: YAML's per-object cost): in the "ci" profile a fifth of N_CASES (2,000), so that CI stays well
-#: inside its 30 minutes; the "full" profile (WNCS_FUZZ_PROFILE=full) runs 10,000 of every test
+#: cases of the gain-file, RUN.h5, predictor and sweep readers' tests, 5-9 ms of CPU each (h5py's
+#: per-object cost: 40-200 us an attribute or object, and a case writes the file it reads): in the
+#: "ci" profile a fifth of N_CASES (2,000), so that the fuzz tests stay within 2 minutes on two
+#: cores; the "full" profile (WNCS_FUZZ_PROFILE=full) runs 10,000 of every test
 HEAVY_CASES = N_CASES // 5 if os.environ.get("WNCS_FUZZ_PROFILE") == "ci" else N_CASES
 
 
@@ -242,7 +244,7 @@ def _yaml_mutations():
     return st.lists(edit, min_size=1, max_size=4).map(apply)
 
 
-@fuzz(st.one_of(st.binary(max_size=64), _yaml_mutations()), 20, HEAVY_CASES)
+@fuzz(st.one_of(st.binary(max_size=64), _yaml_mutations()), 20)
 def test_fuzz_spec_loader(batch):
     _pooled(_one_spec, batch)
 
@@ -306,7 +308,7 @@ _ATTR_TEXT = st.text(st.characters(blacklist_characters="\x00", blacklist_catego
     "meta": st.one_of(st.just("{}"), _ATTR_TEXT),
     "h": st.one_of(st.none(), st.floats(allow_nan=True), _ATTR_TEXT),
     "aux": st.one_of(st.none(), st.tuples(_SHAPES, _DTYPES)),
-}), 10, HEAVY_CASES)
+}), 10)
 def test_fuzz_trace_h5_reader(batch):
     _pooled(_one_trace_h5, batch)
 
@@ -360,7 +362,7 @@ def _one_log_csv(data):
 
 @fuzz(st.tuples(st.lists(st.tuples(st.sampled_from(["t", "u", "theta", "alpha", "x"]), _SHAPES,
                                   _DTYPES, st.floats(-1e3, 1e3)), max_size=4),
-                st.booleans()), 10, HEAVY_CASES)
+                st.booleans()), 10)
 def test_fuzz_iolog_h5_reader(batch):
     _pooled(_one_log_h5, batch)
 
