@@ -82,10 +82,10 @@ def wncs():
 
 # ----------------------------------------------------------------------------- fuzzing
 # hypothesis profiles of tests/test_fuzz.py, chosen by WNCS_FUZZ_PROFILE: "ci" (.ci/run sets
-# it) runs 10,000 cases per test (2,000 for the HDF5 readers and the spec loader: test_fuzz's
-# HEAVY_CASES), "full" 10,000 for every test, "dev" (the default, a local run) 300; both derandomized
-# (fixed seed: the same cases every run), no example database, no deadline (the readers' size
-# limits, not a clock, exclude hangs).
+# it) runs 10,000 cases per test (2,000 for the gain-file, RUN.h5, predictor and sweep readers:
+# test_fuzz's HEAVY_CASES), "full" 10,000 for every test, "dev" (the default, a local run)
+# 300; all derandomized (fixed seed: the same cases every run), no example database, no
+# deadline (the readers' size limits, not a clock, exclude hangs).
 try:
     from hypothesis import HealthCheck, settings
 except ImportError:  # pragma: no cover - hypothesis is in the test extra
