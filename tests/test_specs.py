@@ -50,6 +50,15 @@ def test_malformed_yaml_names_line(tmp_path):
     assert "malformed YAML" in str(e) and e.line is not None and str(e).startswith(str(tmp_path))
 
 
+def test_a_key_yaml_cannot_construct_is_a_located_error(tmp_path):
+    """A tagged key whose value YAML cannot build (found by the spec loader's fuzzing: a
+    ``!!binary`` key with bad base64 escaped as a yaml ConstructorError) names its line."""
+    e = _err(tmp_path, GOOD.replace("design:", "!!binary desig:"))
+    assert "bad key" in str(e) and e.line == 6
+    e = _err(tmp_path, "!!binary plant:\n  type: pendulum_manipulator\n")
+    assert "bad key" in str(e) and e.line == 1
+
+
 def test_unknown_key_did_you_mean(tmp_path):
     e = _err(tmp_path, GOOD.replace("  d_m: 5", "  d_mm: 5"))
     assert "did you mean 'd_m'" in str(e)

@@ -41,7 +41,11 @@ def _compose(text: str, file: str) -> _Located:
         if isinstance(n, yaml.MappingNode):
             out: dict[str, Any] = {}
             for k, v in n.value:
-                key = loader.construct_object(k)
+                try:                    # a tagged key (e.g. !!binary with bad base64) can fail
+                    key = loader.construct_object(k)
+                except yaml.YAMLError as e:
+                    raise SpecError(f"bad key: {e}", file=file,
+                                    line=k.start_mark.line + 1) from None
                 if not isinstance(key, str):
                     raise SpecError(
                         f"keys must be strings, got {key!r}", file=file, line=k.start_mark.line + 1
