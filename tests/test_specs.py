@@ -56,7 +56,9 @@ def test_a_key_yaml_cannot_construct_is_a_located_error(tmp_path):
     e = _err(tmp_path, GOOD.replace("design:", "!!binary desig:"))
     assert "bad key" in str(e) and e.line == 6
     e = _err(tmp_path, "!!binary plant:\n  type: pendulum_manipulator\n")
-    assert "bad key" in str(e) and e.line == 1
+    assert "bad key" in str(e) and e.line == 1 and "\n" not in str(e)      # one line
+    e = _err(tmp_path, GOOD.replace("R: 1000", "R: !!binary x"))
+    assert "bad value" in str(e) and e.line == 10 and "\n" not in str(e)
 
 
 def test_unknown_key_did_you_mean(tmp_path):

@@ -25,14 +25,18 @@ class _Located:
         self.lines = lines
 
 
+def _problem(e: Exception) -> str:
+    """A yaml error's problem, one line (its text also quotes the offending source lines)."""
+    return getattr(e, "problem", None) or str(e).splitlines()[0]
+
+
 def _compose(text: str, file: str) -> _Located:
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
         line = mark.line + 1 if mark is not None else None
-        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise SpecError(f"malformed YAML: {problem}", file=file, line=line) from None
+        raise SpecError(f"malformed YAML: {_problem(e)}", file=file, line=line) from None
     lines: dict[str, int] = {}
     loader = yaml.SafeLoader("")
 
@@ -44,7 +48,7 @@ def _compose(text: str, file: str) -> _Located:
                 try:                    # a tagged key (e.g. !!binary with bad base64) can fail
                     key = loader.construct_object(k)
                 except yaml.YAMLError as e:
-                    raise SpecError(f"bad key: {e}", file=file,
+                    raise SpecError(f"bad key: {_problem(e)}", file=file,
                                     line=k.start_mark.line + 1) from None
                 if not isinstance(key, str):
                     raise SpecError(
@@ -64,7 +68,8 @@ def _compose(text: str, file: str) -> _Located:
         try:
             return loader.construct_object(n, deep=True)
         except yaml.YAMLError as e:
-            raise SpecError(f"bad value: {e}", file=file, line=n.start_mark.line + 1) from None
+            raise SpecError(f"bad value: {_problem(e)}", file=file,
+                            line=n.start_mark.line + 1) from None
 
     if node is None:
         return _Located({}, {})
