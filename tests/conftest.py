@@ -84,8 +84,13 @@ def wncs():
 # hypothesis profiles of tests/test_fuzz.py, chosen by WNCS_FUZZ_PROFILE: "ci" (.ci/run sets
 # it) runs 10,000 cases per test (2,000 for the gain-file, RUN.h5, predictor and sweep readers:
 # test_fuzz's HEAVY_CASES), "full" 10,000 for every test, "dev" (the default, a local run)
-# 300; all derandomized (fixed seed: the same cases every run), no example database, no
-# deadline (the readers' size limits, not a clock, exclude hangs).
+# 300; all derandomized (fixed seed), no example database, no deadline (the readers' size
+# limits, not a clock, exclude hangs). Derandomized is not the same cases whatever ran before:
+# hypothesis also draws constants found in the local modules already imported
+# (hypothesis.internal.conjecture.providers._get_local_constants), so test_fuzz.py alone draws
+# other cases than after the earlier tests of the full suite. To rerun CI's cases, run the
+# README's test command (a spec-loader bug found in CI on 2026-12-17 did not show with
+# test_fuzz.py alone).
 try:
     from hypothesis import HealthCheck, settings
 except ImportError:  # pragma: no cover - hypothesis is in the test extra
