@@ -54,7 +54,7 @@ except ImportError:                     # pragma: no cover - depends on the inte
 
 from ..errors import DataError
 from .controller import Arrival
-from .packets import UNKNOWN
+from .packets import MEASUREMENT, UNKNOWN
 
 TAG_LEN = 8
 _TRAILER = struct.Struct("<BI")
@@ -68,8 +68,8 @@ _TRAILER_LEN = _TRAILER.size
 _pack_trailer = _TRAILER.pack
 _unpack_trailer = _TRAILER.unpack_from
 _compare_digest = hmac.compare_digest
-_MEAS_LEN = 14                          # a measurement packet, 'Y' | node | ts | sample | value
-_unpack_meas = struct.Struct("<cBIIfBI").unpack_from   # it and the trailer
+_MEAS_LEN = MEASUREMENT.size            # a measurement packet, 'Y' | node | ts | sample | value
+_unpack_meas = struct.Struct(MEASUREMENT.format + _TRAILER.format[1:]).unpack_from  # + trailer
 #: the drop reasons counted by ``PacketAuth.open``
 DROPS = ("bad_tag", "unknown_node", "replay", "wrong_address")
 
@@ -166,21 +166,19 @@ class PacketAuth:
             return None
         last = self.newest.get(node)
         ahead = 1 if last is None else (seq - last) & _SEQ_MASK   # serial-number arithmetic
-        if 0 < ahead < _HALF:                # newer than the sender's newest: slides the window
-            if addr is not None and self.addr.setdefault(node, addr) != addr:
-                self.counts["wrong_address"] += 1
-                return None
-            self.newest[node] = seq
-            seen = self.seen
-            seen[node] = ((seen.get(node, 0) << ahead) | 1) & _WINDOW_MASK
-        else:                                # the newest again or older: once, inside the window
+        fresh = 0 < ahead < _HALF            # newer than the sender's newest: slides the window
+        if not fresh:                        # the newest again or older: once, inside the window
             behind = SEQ_MOD - ahead
             if behind >= WINDOW or self.seen[node] >> behind & 1:
                 self.counts["replay"] += 1
                 return None
-            if addr is not None and self.addr.setdefault(node, addr) != addr:
-                self.counts["wrong_address"] += 1
-                return None
+        if addr is not None and self.addr.setdefault(node, addr) != addr:
+            self.counts["wrong_address"] += 1
+            return None
+        if fresh:
+            self.newest[node] = seq
+            self.seen[node] = ((self.seen.get(node, 0) << ahead) | 1) & _WINDOW_MASK
+        else:
             self.seen[node] |= 1 << behind
         self.counts["ok"] += 1
         if y == b"Y":

@@ -19,7 +19,8 @@ from .controller import Arrival
 
 _CMD = struct.Struct("<cIf")
 _POLL = struct.Struct("<cI")
-_MEAS = struct.Struct("<cBIIf")
+#: the measurement packet (``runtime.auth`` unpacks it together with its trailer)
+MEASUREMENT = struct.Struct("<cBIIf")
 UNKNOWN = 0xFFFFFFFF
 
 
@@ -48,15 +49,15 @@ def decode_poll(b: bytes) -> int:
 
 def encode_measurement(node: int, ts: int, value: float, sample: int | None = None) -> bytes:
     s = UNKNOWN if sample is None else sample & 0xFFFFFFFF
-    return _MEAS.pack(b"Y", node, ts & 0xFFFFFFFF, s, value)
+    return MEASUREMENT.pack(b"Y", node, ts & 0xFFFFFFFF, s, value)
 
 
 def decode_measurement(b: bytes) -> Arrival:
     """-> Arrival(node, ts, value, sample). Non-finite values pass through: the controller
     rejects them (and counts them) without touching its state."""
-    if len(b) == _MEAS.size:
-        y, node, ts, sample, value = _MEAS.unpack(b)      # value: a float already
+    if len(b) == MEASUREMENT.size:
+        y, node, ts, sample, value = MEASUREMENT.unpack(b)      # value: a float already
         if y == b"Y":
             return Arrival(node, ts, value, None if sample == UNKNOWN else sample)
-    raise DataError(f"measurement packet: expected {_MEAS.size} bytes starting with 'Y', "
+    raise DataError(f"measurement packet: expected {MEASUREMENT.size} bytes starting with 'Y', "
                     f"got {len(b)} bytes", field="packet")
