@@ -23,12 +23,12 @@ old numbers with ``seq_start`` (``wncs hil``: 8 per tick of the clock). The key 
 or an environment variable (``load_key``; a spec names which: ``network: {auth: {key_env: NAME}}``),
 never from a spec. Used by ``wncs hil``, ``wncs measure`` and ``wncs net relay``.
 
-Cost (benchmarks/bench_auth.py, thread CPU time, hot loop, 2-core VM): ``open`` 2.0-2.8 us,
-``seal`` 1.2-2.3 us; a measurement datagram opened and decoded in one call, ``open(datagram,
-addr, decode_measurement)`` (what ``wncs hil``'s controller does: the packet and the trailer
-unpacked by one struct call), 3.0-4.2 us against 3.4-6.4 us for
-``decode_measurement(open(...))``. Added to the law-C tick (2 opens, 1 seal, p50): +10.6 to
-+18.6 us over the runs of 2026-12-17 (the host's speed varied by 2x that day), +4.4 to +8.3 us
+Cost (benchmarks/bench_auth.py, thread CPU time, hot loop, 2-core VM, 3 runs): ``open``
+2.0-2.2 us, ``seal`` 1.2-2.1 us; a measurement datagram opened and decoded in one call,
+``open(datagram, addr, decode_measurement)`` (what ``wncs hil``'s controller does: the packet
+and the trailer unpacked by one struct call), 2.8-5.3 us against 3.3-3.7 us for
+``decode_measurement(open(...))``. Added to the law-C tick (2 opens, 1 seal, p50): +11.0 to
++19.6 us (the host's speed varied by 2x on 2026-12-17, the day measured), +4.7 to +7.7 us
 on ``wncs hil``'s latency path (step and seal; the opens come as datagrams arrive). (A
 ``prepare(head)`` that hashed the command's ``'U' | ts`` before the tick is gone: the seal it
 shortened was no faster, since SHA-256 compresses only whole 64-byte blocks, and the law-C
