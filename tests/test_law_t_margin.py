@@ -188,3 +188,33 @@ def test_falsifier_with_a_plant_gain_error(gs, margins):
     assert out.grows and out.worst.rate == pytest.approx(rate, rel=0.05)
     with pytest.raises(Exception, match="plant gain must be a number > 0"):
         falsify(gs, "T", ((0, 21), (0, 20)), plant_gain=-1.0, **kw)
+
+
+# ------------------------------------------------------------------ the search score
+def _random_stable(rng, n, m, p, radius):
+    A = rng.standard_normal((n, n))
+    A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
+    return A, rng.standard_normal((n, m)), rng.standard_normal((p, n))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_grid_norm_is_a_lower_bound_that_meets_ab13dd(seed):
+    """A second method for ||.||inf: the refined frequency grid never exceeds SLICOT's AB13DD
+    and, for poles within radius 0.95 (peaks wider than the grid's 5 % spacing), meets it."""
+    rng = np.random.default_rng(seed)
+    m, p = (1, 1) if seed % 2 == 0 else (2, 3)
+    A, B, C = _random_stable(rng, 12, m, p, 0.95)
+    exact, _ = law_t.hinf_norm(A, B, C)
+    grid, w = law_t.grid_hinf(A, B, C)
+    assert grid <= exact * (1 + 1e-9)
+    assert grid == pytest.approx(exact, rel=1e-4)
+    assert 0.0 <= w <= np.pi
+
+
+def test_screened_margin_is_the_computed_one_on_the_default_loop():
+    gs = read_gains(BASE)
+    assert law_t.screened_input_margin(gs, (10, 20)) == pytest.approx(
+        law_t.computed_input_margin(gs, (10, 20)), rel=1e-6)
+    # an unstable loop screens to 0, as it computes to 0
+    bad = gs.replace(K=np.zeros_like(gs.K), F0=-gs.F0)
+    assert law_t.screened_input_margin(bad, (10, 20)) == 0.0 == law_t.computed_input_margin(bad, (10, 20))

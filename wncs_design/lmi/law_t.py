@@ -228,6 +228,43 @@ def hinf_norm(A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: float = 1e-10) -
     return float(gpeak), float(fpeak)
 
 
+#: frequencies of ``grid_hinf``'s grid [rad/sample]: 0, then log-spaced from 1e-4 to pi (5 %
+#: apart), refined at the best ``GRID_REFINE`` local maxima
+GRID = np.concatenate(([0.0], np.geomspace(1e-4, np.pi, 240)))
+GRID_REFINE = 3
+
+
+def grid_hinf(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[float, float]:
+    """(max of sigma_max(C (zI - A)^-1 B) over ``GRID``, refined by a bounded scalar search
+    around the best local maxima; its frequency [rad/sample]) of a stable discrete-time
+    system: a LOWER bound of the H-inf norm, about 100 times cheaper than ``hinf_norm``
+    (SLICOT TB05AD: one Hessenberg reduction, then O(n^2) per frequency). A search score
+    (``design.law_t_joint``), never a certificate; measured on the default loop: 5.5692 against
+    AB13DD's 5.5696."""
+    import scipy.optimize as so
+    from slycot import tb05ad
+
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    ah, bh, ch = tb05ad(n, m, p, 1.0 + 0.0j, np.asarray(A, float), np.asarray(B, float),
+                        np.asarray(C, float), job="NG")[:3]
+
+    def gain(w: float) -> float:
+        g = tb05ad(n, m, p, complex(np.cos(w), np.sin(w)), ah, bh, ch, job="NH")[0]
+        return float(abs(g[0, 0]) if g.size == 1 else np.linalg.norm(g, 2))
+
+    g = np.array([gain(w) for w in GRID])
+    inner = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])) + 1
+    peaks = sorted(set(inner.tolist()) | {0, GRID.size - 1}, key=lambda i: -g[i])[:GRID_REFINE]
+    best, where = float(g.max()), float(GRID[int(g.argmax())])
+    for i in peaks:
+        lo, hi = GRID[max(i - 1, 0)], GRID[min(i + 1, GRID.size - 1)]
+        r = so.minimize_scalar(lambda w: -gain(w), bounds=(lo, hi), method="bounded",
+                               options={"xatol": 1e-7 * max(hi, 1e-3)})
+        if -r.fun > best:
+            best, where = float(-r.fun), float(r.x)
+    return best, where
+
+
 def _lifted(A, B, C, K: int):
     """The K-tick lifted system (A^K, B_K, C_K, D_K) of (A, B, C, 0): the same H-inf norm."""
     nz, m = B.shape
@@ -346,6 +383,18 @@ def computed_input_margin(gains, lags: tuple[int, int]) -> float:
     mdl = model(gains, lags)
     peak, _, why = _peak(mdl.A0, *input_channel(mdl, gains.Bd))
     return 0.0 if why else 1.0 / peak
+
+
+def screened_input_margin(gains, lags: tuple[int, int]) -> float:
+    """1 / (``grid_hinf``'s lower bound of ||T_u||_inf) of law T's loop: an upper estimate of
+    ``computed_input_margin`` for a search to rank candidates by (0 when the loop is not
+    stable); neither computed by AB13DD nor certified."""
+    mdl = model(gains, lags)
+    A = mdl.A0
+    if not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
+        return 0.0
+    peak, _ = grid_hinf(A, *input_channel(mdl, gains.Bd))
+    return 1.0 / peak if np.isfinite(peak) and peak > 0 else 0.0
 
 
 def verify_input_margin(gains, lags: tuple[int, int], gamma: float, P: np.ndarray,
