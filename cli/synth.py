@@ -95,23 +95,30 @@ def _synthesize(spec: str, d_m, criterion, no_scan, max_iters, method, time_budg
 def _synth_facts(gs) -> dict:
     cert = gs.certificate
     scan_best = cert.get("lqr_scan_best") or {}
-    return {
+    out = {
         "F0": gs.F0,
         "d_m": gs.d_m,
         "d_M": gs.d_M,
         "criterion": cert["criterion"],
-        "certified": True,
-        "margin": cert["margin"],
-        "solver": cert["solver"],
-        "solver_status": cert["solver_status"],
+        # the synthesis writes only a verified certificate; after deployment.tune: joint it is
+        # the re-certification of the new F0, which may certify nothing
+        "certified": bool(cert.get("certified", False)),
+        "margin": cert.get("margin"),
+        "solver": cert.get("solver"),
+        "solver_status": cert.get("solver_status"),
         "constant_delay_max_stable": cert["constant_delay_max_stable"],
         "d_M_cap": cert.get("d_M_cap"),
         "d_M_capped": cert.get("d_M_capped"),
         "lqr_scan_best_d_M": scan_best.get("d_M"),
-        "nominal_time_constant_s": cert["nominal_time_constant_s"],
-        "lqr_time_constant_s": cert["lqr_time_constant_s"],
-        "wall_s": cert["synthesis_wall_s"],
+        "nominal_time_constant_s": cert.get("nominal_time_constant_s"),
+        "lqr_time_constant_s": cert.get("lqr_time_constant_s"),
+        "wall_s": cert.get("synthesis_wall_s"),
     }
+    joint = ((gs.provenance or {}).get("kalman") or {}).get("law_t_joint")
+    if joint:
+        out["law_t_joint"] = joint
+        out["d_M_before_retune"] = (cert.get("before_retune") or {}).get("d_M")
+    return out
 
 
 def _echo_synth(gs) -> None:
@@ -120,17 +127,40 @@ def _echo_synth(gs) -> None:
     from wncs_design.pipeline.stages import capped_note
 
     cert = gs.certificate
+    nan = float("nan")
     scan_best = cert.get("lqr_scan_best") or {}
     with np.printoptions(precision=5, suppress=True, linewidth=100):
         click.echo(f"F0 = {gs.F0}")
-    click.echo(f"certified d in [{gs.d_m}, {gs.d_M}] for the idealised model (14) (full state, "
-               f"one delay; `wncs certify` covers the loop that runs) by {cert['criterion']} (margin "
-               f"{cert['margin']:.3g}, {cert['solver']} {cert['solver_status']}); "
-               f"{capped_note(cert, gs.d_M)}")
-    click.echo(f"delay-free loop time constant {cert['nominal_time_constant_s']:.3g} s "
-               f"(LQR gain {cert['lqr_time_constant_s']:.3g} s, allowed "
-               f"{cert['max_time_constant_s']:.3g} s); LQR scan best d_M "
-               f"{scan_best.get('d_M', 'n/a')}; {cert['synthesis_wall_s']:.0f} s")
+    if cert.get("certified"):
+        click.echo(f"certified d in [{gs.d_m}, {gs.d_M}] for the idealised model (14) (full "
+                   f"state, one delay; `wncs certify` covers the loop that runs) by "
+                   f"{cert['criterion']} (margin {cert['margin']:.3g}, {cert['solver']} "
+                   f"{cert['solver_status']}); {capped_note(cert, gs.d_M)}")
+    else:       # only after a re-tuned F0 (deployment.tune: joint): the synthesis' certifies
+        click.echo(f"nothing certified for the idealised model (14) beyond d = {gs.d_m} "
+                   f"({cert.get('criterion', '')}: not even [{gs.d_m}, {gs.d_m + 1}])")
+    click.echo(f"delay-free loop time constant {cert.get('nominal_time_constant_s', nan):.3g} s "
+               f"(LQR gain {cert.get('lqr_time_constant_s', nan):.3g} s, allowed "
+               f"{cert.get('max_time_constant_s', nan):.3g} s); LQR scan best d_M "
+               f"{scan_best.get('d_M', 'n/a')}; {cert.get('synthesis_wall_s', nan):.0f} s")
+
+
+def _echo_joint(gs, joint: dict) -> None:
+    """The lines of ``deployment.tune: joint`` (F0, G and K re-tuned for law T's margin)."""
+    if not joint.get("changed"):
+        click.echo(f"law T joint search ({joint['evals']} evaluations): no candidate certified "
+                   f"more than +-{100 * joint['start_margin']:.2f} %; F0, G and K unchanged")
+        return
+    import numpy as np
+
+    before = gs.certificate.get("before_retune") or {}
+    with np.printoptions(precision=5, suppress=True, linewidth=100):
+        click.echo(f"law T joint search ({joint['evals']} evaluations): F0 = {gs.F0}, G = "
+                   f"{gs.G.ravel()}, beta = {joint['beta']:.4g}: law T certified robust to "
+                   f"actuator gain errors within +-{100 * joint['margin']:.2f} % (K alone: "
+                   f"+-{100 * joint['start_margin']:.2f} %); the idealised model (14) re-certified "
+                   f"for the new F0: d in [{gs.d_m}, {gs.d_M}] (was [{gs.d_m}, "
+                   f"{before.get('d_M', '?')}])")
 
 
 @click.command("synth-lmi")
@@ -183,7 +213,8 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
                          no_scale, max_time_constant, solvers, quiet, "synth")
     gs, res = stages.tune(gs, sp, bracket=bracket, source=str(spec), command="synth",
                           stage="tune")
-    gs, _ = stages.kalman(gs, sp, command="synth", stage="kalman")
+    gs, _ = stages.kalman(gs, sp, command="synth", stage="kalman", solvers=solvers,
+                          progress=_progress(quiet))
     write_gains(output, gs)
     out = _synth_facts(gs) | {"G": res.G, "rho": res.rho, "stable": res.stable,
                               "at_bound": res.at_bound, "K": gs.K, "output": output}
@@ -195,6 +226,9 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
         return
     _echo_synth(gs)
     click.echo(f"G = {res.G.ravel()}: rho(Phi({res.d})) = {res.rho:.6f}")
+    joint = (gs.provenance.get("kalman") or {}).get("law_t_joint")
+    if joint:
+        _echo_joint(gs, joint)
     click.echo(f"wrote {output}")
 
 

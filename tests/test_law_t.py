@@ -241,7 +241,8 @@ def test_spec_deployment_keys(tmp_path):
     p = tmp_path / "s.yaml"
     p.write_text(base + "deployment: {law: T, t_rtt_max: 20}\n")
     assert load_spec(p).deployment == {"law": "T", "t_rtt_max": 20, "t_lags": (10, 20),
-                                       "kalman": "margin"}
+                                       "kalman": "margin", "tune": "kalman",
+                                       "joint_evals": 400}
     p.write_text(base)
     assert load_spec(p).deployment["t_lags"] == (10, 20)
     for bad, field in (("{law: Q}", "deployment.law"), ("{t_rtt_max: -3}", "deployment.t_rtt_max"),

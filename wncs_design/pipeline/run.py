@@ -387,9 +387,16 @@ class Pipeline:
         from ..formats.gainfile import read_gains, write_gains
 
         gs, change = _stages.kalman(read_gains(self.path("gains_tuned.h5")), self.design_spec,
-                                    command="wncs run", stage="kalman")
+                                    command="wncs run", stage="kalman",
+                                    solvers=self.opts.solvers,
+                                    progress=self.echo if self.opts.progress is not False else None)
         write_gains(self.path("gains.h5"), gs)
-        return {"K_max_abs_change": change}
+        out: dict = {"K_max_abs_change": change}
+        joint = (gs.provenance.get("kalman") or {}).get("law_t_joint")
+        if joint:           # deployment.tune: joint moved F0 and G: (14) was re-certified
+            out |= {"law_t_joint": joint, "d_M": gs.d_M, "d_M_before_retune":
+                    (gs.certificate.get("before_retune") or {}).get("d_M")}
+        return out
 
     def _analyze(self) -> dict:
         from ..analysis.sweep import write_sweep

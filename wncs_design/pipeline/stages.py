@@ -87,11 +87,12 @@ STAGES: tuple[Stage, ...] = (
           {"gains": "gains_lmi.h5"}, {},
           ("wncs_design.design.tune", "wncs_design.lti.spectra"),
           ("gains_tuned.h5",), "wncs_design.pipeline.stages:tune", "wncs tune-g"),
-    Stage("kalman", "steady-state Kalman gain K of (16) from the spec", ("plant", "design",
-                                                                          "deployment"),
-          {"gains": "gains_tuned.h5"}, {},
-          ("wncs_design.lti.kalman", "wncs_design.lmi.law_t", "wncs_design.lmi.running_loop",
-           "wncs_design.lti.loop", "wncs_design.runtime"),
+    Stage("kalman", "steady-state Kalman gain K of (16) from the spec (law T: for its margin, "
+          "with deployment.tune: joint F0 and G too)", ("plant", "design", "deployment"),
+          {"gains": "gains_tuned.h5"}, {"solvers": None},
+          ("wncs_design.lti.kalman", "wncs_design.lmi", "wncs_design.design.kalman_margin",
+           "wncs_design.design.law_t_joint", "wncs_design.design.search",
+           "wncs_design.lti.loop", "wncs_design.lti.servo", "wncs_design.runtime"),
           ("gains.h5",), "wncs_design.pipeline.stages:kalman", "wncs synth"),
     Stage("analyze", "(d, H) sweep of rho(Phi) (15) and rho(Phi') (41)", (),
           {"gains": "gains.h5"}, {"delays": DEFAULT_DELAYS, "horizons": None},
@@ -252,11 +253,17 @@ def tune(gs: Any, spec: Any = None, *, d: int | None = None,
                       provenance=prov, running_loop={}), res
 
 
-def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
+def kalman(gs: Any, spec: Any, *, command: str = "synth",
+           progress: Callable[[str], None] | None = None,
+           solvers: tuple[str, ...] | None = None, **facts: Any):
     """The kalman stage: the steady-state Kalman gain K of (16) for the spec's noise weights
     (:func:`wncs_design.lti.kalman.steady_state_kalman`); when the spec deploys law T with
     ``deployment.kalman: margin`` (the default), the gain of the family (beta W, V) that
-    maximises law T's certified input margin (:mod:`wncs_design.design.kalman_margin`). Returns
+    maximises law T's certified input margin (:mod:`wncs_design.design.kalman_margin`); with
+    ``deployment.tune: joint``, then F0, G and K together for that margin
+    (:mod:`wncs_design.design.law_t_joint`), F1 and H0 derived by (10)-(11) for the new F0, and
+    model (14) re-certified for it (:func:`recertify_14`, with ``solvers``, default the spec's:
+    the idealised d_M may fall); ``progress``: a line per step of that search. Returns
     (GainSet with K replaced,
     max |K_new - K_old| or NaN when the shapes differ). A running-loop certificate was for the
     old K: it is dropped; when the spec deploys law T (``deployment.law``), law T's running loop
@@ -268,7 +275,8 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
 
     dep = getattr(spec, "deployment", None) or {}
     W, V = spec.design.kalman_W, spec.design.kalman_V
-    choice = None
+    choice = joint = None
+    K0 = gs.K
     if dep.get("law") == "T" and dep.get("kalman", "margin") == "margin":
         from ..design.kalman_margin import choose_kalman_for_law_t
 
@@ -282,18 +290,93 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth", **facts: Any):
                           stacklevel=2)
     else:
         K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
+    im = choice.certificate if choice else None
+    if dep.get("law") == "T" and dep.get("tune", "kalman") == "joint":
+        from ..design.law_t_joint import tune_joint
+
+        by_margin = dep.get("kalman", "margin") == "margin"
+        joint = tune_joint(gs.replace(K=K), W, V, tuple(dep["t_lags"]),
+                           beta=choice.beta if choice else 1.0, tune_K=by_margin,
+                           max_evals=int(dep.get("joint_evals", 400)),
+                           max_time_constant=time_constant_guard(gs, spec),
+                           G_bracket=tuple(spec.design.G_bracket),
+                           start_margin=choice.margin if choice and choice.certified else None,
+                           progress=progress)
+        if joint.changed:
+            old = {"F0": np.asarray(gs.F0, float).ravel().tolist(), "G":
+                   np.asarray(gs.G, float).ravel().tolist(), "d_M": int(gs.d_M)}
+            gs = gs.replace(F0=joint.F0, F1=joint.F1, H0=joint.H0, G=joint.G,
+                            tuning={"G": "law T joint search (design.law_t_joint)",
+                                    "previous": dict(gs.tuning or {}), "G_before": old["G"]})
+            K, im = joint.K, joint.certificate
+            gs = recertify_14(gs, spec, before=old, progress=progress, solvers=solvers)
     prov = dict(gs.provenance or {})
     prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state",
-                                **({"law_t_choice": choice.facts()} if choice else {}))
-    change = float(np.max(np.abs(K - gs.K))) if gs.K.shape == K.shape else float("nan")
+                                **({"law_t_choice": choice.facts()} if choice else {}),
+                                **({"law_t_joint": joint.facts()} if joint else {}))
+    change = float(np.max(np.abs(K - K0))) if K0.shape == K.shape else float("nan")
     gs = gs.replace(K=K, provenance=prov, running_loop={})
     if dep.get("law") == "T":
         from ..lmi import running_loop as rl
 
-        reg = rl.law_t_region(gs, tuple(dep["t_lags"]),
-                              input_margin=choice.certificate if choice else None)
+        reg = rl.law_t_region(gs, tuple(dep["t_lags"]), input_margin=im)
         gs = gs.replace(running_loop={"T": rl.certificate_entry(reg, gs.h)})
     return gs, change
+
+
+def time_constant_guard(gs: Any, spec: Any) -> float:
+    """The synthesis' guard on the slowest mode of Ad + Bd F0 [samples]: the gain file's
+    (``certificate.max_time_constant_s``), else the spec's ``design.max_time_constant_s``, else
+    5 x the spec's LQR gain's (``design.synthesis``' default)."""
+    from ..design.search import lqr_gain, nominal_time_constant
+
+    tc = (gs.certificate or {}).get("max_time_constant_s")
+    if tc is None:
+        tc = getattr(spec.design, "max_time_constant_s", None)
+    if tc is not None:
+        return float(tc) / float(gs.h)
+    F = lqr_gain(gs.Ad, gs.Bd, spec.design.Q, spec.design.R)
+    return 5.0 * nominal_time_constant(gs.Ad, gs.Bd, F)
+
+
+def recertify_14(gs: Any, spec: Any, *, before: dict | None = None,
+                 progress: Callable[[str], None] | None = None,
+                 solvers: tuple[str, ...] | None = None):
+    """Model (14) certified afresh for the gain set's F0 (the idealised figure, after a stage
+    changed F0): the largest d_M its criterion certifies up to the gain file's cap, by the same
+    search the synthesis ends with (``lmi.analysis.max_certified_dM``), numpy-verified; the
+    certificate group replaced (``before``: what it was, kept under ``before_retune``) and d_M
+    set to it, or to d_m with certified False when not even [d_m, d_m + 1] certifies."""
+    import numpy as np
+
+    from ..design.search import nominal_time_constant
+    from ..design.synthesis import spec_solvers
+    from ..lmi import analysis
+    from ..lmi import certify as cert_mod
+
+    old = dict(gs.certificate or {})
+    crit = old.get("criterion") or spec.design.criterion
+    cap = int(old.get("d_M_cap") or d_M_cap(spec))
+    if progress:
+        progress(f"re-certifying the idealised (14) for the new F0 ({crit}, d_M <= {cap})")
+    Ad_ = gs.Bd @ gs.F0
+    r = analysis.max_certified_dM(gs.Ad, Ad_, int(gs.d_m), crit, d_cap=cap,
+                                  solvers=tuple(solvers) if solvers else spec_solvers(spec.design))
+    cert = cert_mod.certificate_dict(r, gs.Ad, Ad_)
+    ok = r.d_M is not None and r.certificate is not None and r.certificate.certified
+    d_M = int(r.d_M) if ok else int(gs.d_m)
+    cert.update({"d_M_cap": cap, "d_M_capped": bool(ok and d_M >= cap),
+                 "recertified_after": "law T joint search (design.law_t_joint)",
+                 "nominal_time_constant_s": float(gs.h) * nominal_time_constant(gs.Ad, gs.Bd,
+                                                                                gs.F0),
+                 "before_retune": {k: np.asarray(v, float) if k != "d_M" else int(v)
+                                   for k, v in (before or {}).items()}})
+    # facts of the synthesis that gave the start (its budget, wall time, LQR start), still true
+    for k in ("max_time_constant_s", "lqr_time_constant_s", "lqr_start_F0", "lqr_scan_best",
+              "synthesis_wall_s", "synthesis_budget"):
+        if k in old:
+            cert[k] = old[k]
+    return gs.replace(d_M=d_M, certificate=cert)
 
 
 def analyze(gs: Any, gains_file: str, *, delays: str = DEFAULT_DELAYS,

@@ -179,6 +179,14 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
               "for (beta W, V), beta on a fixed grid, that maximises law T's certified input "
               "margin at t_rtt_max (design.kalman_margin); spec: the Kalman gain for (W, V)",
               "margin", allowed=("margin", "spec")),
+        Field("tune", "string", "law T: what the synthesis tunes for law T's certified input "
+              "margin. kalman: K alone (F0 and G stay the idealised models' designs); joint: F0, "
+              "G and K together by Nelder-Mead (design.law_t_joint), under the time-constant "
+              "guard and design.G_bracket; (14) is re-certified for the new F0, and its "
+              "idealised d_M may fall far (default spec: 36 to 10)", "kalman",
+              allowed=("kalman", "joint")),
+        Field("joint_evals", "integer in 0..100000", "law T, tune: joint: the search's budget "
+              "in margin evaluations (a count, not a time)", "400"),
         NOTE)),
     "simulation": ("simulation", (
         Field("duration", "number > 0", "seconds simulated by `wncs run`", "60", unit="s"),
