@@ -9,7 +9,11 @@ rho(Phi(d)) of (15) at d_m and at 20, the delay-free time constant against the g
 stage's wall seconds. Then the search score against AB13DD: ``lmi.law_t.screened_input_margin``
 (a refined frequency grid) and ``computed_input_margin`` at lags (10, 20) and (25, 50), values
 and seconds (min over ``--repeat``).
-Plain script: `.venv/bin/python benchmarks/bench_law_t_joint.py [--evals N] [--repeat 3]`.
+With ``--band``: the band-against-margin curve (the best screened margin over the Kalman grid
+at R = 0, 10, ..., 80) and ``deployment.t_rtt_max: auto`` (design.law_t_band) for min_margin
+0.10 and 0.05: the R chosen, its certified margin and the wall seconds.
+Plain script: `.venv/bin/python benchmarks/bench_law_t_joint.py [--evals N] [--repeat 3]
+[--band]`.
 Timings on a shared 2-core machine are noisy; the load average is printed.
 """
 
@@ -42,6 +46,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--evals", type=int, default=None)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--band", action="store_true")
     a = ap.parse_args()
     from wncs_design.formats.gainfile import read_gains
     from wncs_design.lmi import law_t
@@ -82,6 +87,31 @@ def main() -> None:
         (s, ts), (c, tc) = row
         print(f"  lags {lags}: screened {s:.12f} in {ts:.4f} s, computed {c:.12f} in {tc:.4f} s "
               f"(x{tc / ts:.1f}), relative difference {abs(s - c) / c:.1e}")
+
+    if a.band:
+        _band(gs, spec)
+
+
+def _band(gs, spec) -> None:
+    from wncs_design.design.kalman_margin import GRID_EXPONENTS
+    from wncs_design.design.law_t_band import widest_band
+    from wncs_design.lmi import law_t
+    from wncs_design.lti.kalman import steady_state_kalman
+    from wncs_design.runtime.lawt import lags_for_box
+
+    W, V = spec.design.kalman_W, spec.design.kalman_V
+    Ks = [steady_state_kalman(gs.Ad, gs.Bd, gs.C, W * 10.0 ** e, V) for e in GRID_EXPONENTS]
+    print("\nband R (both links) against the best screened margin over the Kalman grid:")
+    for R in range(0, 81, 10):
+        m = max(law_t.screened_input_margin(gs.replace(K=K), lags_for_box(R, R)) for K in Ks)
+        print(f"  R = {R:2d} ({5 * R:3d} ms): +-{100 * m:.2f} %")
+    for mm in (0.10, 0.05):
+        t = time.perf_counter()
+        b = widest_band(gs, W, V, min_margin=mm, cap=spec.deployment["t_rtt_cap"])
+        print(f"t_rtt_max: auto, min_margin {mm}: R = {b.R} (lags {b.lags}), certified "
+              f"+-{100 * b.margin:.2f} %, {len(b.curve)} R scored, "
+              f"{time.perf_counter() - t:.1f} s")
+
 
 
 if __name__ == "__main__":

@@ -241,6 +241,7 @@ def test_spec_deployment_keys(tmp_path):
     p = tmp_path / "s.yaml"
     p.write_text(base + "deployment: {law: T, t_rtt_max: 20}\n")
     assert load_spec(p).deployment == {"law": "T", "t_rtt_max": 20, "t_lags": (10, 20),
+                                       "min_margin": 0.1, "t_rtt_cap": 60,
                                        "kalman": "margin", "tune": "kalman",
                                        "joint_evals": 400}
     p.write_text(base)

@@ -20,6 +20,7 @@ nearest 1 (the spec's noise model).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,10 +62,14 @@ class KalmanChoice:
                 "margins_computed": [s[1] for s in self.scores]}
 
 
-def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
-                            lags: tuple[int, int]) -> KalmanChoice:
+def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray, lags: tuple[int, int], *,
+                            score: Callable | None = None) -> KalmanChoice:
     """The K of the family (module doc) with the largest certified input margin of law T at
-    ``lags`` (La, Ls) for the gains ``gs`` (F0, G, F1 as they are)."""
+    ``lags`` (La, Ls) for the gains ``gs`` (F0, G, F1 as they are). ``score(gains, lags)``
+    ranks the candidates (default ``law_t.computed_input_margin``, AB13DD;
+    ``law_t.screened_input_margin`` is 6-14 times cheaper and agrees to 1e-12 on the default
+    loop); the answer is certified whichever ranks."""
+    score_of = law_t.computed_input_margin if score is None else score
     W, V = np.asarray(W, float), np.asarray(V, float)
     cache: dict[float, tuple[float, np.ndarray | None]] = {}
 
@@ -75,7 +80,7 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray,
             except InfeasibleError:
                 cache[e] = (0.0, None)
             else:
-                cache[e] = (law_t.computed_input_margin(gs.replace(K=K), lags), K)
+                cache[e] = (score_of(gs.replace(K=K), lags), K)
         return cache[e][0]
 
     def ranked() -> list[float]:

@@ -91,7 +91,8 @@ STAGES: tuple[Stage, ...] = (
           "with deployment.tune: joint F0 and G too)", ("plant", "design", "deployment"),
           {"gains": "gains_tuned.h5"}, {"solvers": None},
           ("wncs_design.lti.kalman", "wncs_design.lmi", "wncs_design.design.kalman_margin",
-           "wncs_design.design.law_t_joint", "wncs_design.design.search",
+           "wncs_design.design.law_t_joint", "wncs_design.design.law_t_band",
+           "wncs_design.design.search",
            "wncs_design.lti.loop", "wncs_design.lti.servo", "wncs_design.runtime"),
           ("gains.h5",), "wncs_design.pipeline.stages:kalman", "wncs synth"),
     Stage("analyze", "(d, H) sweep of rho(Phi) (15) and rho(Phi') (41)", (),
@@ -260,6 +261,9 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
     (:func:`wncs_design.lti.kalman.steady_state_kalman`); when the spec deploys law T with
     ``deployment.kalman: margin`` (the default), the gain of the family (beta W, V) that
     maximises law T's certified input margin (:mod:`wncs_design.design.kalman_margin`); with
+    ``deployment.t_rtt_max: auto``, first the widest band whose certified margin is at least
+    ``deployment.min_margin`` (:mod:`wncs_design.design.law_t_band`, its lags stored in the
+    gain file's law T entry, which the runtime reads); with
     ``deployment.tune: joint``, then F0, G and K together for that margin
     (:mod:`wncs_design.design.law_t_joint`), F1 and H0 derived by (10)-(11) for the new F0, and
     model (14) re-certified for it (:func:`recertify_14`, with ``solvers``, default the spec's:
@@ -275,12 +279,22 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
 
     dep = getattr(spec, "deployment", None) or {}
     W, V = spec.design.kalman_W, spec.design.kalman_V
-    choice = joint = None
+    choice = joint = band = None
     K0 = gs.K
-    if dep.get("law") == "T" and dep.get("kalman", "margin") == "margin":
+    law_T = dep.get("law") == "T"
+    by_margin = dep.get("kalman", "margin") == "margin"
+    lags = tuple(dep["t_lags"]) if dep.get("t_lags") is not None else None
+    if law_T and dep.get("t_rtt_max") == "auto":
+        from ..design.law_t_band import widest_band
+
+        start = gs if by_margin else gs.replace(K=steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V))
+        band = widest_band(start, W, V, min_margin=float(dep["min_margin"]),
+                           cap=int(dep["t_rtt_cap"]), tune_K=by_margin, progress=progress)
+        lags, choice, K = band.lags, band.kalman, band.K
+    elif law_T and by_margin:
         from ..design.kalman_margin import choose_kalman_for_law_t
 
-        choice = choose_kalman_for_law_t(gs, W, V, tuple(dep["t_lags"]))
+        choice = choose_kalman_for_law_t(gs, W, V, lags)
         K = choice.K
         if not choice.certified:
             import warnings
@@ -290,17 +304,17 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
                           stacklevel=2)
     else:
         K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
-    im = choice.certificate if choice else None
-    if dep.get("law") == "T" and dep.get("tune", "kalman") == "joint":
+    im = band.certificate if band else choice.certificate if choice else None
+    if law_T and dep.get("tune", "kalman") == "joint":
         from ..design.law_t_joint import tune_joint
 
-        by_margin = dep.get("kalman", "margin") == "margin"
-        joint = tune_joint(gs.replace(K=K), W, V, tuple(dep["t_lags"]),
+        joint = tune_joint(gs.replace(K=K), W, V, lags,
                            beta=choice.beta if choice else 1.0, tune_K=by_margin,
                            max_evals=int(dep.get("joint_evals", 400)),
                            max_time_constant=time_constant_guard(gs, spec),
                            G_bracket=tuple(spec.design.G_bracket),
-                           start_margin=choice.margin if choice and choice.certified else None,
+                           start_margin=(band.margin if band else choice.margin
+                                         if choice and choice.certified else None),
                            progress=progress)
         if joint.changed:
             old = {"F0": np.asarray(gs.F0, float).ravel().tolist(), "G":
@@ -313,13 +327,14 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
     prov = dict(gs.provenance or {})
     prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state",
                                 **({"law_t_choice": choice.facts()} if choice else {}),
+                                **({"law_t_band": band.facts()} if band else {}),
                                 **({"law_t_joint": joint.facts()} if joint else {}))
     change = float(np.max(np.abs(K - K0))) if K0.shape == K.shape else float("nan")
     gs = gs.replace(K=K, provenance=prov, running_loop={})
-    if dep.get("law") == "T":
+    if law_T:
         from ..lmi import running_loop as rl
 
-        reg = rl.law_t_region(gs, tuple(dep["t_lags"]), input_margin=im)
+        reg = rl.law_t_region(gs, lags, input_margin=im)
         gs = gs.replace(running_loop={"T": rl.certificate_entry(reg, gs.h)})
     return gs, change
 

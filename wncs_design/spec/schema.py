@@ -172,9 +172,16 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
     "deployment": ("deployment", (
         Field("law", "string", "the law the deployed runtime controller runs", "A",
               allowed=("A", "B", "C", "D", "T")),
-        Field("t_rtt_max", "integer >= 0", "law T: the round trip R on both links its lags "
-              "cover, La = floor(R / 2), Ls = R (the simulator's split; every delay sequence "
-              "inside is one LTI loop)", "20", unit="samples"),
+        Field("t_rtt_max", "integer >= 0 or auto", "law T: the round trip R on both links its "
+              "lags cover, La = floor(R / 2), Ls = R (the simulator's split; every delay "
+              "sequence inside is one LTI loop); auto: the largest R whose certified input "
+              "margin is at least min_margin (design.law_t_band), stored in the gain file",
+              "20", unit="samples"),
+        Field("min_margin", "number in (0, 1)", "law T, t_rtt_max: auto: the certified input "
+              "margin the band must keep (0.1: stable for every actuator gain error within "
+              "+-10 %)", "0.1"),
+        Field("t_rtt_cap", "integer in 1..400", "law T, t_rtt_max: auto: the largest R the "
+              "band search tries", "60", unit="samples"),
         Field("kalman", "string", "law T: the filter gain K of (16). margin: the Kalman gain "
               "for (beta W, V), beta on a fixed grid, that maximises law T's certified input "
               "margin at t_rtt_max (design.kalman_margin); spec: the Kalman gain for (W, V)",
