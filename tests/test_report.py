@@ -299,3 +299,22 @@ print(matplotlib.get_backend(), changed, plt.get_fignums() == [mine.number])
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["svg", "[]", "True"], out.stdout
+
+
+def test_title_block_says_certified_only_of_a_verified_range(inputs):
+    """The title block's delay range of (14) is the one the check judged; when a requirement
+    lifts it above what the file's certificate covers, it reads NOT certified (it read
+    "certified" whatever the verdict)."""
+    from wncs_design.report.build import build_report
+
+    gs = read_gains(inputs["gains"])
+    bad = C.run_check(inputs["gains"], requirements={"min_d_M": 40}, solvers=("CLARABEL",))
+    assert inputs["check"].margins.certified and not bad.margins.certified
+    for chk, want in ((inputs["check"], "certified 5 .. 14 samples"),
+                      (bad, "NOT certified: 5 .. 40 samples")):
+        rep = build_report(gs, chk)
+        try:
+            row = dict(rep.title_block)["delay range of the idealised (14)"]
+        finally:
+            rep.close()
+        assert row.startswith(want), row

@@ -311,6 +311,8 @@ def section_synthesis(gs: GainSet) -> Section:
     between delay robustness and the delay-free loop's speed, and the LQR baselines."""
     sec = Section("synthesis", "Synthesis: delay robustness against speed")
     cert = gs.certificate or {}
+    if cert.get("recertified_after"):       # deployment.tune: joint moved F0 after synth-lmi
+        return _section_retuned(sec, gs, cert)
     ss = cert.get("scale_search")
     if not isinstance(ss, dict) or "alpha" not in ss:
         sec.available = False
@@ -341,6 +343,34 @@ def section_synthesis(gs: GainSet) -> Section:
         "fig-gain-scale", "Gain-scale search: certified d_M against the delay-free time constant",
         ss["time_constant_s"], ss["constant_delay_max_stable"], ss["d_M"],
         guard_s=float(cert.get("max_time_constant_s", np.inf)), chosen=chosen))
+    return sec
+
+
+def _section_retuned(sec: Section, gs: GainSet, cert: dict) -> Section:
+    """The synthesis section of gains whose F0 and G were re-tuned for law T's running loop
+    (``deployment.tune: joint``): what (14) certified before and after, and what it bought."""
+    before = cert.get("before_retune") or {}
+    joint = ((gs.provenance or {}).get("kalman") or {}).get("law_t_joint") or {}
+
+    def pct(v: Any) -> str:
+        return "n/a" if v is None else f"+-{100 * float(v):.2f} %"
+
+    sec.paragraphs.append(
+        f"After the synthesis of F0 for the idealised model (14), F0 and G were re-tuned with K "
+        f"for law T's running loop ({cert['recertified_after']}, deployment.tune: joint): the "
+        f"largest certified input margin of the loop that runs, under the synthesis' "
+        f"time-constant guard. Model (14) was then re-certified for the new F0; its idealised "
+        f"d_M is what the new F0 earns, not the synthesis'.")
+    rows = [["synthesis F0: certified d_M (idealised (14))", fmt(before.get("d_M"))],
+            ["re-tuned F0: certified d_M (idealised (14))",
+             fmt(gs.d_M) if cert.get("certified") else "not certified"],
+            ["law T certified input margin, K alone", pct(joint.get("start_margin"))],
+            ["law T certified input margin, F0, G and K", pct(joint.get("margin"))],
+            ["margin evaluations of the search", fmt(joint.get("evals"))],
+            ["re-tuned F0: delay-free time constant [s]",
+             fmt(cert.get("nominal_time_constant_s"))],
+            ["time-constant guard [s]", fmt(cert.get("max_time_constant_s"))]]
+    sec.tables.append(Table("Re-tuned for the running loop", ["item", "value"], rows))
     return sec
 
 
@@ -594,8 +624,11 @@ def build_report(
     block = [("spec", f"{spec.path}" if spec is not None else "(none found)"),
              ("spec SHA-256", spec.sha256 if spec is not None else "n/a"),
              ("gain file", gains_file or "(in memory)"),
-             ("certified delay range (idealised (14))",
-              dly((check.margins.d_m, check.margins.d_M), gs.h)),
+             # the range the check judged (the file's d_M, or a requirement's or baseline's
+             # above it): "certified" only when its certificate re-verified
+             ("delay range of the idealised (14)",
+              ("certified " if check.margins.certified else "NOT certified: ")
+              + dly((check.margins.d_m, check.margins.d_M), gs.h)),
              ("sampling period h", f"{gs.h * 1e3:g} ms (from the gain file)"),
              ("tool version", f"wncs {__version__}"), ("date", f"{now} UTC")]
     return Report(title, sub, now, sections, meta={"tool_version": __version__,
