@@ -159,3 +159,19 @@ def test_spec_keys_are_checked(tmp_path, default_spec_file, line, match):
     p.write_text(text.replace("  kalman: margin", "  kalman: margin\n" + line))
     with pytest.raises(SpecError, match=match):
         load_spec(p)
+
+
+def test_report_synthesis_section_shows_the_retune(staged):
+    """The report's synthesis section of re-tuned gains: (14)'s d_M before and after, and both
+    law T margins, from the gain file (not the synthesis' own record, which is the old F0's)."""
+    from wncs_design.report.build import section_synthesis
+
+    gs, g2, _ = staged
+    sec = section_synthesis(g2)
+    rows = dict(sec.tables[0].rows)
+    assert sec.available and "deployment.tune: joint" in sec.paragraphs[0]
+    assert rows["synthesis F0: certified d_M (idealised (14))"] == str(gs.d_M)
+    assert rows["re-tuned F0: certified d_M (idealised (14))"] == str(g2.d_M)
+    joint = g2.provenance["kalman"]["law_t_joint"]
+    assert rows["law T certified input margin, F0, G and K"] == f"+-{100 * joint['margin']:.2f} %"
+    assert not sec.figures          # the gain-scale figure was of the synthesis' F0: not drawn

@@ -271,7 +271,8 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
     (GainSet with K replaced,
     max |K_new - K_old| or NaN when the shapes differ). A running-loop certificate was for the
     old K: it is dropped; when the spec deploys law T (``deployment.law``), law T's running loop
-    is certified for the final gains at the spec's lags (``lmi.running_loop.law_t_region``)."""
+    is certified for the final gains at its lags, the spec's or the band's
+    (``lmi.running_loop.law_t_region``)."""
     import numpy as np
 
     from ..formats.gainfile import provenance
