@@ -112,3 +112,27 @@ def test_spec_keys(tmp_path):
         p.write_text(base + f"deployment: {bad}\n")
         with pytest.raises(SpecError, match=field):
             load_spec(p)
+
+
+def test_band_and_joint_search_alternate_and_keep_the_widest_round(paper_spec):
+    """t_rtt_max: auto with tune: joint: band search and joint search alternate while the band
+    widens (at most stages.JOINT_ROUNDS rounds); the gain file holds the widest round's gains,
+    certified at its band with at least min_margin, and (14) re-certified for its F0."""
+    gs = read_gains(BASE)
+    spec = dataclasses.replace(paper_spec, deployment=dict(
+        paper_spec.deployment, t_rtt_max="auto", t_lags=None, min_margin=MIN, t_rtt_cap=60,
+        tune="joint", joint_evals=30))
+    g2, _ = stages.kalman(gs, spec)
+    joint = g2.provenance["kalman"]["law_t_joint"]
+    rounds = joint["rounds"]
+    assert 2 <= len(rounds) <= stages.JOINT_ROUNDS
+    first = lb.widest_band(gs, paper_spec.design.kalman_W, paper_spec.design.kalman_V,
+                           min_margin=MIN, cap=60)
+    assert rounds[0]["R"] == first.R and rounds[1]["R"] > first.R     # the band widened
+    R = max(r["R"] for r in rounds)
+    T = g2.running_loop["T"]
+    assert (T["lag_actuator_samples"], T["lag_sensor_samples"]) == lags_for_box(R, R)
+    assert T["certified"] and T["input_margin"] >= MIN
+    im = law_t.input_margin(g2, lags_for_box(R, R))          # independent re-certification
+    assert im.ok and im.margin == pytest.approx(T["input_margin"], rel=1e-9)
+    assert int(g2.certificate["before_retune"]["d_M"]) == gs.d_M

@@ -284,29 +284,42 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
     K0 = gs.K
     law_T = dep.get("law") == "T"
     by_margin = dep.get("kalman", "margin") == "margin"
+    auto = law_T and dep.get("t_rtt_max") == "auto"
+    tune_joint_ = law_T and dep.get("tune", "kalman") == "joint"
     lags = tuple(dep["t_lags"]) if dep.get("t_lags") is not None else None
-    if law_T and dep.get("t_rtt_max") == "auto":
-        from ..design.law_t_band import widest_band
+    before = {"F0": np.asarray(gs.F0, float).ravel().tolist(),
+              "G": np.asarray(gs.G, float).ravel().tolist(), "d_M": int(gs.d_M)}
+    rounds: list[dict] = []
+    retuned = False
+    best = None
+    # with t_rtt_max: auto and tune: joint, the band and the joint search alternate: the joint
+    # search raises the margin at the band's R, so the band may widen with the new F0 and G;
+    # until R stops growing, at most JOINT_ROUNDS rounds (a count)
+    for _ in range(JOINT_ROUNDS if auto and tune_joint_ else 1):
+        if auto:
+            from ..design.law_t_band import widest_band
 
-        start = gs if by_margin else gs.replace(K=steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V))
-        band = widest_band(start, W, V, min_margin=float(dep["min_margin"]),
-                           cap=int(dep["t_rtt_cap"]), tune_K=by_margin, progress=progress)
-        lags, choice, K = band.lags, band.kalman, band.K
-    elif law_T and by_margin:
-        from ..design.kalman_margin import choose_kalman_for_law_t
+            start = gs if by_margin else gs.replace(
+                K=steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V))
+            band = widest_band(start, W, V, min_margin=float(dep["min_margin"]),
+                               cap=int(dep["t_rtt_cap"]), tune_K=by_margin, progress=progress)
+            lags, choice, K = band.lags, band.kalman, band.K
+        elif law_T and by_margin:
+            from ..design.kalman_margin import choose_kalman_for_law_t
 
-        choice = choose_kalman_for_law_t(gs, W, V, lags)
-        K = choice.K
-        if not choice.certified:
-            import warnings
+            choice = choose_kalman_for_law_t(gs, W, V, lags)
+            K = choice.K
+            if not choice.certified:
+                import warnings
 
-            warnings.warn("deployment.kalman: margin: no Kalman gain of the family (beta W, V) "
-                          "gave law T a certified input margin; the spec's own filter is kept",
-                          stacklevel=2)
-    else:
-        K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
-    im = band.certificate if band else choice.certificate if choice else None
-    if law_T and dep.get("tune", "kalman") == "joint":
+                warnings.warn("deployment.kalman: margin: no Kalman gain of the family (beta W, "
+                              "V) gave law T a certified input margin; the spec's own filter is "
+                              "kept", stacklevel=2)
+        else:
+            K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
+        im = band.certificate if band else choice.certificate if choice else None
+        if not tune_joint_:
+            break
         from ..design.law_t_joint import tune_joint
 
         joint = tune_joint(gs.replace(K=K), W, V, lags,
@@ -317,19 +330,34 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
                            start_margin=(band.margin if band else choice.margin
                                          if choice and choice.certified else None),
                            progress=progress)
+        rounds.append({"R": None if band is None else int(band.R), "lags": list(lags),
+                       "start_margin": float(joint.start_margin),
+                       "margin": float(joint.margin), "changed": bool(joint.changed)})
         if joint.changed:
-            old = {"F0": np.asarray(gs.F0, float).ravel().tolist(), "G":
-                   np.asarray(gs.G, float).ravel().tolist(), "d_M": int(gs.d_M)}
-            gs = gs.replace(F0=joint.F0, F1=joint.F1, H0=joint.H0, G=joint.G,
-                            tuning={"G": "law T joint search (design.law_t_joint)",
-                                    "previous": dict(gs.tuning or {}), "G_before": old["G"]})
+            gs = gs.replace(F0=joint.F0, F1=joint.F1, H0=joint.H0, G=joint.G)
             K, im = joint.K, joint.certificate
-            gs = recertify_14(gs, spec, before=old, progress=progress, solvers=solvers)
+        # the best round: the widest band, then the larger margin (a later round's band may
+        # come out narrower: it re-chooses K on the Kalman grid)
+        key = (-1 if band is None else band.R, joint.margin)
+        if best is None or key > best[0]:
+            best = (key, gs, K, im, band, choice, joint, joint.changed or retuned)
+        retuned = retuned or joint.changed
+        if not (auto and joint.changed) or (len(rounds) > 1 and rounds[-1]["R"] <= rounds[-2]["R"]):
+            break
+    if best is not None:
+        _, gs, K, im, band, choice, joint, retuned = best
+        lags = tuple(band.lags) if band is not None else lags
+    if retuned:
+        gs = gs.replace(tuning={"G": "law T joint search (design.law_t_joint)",
+                                "previous": dict(gs.tuning or {}), "G_before": before["G"]})
+        gs = recertify_14(gs, spec, before=before, progress=progress, solvers=solvers)
     prov = dict(gs.provenance or {})
     prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state",
                                 **({"law_t_choice": choice.facts()} if choice else {}),
                                 **({"law_t_band": band.facts()} if band else {}),
-                                **({"law_t_joint": joint.facts()} if joint else {}))
+                                **({"law_t_joint": joint.facts() | (
+                                    {"rounds": rounds} if len(rounds) > 1 else {})}
+                                   if joint else {}))
     change = float(np.max(np.abs(K - K0))) if K0.shape == K.shape else float("nan")
     gs = gs.replace(K=K, provenance=prov, running_loop={})
     if law_T:
@@ -338,6 +366,10 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
         reg = rl.law_t_region(gs, lags, input_margin=im)
         gs = gs.replace(running_loop={"T": rl.certificate_entry(reg, gs.h)})
     return gs, change
+
+
+#: rounds of band search and joint search at most (t_rtt_max: auto with tune: joint)
+JOINT_ROUNDS = 3
 
 
 def time_constant_guard(gs: Any, spec: Any) -> float:

@@ -367,6 +367,11 @@ def _section_retuned(sec: Section, gs: GainSet, cert: dict) -> Section:
             ["law T certified input margin, K alone", pct(joint.get("start_margin"))],
             ["law T certified input margin, F0, G and K", pct(joint.get("margin"))],
             ["margin evaluations of the search", fmt(joint.get("evals"))],
+            # t_rtt_max: auto: the band and the joint search alternated (the rows above are
+            # the last round's, at its band)
+            *[[f"round {k + 1}: band R [samples], margin K alone -> F0, G and K",
+               f"{r.get('R')}: {pct(r.get('start_margin'))} -> {pct(r.get('margin'))}"]
+              for k, r in enumerate(joint.get("rounds") or [])],
             ["re-tuned F0: delay-free time constant [s]",
              fmt(cert.get("nominal_time_constant_s"))],
             ["time-constant guard [s]", fmt(cert.get("max_time_constant_s"))]]

@@ -189,8 +189,9 @@ SECTIONS: dict[str, tuple[str, tuple[Field, ...]]] = {
         Field("tune", "string", "law T: what the synthesis tunes for law T's certified input "
               "margin. kalman: K alone (F0 and G stay the idealised models' designs); joint: F0, "
               "G and K together by Nelder-Mead (design.law_t_joint), under the time-constant "
-              "guard and design.G_bracket; (14) is re-certified for the new F0, and its "
-              "idealised d_M may fall far (default spec: 36 to 10)", "kalman",
+              "guard and design.G_bracket (with t_rtt_max: auto, band and joint searches "
+              "alternate while the band widens, at most 3 rounds); (14) is re-certified for the "
+              "new F0, and its idealised d_M may fall far (default spec: 36 to 10)", "kalman",
               allowed=("kalman", "joint")),
         Field("joint_evals", "integer in 0..100000", "law T, tune: joint: the search's budget "
               "in margin evaluations (a count, not a time)", "400"),
