@@ -15,6 +15,12 @@ at R = 0, 10, ..., 80) and ``deployment.t_rtt_max: auto`` (design.law_t_band) fo
 Plain script: `.venv/bin/python benchmarks/bench_law_t_joint.py [--evals N] [--repeat 3]
 [--band]`.
 Timings on a shared 2-core machine are noisy; the load average is printed.
+
+Measured 2026-12-18, idle 2-core VM (load average 0.9-1.3, 2 runs): tune kalman +-17.78 %,
+(14) d_M 36, 2.56-2.65 s; tune joint +-23.37 %, d_M 10, 10.8-11.2 s (400 evaluations, 11
+rejected by the guards); screened against AB13DD x5.7-6.0 at lags (10, 20), x12.8-13.9 at
+(25, 50), equal to 1.7e-12. --band: R = 0 +-38.52 %, 20 +-17.95 %, 50 +-5.82 %, 80 +-1.90 %;
+auto at 0.10: R = 35 (+-10.24 %) in 13.2 s, at 0.05: R = 53 (+-5.22 %) in 32.2 s.
 """
 
 from __future__ import annotations
