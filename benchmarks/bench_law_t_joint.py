@@ -54,6 +54,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--band", action="store_true")
     a = ap.parse_args()
+    from wncs_design.design.law_t_design import time_constant_guard
     from wncs_design.formats.gainfile import read_gains
     from wncs_design.lmi import law_t
     from wncs_design.pipeline import stages
@@ -66,7 +67,7 @@ def main() -> None:
         dep["joint_evals"] = a.evals
     joint_spec = dataclasses.replace(spec, deployment=dep)
     print(f"load average {os.getloadavg()[0]:.1f}; lags {spec.deployment['t_lags']}; guard "
-          f"{stages.time_constant_guard(gs, spec) * gs.h:.3f} s; G bracket {spec.design.G_bracket}")
+          f"{time_constant_guard(gs, spec) * gs.h:.3f} s; G bracket {spec.design.G_bracket}")
     out = {}
     for name, sp in (("before: tune kalman", spec), ("after: tune joint", joint_spec)):
         t = time.perf_counter()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from wncs_design.design import law_t_band as lb
+from wncs_design.design import law_t_design
 from wncs_design.design.kalman_margin import GRID_EXPONENTS
 from wncs_design.errors import InfeasibleError, SpecError
 from wncs_design.formats.gainfile import read_gains
@@ -116,7 +117,7 @@ def test_spec_keys(tmp_path):
 
 def test_band_and_joint_search_alternate_and_keep_the_widest_round(paper_spec):
     """t_rtt_max: auto with tune: joint: band search and joint search alternate while the band
-    widens (at most stages.JOINT_ROUNDS rounds); the gain file holds the widest round's gains,
+    widens (at most law_t_design.JOINT_ROUNDS rounds); the gain file holds the widest round's gains,
     certified at its band with at least min_margin, and (14) re-certified for its F0."""
     gs = read_gains(BASE)
     spec = dataclasses.replace(paper_spec, deployment=dict(
@@ -125,7 +126,7 @@ def test_band_and_joint_search_alternate_and_keep_the_widest_round(paper_spec):
     g2, _ = stages.kalman(gs, spec)
     joint = g2.provenance["kalman"]["law_t_joint"]
     rounds = joint["rounds"]
-    assert 2 <= len(rounds) <= stages.JOINT_ROUNDS
+    assert 2 <= len(rounds) <= law_t_design.JOINT_ROUNDS
     first = lb.widest_band(gs, paper_spec.design.kalman_W, paper_spec.design.kalman_V,
                            min_margin=MIN, cap=60)
     assert rounds[0]["R"] == first.R and rounds[1]["R"] > first.R     # the band widened

@@ -10,6 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from wncs_design.design import law_t_design
 from wncs_design.design import law_t_joint as lj
 from wncs_design.errors import SpecError
 from wncs_design.formats.gainfile import read_gains
@@ -27,7 +28,7 @@ EVALS = 40
 def joint(paper_spec):
     gs = read_gains(BASE)
     beta = gs.provenance["kalman"]["law_t_choice"]["beta"]
-    guard = stages.time_constant_guard(gs, paper_spec)
+    guard = law_t_design.time_constant_guard(gs, paper_spec)
     c = lj.tune_joint(gs, paper_spec.design.kalman_W, paper_spec.design.kalman_V, LAGS,
                       beta=beta, max_evals=EVALS, max_time_constant=guard,
                       G_bracket=paper_spec.design.G_bracket)

@@ -28,7 +28,7 @@ margin rises from +-17.78 % to +-23.37 %, while the exact limits of a constant g
 from x0.780..x1.296 to x0.763..x1.277 (the small-gain bound, which also covers time-varying
 gains and unmodelled dynamics, now nearly reaches the lower one). The new F0 is no longer the
 one (14) was certified for, so the caller re-certifies (14) for it
-(``pipeline.stages.recertify_14``), and the idealised d_M falls from 36 to 10; and the paper's
+(``design.law_t_design.recertify_14``), and the idealised d_M falls from 36 to 10; and the paper's
 laws, which do not predict, may lose constant delays the start held (rho(Phi(20)) of (15) from
 0.9980 to 1.0026). Hence a choice, ``deployment.tune: joint``, not the default.
 """

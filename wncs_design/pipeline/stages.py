@@ -92,7 +92,7 @@ STAGES: tuple[Stage, ...] = (
           {"gains": "gains_tuned.h5"}, {"solvers": None},
           ("wncs_design.lti.kalman", "wncs_design.lmi", "wncs_design.design.kalman_margin",
            "wncs_design.design.law_t_joint", "wncs_design.design.law_t_band",
-           "wncs_design.design.search",
+           "wncs_design.design.law_t_design", "wncs_design.design.search",
            "wncs_design.lti.loop", "wncs_design.lti.servo", "wncs_design.runtime"),
           ("gains.h5",), "wncs_design.pipeline.stages:kalman", "wncs synth"),
     Stage("analyze", "(d, H) sweep of rho(Phi) (15) and rho(Phi') (41)", (),
@@ -258,173 +258,41 @@ def kalman(gs: Any, spec: Any, *, command: str = "synth",
            progress: Callable[[str], None] | None = None,
            solvers: tuple[str, ...] | None = None, **facts: Any):
     """The kalman stage: the steady-state Kalman gain K of (16) for the spec's noise weights
-    (:func:`wncs_design.lti.kalman.steady_state_kalman`); when the spec deploys law T with
-    ``deployment.kalman: margin`` (the default), the gain of the family (beta W, V) that
-    maximises law T's certified input margin (:mod:`wncs_design.design.kalman_margin`); with
-    ``deployment.t_rtt_max: auto``, first the widest band whose certified margin is at least
-    ``deployment.min_margin`` (:mod:`wncs_design.design.law_t_band`, its lags stored in the
-    gain file's law T entry, which the runtime reads); with
-    ``deployment.tune: joint``, then F0, G and K together for that margin
-    (:mod:`wncs_design.design.law_t_joint`), F1 and H0 derived by (10)-(11) for the new F0, and
-    model (14) re-certified for it (:func:`recertify_14`, with ``solvers``, default the spec's:
-    the idealised d_M may fall); ``progress``: a line per step of that search. Returns
-    (GainSet with K replaced,
-    max |K_new - K_old| or NaN when the shapes differ). A running-loop certificate was for the
-    old K: it is dropped; when the spec deploys law T (``deployment.law``), law T's running loop
-    is certified for the final gains at its lags, the spec's or the band's
-    (``lmi.running_loop.law_t_region``)."""
+    (:func:`wncs_design.lti.kalman.steady_state_kalman`); when the spec deploys law T
+    (``deployment.law``), law T's design for its certified input margin
+    (:func:`wncs_design.design.law_t_design.design_law_t`: K of the family (beta W, V) by
+    default, the band with ``t_rtt_max: auto``, F0 and G too with ``tune: joint``, and then
+    model (14) re-certified for the new F0 with ``solvers``, default the spec's); ``progress``:
+    a line per step of those searches. Returns (GainSet with K replaced, max |K_new - K_old| or
+    NaN when the shapes differ). A running-loop certificate was for the old K: it is dropped;
+    with law T, law T's running loop is certified for the final gains at its lags, the spec's
+    or the band's (``lmi.running_loop.law_t_region``), where the runtime reads them."""
     import numpy as np
 
     from ..formats.gainfile import provenance
     from ..lti.kalman import steady_state_kalman
 
     dep = getattr(spec, "deployment", None) or {}
-    W, V = spec.design.kalman_W, spec.design.kalman_V
-    choice = joint = band = None
     K0 = gs.K
-    law_T = dep.get("law") == "T"
-    by_margin = dep.get("kalman", "margin") == "margin"
-    auto = law_T and dep.get("t_rtt_max") == "auto"
-    tune_joint_ = law_T and dep.get("tune", "kalman") == "joint"
-    lags = tuple(dep["t_lags"]) if dep.get("t_lags") is not None else None
-    before = {"F0": np.asarray(gs.F0, float).ravel().tolist(),
-              "G": np.asarray(gs.G, float).ravel().tolist(), "d_M": int(gs.d_M)}
-    rounds: list[dict] = []
-    retuned = False
-    best = None
-    # with t_rtt_max: auto and tune: joint, the band and the joint search alternate: the joint
-    # search raises the margin at the band's R, so the band may widen with the new F0 and G;
-    # until R stops growing, at most JOINT_ROUNDS rounds (a count)
-    for _ in range(JOINT_ROUNDS if auto and tune_joint_ else 1):
-        if auto:
-            from ..design.law_t_band import widest_band
+    design = None
+    if dep.get("law") == "T":
+        from ..design.law_t_design import design_law_t
 
-            start = gs if by_margin else gs.replace(
-                K=steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V))
-            band = widest_band(start, W, V, min_margin=float(dep["min_margin"]),
-                               cap=int(dep["t_rtt_cap"]), tune_K=by_margin, progress=progress)
-            lags, choice, K = band.lags, band.kalman, band.K
-        elif law_T and by_margin:
-            from ..design.kalman_margin import choose_kalman_for_law_t
-
-            choice = choose_kalman_for_law_t(gs, W, V, lags)
-            K = choice.K
-            if not choice.certified:
-                import warnings
-
-                warnings.warn("deployment.kalman: margin: no Kalman gain of the family (beta W, "
-                              "V) gave law T a certified input margin; the spec's own filter is "
-                              "kept", stacklevel=2)
-        else:
-            K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, W, V)
-        im = band.certificate if band else choice.certificate if choice else None
-        if not tune_joint_:
-            break
-        from ..design.law_t_joint import tune_joint
-
-        joint = tune_joint(gs.replace(K=K), W, V, lags,
-                           beta=choice.beta if choice else 1.0, tune_K=by_margin,
-                           max_evals=int(dep.get("joint_evals", 400)),
-                           max_time_constant=time_constant_guard(gs, spec),
-                           G_bracket=tuple(spec.design.G_bracket),
-                           start_margin=(band.margin if band else choice.margin
-                                         if choice and choice.certified else None),
-                           progress=progress)
-        rounds.append({"R": None if band is None else int(band.R), "lags": list(lags),
-                       "start_margin": float(joint.start_margin),
-                       "margin": float(joint.margin), "changed": bool(joint.changed)})
-        if joint.changed:
-            gs = gs.replace(F0=joint.F0, F1=joint.F1, H0=joint.H0, G=joint.G)
-            K, im = joint.K, joint.certificate
-        # the best round: the widest band, then the larger margin (a later round's band may
-        # come out narrower: it re-chooses K on the Kalman grid)
-        key = (-1 if band is None else band.R, joint.margin)
-        if best is None or key > best[0]:
-            best = (key, gs, K, im, band, choice, joint, joint.changed or retuned)
-        retuned = retuned or joint.changed
-        if not (auto and joint.changed) or (len(rounds) > 1 and rounds[-1]["R"] <= rounds[-2]["R"]):
-            break
-    if best is not None:
-        _, gs, K, im, band, choice, joint, retuned = best
-        lags = tuple(band.lags) if band is not None else lags
-    if retuned:
-        gs = gs.replace(tuning={"G": "law T joint search (design.law_t_joint)",
-                                "previous": dict(gs.tuning or {}), "G_before": before["G"]})
-        gs = recertify_14(gs, spec, before=before, progress=progress, solvers=solvers)
+        design = design_law_t(gs, spec, progress=progress, solvers=solvers)
+        gs, K = design.gs, design.K
+    else:
+        K = steady_state_kalman(gs.Ad, gs.Bd, gs.C, spec.design.kalman_W, spec.design.kalman_V)
     prov = dict(gs.provenance or {})
     prov["kalman"] = provenance(spec, command=command, **facts, equation="(16), steady state",
-                                **({"law_t_choice": choice.facts()} if choice else {}),
-                                **({"law_t_band": band.facts()} if band else {}),
-                                **({"law_t_joint": joint.facts() | (
-                                    {"rounds": rounds} if len(rounds) > 1 else {})}
-                                   if joint else {}))
+                                **(design.facts() if design else {}))
     change = float(np.max(np.abs(K - K0))) if K0.shape == K.shape else float("nan")
     gs = gs.replace(K=K, provenance=prov, running_loop={})
-    if law_T:
+    if design is not None:
         from ..lmi import running_loop as rl
 
-        reg = rl.law_t_region(gs, lags, input_margin=im)
+        reg = rl.law_t_region(gs, design.lags, input_margin=design.input_margin)
         gs = gs.replace(running_loop={"T": rl.certificate_entry(reg, gs.h)})
     return gs, change
-
-
-#: rounds of band search and joint search at most (t_rtt_max: auto with tune: joint)
-JOINT_ROUNDS = 3
-
-
-def time_constant_guard(gs: Any, spec: Any) -> float:
-    """The synthesis' guard on the slowest mode of Ad + Bd F0 [samples]: the gain file's
-    (``certificate.max_time_constant_s``), else the spec's ``design.max_time_constant_s``, else
-    5 x the spec's LQR gain's (``design.synthesis``' default)."""
-    from ..design.search import lqr_gain, nominal_time_constant
-
-    tc = (gs.certificate or {}).get("max_time_constant_s")
-    if tc is None:
-        tc = getattr(spec.design, "max_time_constant_s", None)
-    if tc is not None:
-        return float(tc) / float(gs.h)
-    F = lqr_gain(gs.Ad, gs.Bd, spec.design.Q, spec.design.R)
-    return 5.0 * nominal_time_constant(gs.Ad, gs.Bd, F)
-
-
-def recertify_14(gs: Any, spec: Any, *, before: dict | None = None,
-                 progress: Callable[[str], None] | None = None,
-                 solvers: tuple[str, ...] | None = None):
-    """Model (14) certified afresh for the gain set's F0 (the idealised figure, after a stage
-    changed F0): the largest d_M its criterion certifies up to the gain file's cap, by the same
-    search the synthesis ends with (``lmi.analysis.max_certified_dM``), numpy-verified; the
-    certificate group replaced (``before``: what it was, kept under ``before_retune``) and d_M
-    set to it, or to d_m with certified False when not even [d_m, d_m + 1] certifies."""
-    import numpy as np
-
-    from ..design.search import nominal_time_constant
-    from ..design.synthesis import spec_solvers
-    from ..lmi import analysis
-    from ..lmi import certify as cert_mod
-
-    old = dict(gs.certificate or {})
-    crit = old.get("criterion") or spec.design.criterion
-    cap = int(old.get("d_M_cap") or d_M_cap(spec))
-    if progress:
-        progress(f"re-certifying the idealised (14) for the new F0 ({crit}, d_M <= {cap})")
-    Ad_ = gs.Bd @ gs.F0
-    r = analysis.max_certified_dM(gs.Ad, Ad_, int(gs.d_m), crit, d_cap=cap,
-                                  solvers=tuple(solvers) if solvers else spec_solvers(spec.design))
-    cert = cert_mod.certificate_dict(r, gs.Ad, Ad_)
-    ok = r.d_M is not None and r.certificate is not None and r.certificate.certified
-    d_M = int(r.d_M) if ok else int(gs.d_m)
-    cert.update({"d_M_cap": cap, "d_M_capped": bool(ok and d_M >= cap),
-                 "recertified_after": "law T joint search (design.law_t_joint)",
-                 "nominal_time_constant_s": float(gs.h) * nominal_time_constant(gs.Ad, gs.Bd,
-                                                                                gs.F0),
-                 "before_retune": {k: np.asarray(v, float) if k != "d_M" else int(v)
-                                   for k, v in (before or {}).items()}})
-    # facts of the synthesis that gave the start (its budget, wall time, LQR start), still true
-    for k in ("max_time_constant_s", "lqr_time_constant_s", "lqr_start_F0", "lqr_scan_best",
-              "synthesis_wall_s", "synthesis_budget"):
-        if k in old:
-            cert[k] = old[k]
-    return gs.replace(d_M=d_M, certificate=cert)
 
 
 def analyze(gs: Any, gains_file: str, *, delays: str = DEFAULT_DELAYS,
