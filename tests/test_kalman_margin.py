@@ -130,3 +130,18 @@ def test_choice_is_the_same_across_processes_and_blas_threads():
     assert float(outs[0][0]) == 1e-3
     K = read_gains(BASE).K
     assert outs[0][1] == hashlib.sha256(np.ascontiguousarray(K).tobytes()).hexdigest()
+
+
+def test_screened_ranking_chooses_as_ab13dd_does(choice, paper_spec):
+    """The default ranking (the screened grid norm) against AB13DD's: the same scores to 1e-9
+    relative, the same beta, K and certified margin on the default gains."""
+    from wncs_design.lmi import law_t as lt
+
+    gs, c = choice
+    c2 = km.choose_kalman_for_law_t(gs, paper_spec.design.kalman_W, paper_spec.design.kalman_V,
+                                    (10, 20), score=lt.computed_input_margin)
+    assert c.facts()["score"] == "law_t.screened_input_margin"
+    assert c2.facts()["score"] == "law_t.computed_input_margin"
+    np.testing.assert_allclose([r for _, r in c.scores], [r for _, r in c2.scores], rtol=1e-9)
+    assert c2.beta == c.beta and c2.margin == c.margin
+    np.testing.assert_array_equal(c2.K, c.K)

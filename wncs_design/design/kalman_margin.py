@@ -8,11 +8,14 @@ process noise beta W and the spec's measurement noise V, beta on the grid
 10^(e/2), e = -12..4 (1e-6 .. 100, beta = 1 is the spec's own filter), then beta x 10^(+-1/4)
 around the best grid point: 19 evaluations, a count, not a time. The objective is law T's
 input margin at the spec's lags (``lmi.law_t.input_margin``: stable for every actuator gain
-error within +-r): each candidate is scored by r = 1 / ||T_u||inf as computed (SLICOT AB13DD,
-``lmi.law_t.hinf_norm``, 0 when the loop is not stable or the filter Riccati equation has no
-solution), and the candidates are then certified best first until one certifies
+error within +-r): each candidate is scored by r = 1 / ||T_u||inf as screened
+(``lmi.law_t.screened_input_margin``: the peak on a refined frequency grid through SLICOT
+TB05AD; equal to AB13DD's ``computed_input_margin`` to 1e-12 on the default loop, the same
+choice on the default spec and the gallery's three plants, 0.5-0.9 s against 2.5-2.7 s for the whole
+choice; 0 when the loop is not stable or the filter Riccati equation has no solution), and the
+candidates are then certified best first until one certifies
 (``input_margin``: the bounded-real matrix re-verified in numpy; its r is a little below the
-computed one, the bound being 1.01 x the peak or more), at most MAX_CERTIFY of them, then the
+scored one, the bound being 1.01 x the peak or more), at most MAX_CERTIFY of them, then the
 spec's own filter (beta = 1); when none certifies, the spec's own filter is kept and nothing
 is claimed. Ties keep the beta
 nearest 1 (the spec's noise model).
@@ -39,8 +42,9 @@ MAX_CERTIFY = 6
 
 @dataclass
 class KalmanChoice:
-    """beta chosen, its K (n, p) and CERTIFIED margin r; ``scores``: (log10 beta, computed
-    r = 1 / ||T_u||inf) of every candidate in order; ``spec_margin``: the computed r of the
+    """beta chosen, its K (n, p) and CERTIFIED margin r; ``scores``: (log10 beta, scored
+    r = 1 / ||T_u||inf, not certified) of every candidate in order; ``spec_margin``: the scored
+    r of the
     spec's own filter (beta = 1); ``certified`` False: none of the MAX_CERTIFY best candidates
     certified, and K is the spec's own filter (margin 0); ``certificate``: the chosen K's
     ``lmi.law_t.InputMargin`` (None when not certified)."""
@@ -52,11 +56,14 @@ class KalmanChoice:
     scores: list[tuple[float, float]] = field(default_factory=list)
     certified: bool = True
     certificate: law_t.InputMargin | None = None     # the chosen K's, when certified
+    score: str = "lmi.law_t.screened_input_margin"   # what ranked the candidates
 
     def facts(self) -> dict:
         return {"family": "Kalman (16) for (beta W, V)", "objective": "law T input margin",
                 "beta": float(self.beta), "margin": float(self.margin),
                 "certified": bool(self.certified),
+                # the *_computed figures: as scored (``score``), not certified
+                "score": self.score,
                 "spec_margin_computed": float(self.spec_margin),
                 "log10_beta_tried": [s[0] for s in self.scores],
                 "margins_computed": [s[1] for s in self.scores]}
@@ -66,10 +73,10 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray, lags: tuple[int, i
                             score: Callable | None = None) -> KalmanChoice:
     """The K of the family (module doc) with the largest certified input margin of law T at
     ``lags`` (La, Ls) for the gains ``gs`` (F0, G, F1 as they are). ``score(gains, lags)``
-    ranks the candidates (default ``law_t.computed_input_margin``, AB13DD;
-    ``law_t.screened_input_margin`` is 6-14 times cheaper and agrees to 1e-12 on the default
-    loop); the answer is certified whichever ranks."""
-    score_of = law_t.computed_input_margin if score is None else score
+    ranks the candidates (default ``law_t.screened_input_margin``; ``law_t.computed_input_margin``
+    is AB13DD, 6-14 times dearer); the answer is certified whichever ranks."""
+    score_of = law_t.screened_input_margin if score is None else score
+    score_name = f"{score_of.__module__.rsplit('.', 1)[-1]}.{score_of.__name__}"
     W, V = np.asarray(W, float), np.asarray(V, float)
     cache: dict[float, tuple[float, np.ndarray | None]] = {}
 
@@ -101,10 +108,10 @@ def choose_kalman_for_law_t(gs, W: np.ndarray, V: np.ndarray, lags: tuple[int, i
         im = law_t.input_margin(gs.replace(K=K), lags)
         if im.ok:
             return KalmanChoice(10.0 ** e, K, float(im.margin), cache[0.0][0], scores,
-                                certificate=im)
+                                certificate=im, score=score_name)
     # none certifies: the spec's own filter, with no certified margin (the caller warns)
     K = cache[0.0][1]
     if K is None:
         raise InfeasibleError("the filter Riccati equation of (16) has no stabilising solution "
                               "for the spec's (W, V)")
-    return KalmanChoice(1.0, K, 0.0, cache[0.0][0], scores, certified=False)
+    return KalmanChoice(1.0, K, 0.0, cache[0.0][0], scores, certified=False, score=score_name)

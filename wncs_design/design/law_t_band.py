@@ -123,7 +123,7 @@ def widest_band(gs, W: np.ndarray, V: np.ndarray, *, min_margin: float, cap: int
     for _ in range(MAX_STEP_DOWN + 1):
         lags = lags_for_box(R, R)
         if tune_K:
-            kc = choose_kalman_for_law_t(gs, W, V, lags, score=law_t.screened_input_margin)
+            kc = choose_kalman_for_law_t(gs, W, V, lags)
             K, im, margin = kc.K, kc.certificate, kc.margin if kc.certified else 0.0
         else:
             kc, K = None, np.asarray(gs.K, float)
