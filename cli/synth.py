@@ -205,7 +205,11 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
           bracket: tuple[float, float] | None, output: str, as_json: bool, quiet: bool) -> None:
     """The design stage in one command: F0 maximizing the certified d_M of (14) (`wncs
     synth-lmi`), G minimizing rho(Phi(d_M)) of (15) (`wncs tune-g`) and the steady-state Kalman
-    gain K of (16), into one gain file (what `wncs run` writes as gains.h5)."""
+    gain K of (16), into one gain file (what `wncs run` writes as gains.h5). When the spec
+    deploys law T, K is chosen for law T's certified input margin; with the spec's
+    deployment.t_rtt_max: auto, the widest RTT band that keeps deployment.min_margin; with
+    deployment.tune: joint, F0 and G are re-tuned with K and (14) is re-certified for the new
+    F0 (docs/specs.md)."""
     from wncs_design.formats.gainfile import write_gains
     from wncs_design.pipeline import stages
 
@@ -226,9 +230,8 @@ def synth(spec: str, d_m: int | None, criterion: str | None, no_scan: bool, max_
         return
     _echo_synth(gs)
     click.echo(f"G = {res.G.ravel()}: rho(Phi({res.d})) = {res.rho:.6f}")
-    joint = (gs.provenance.get("kalman") or {}).get("law_t_joint")
-    if joint:
-        _echo_joint(gs, joint)
+    if "law_t_joint" in out:
+        _echo_joint(gs, out["law_t_joint"])
     click.echo(f"wrote {output}")
 
 

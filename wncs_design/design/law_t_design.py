@@ -86,9 +86,8 @@ def design_law_t(gs, spec, *, progress: Callable[[str], None] | None = None,
     before = {"F0": np.asarray(gs.F0, float).ravel().tolist(),
               "G": np.asarray(gs.G, float).ravel().tolist(), "d_M": int(gs.d_M)}
     rounds: list[dict] = []
-    best: tuple | None = None
-    retuned = False
-    choice = band = joint = None
+    best: LawTDesign | None = None
+    choice = band = None
     for _ in range(JOINT_ROUNDS if auto and joint_on else 1):
         if auto:
             start = gs if by_margin else gs.replace(
@@ -122,18 +121,24 @@ def design_law_t(gs, spec, *, progress: Callable[[str], None] | None = None,
         if joint.changed:
             gs = gs.replace(F0=joint.F0, F1=joint.F1, H0=joint.H0, G=joint.G)
             K, im = joint.K, joint.certificate
-        retuned = retuned or joint.changed
-        key = (-1 if band is None else band.R, joint.margin)
-        if best is None or key > best[0]:
-            best = (key, gs, K, lags, im, choice, band, joint, retuned)
+        this = LawTDesign(gs, K, lags, im, choice, band, joint, rounds)
+        if best is None or _key(this) > _key(best):
+            best = this
         if not (auto and joint.changed) or (len(rounds) > 1 and rounds[-1]["R"] <= rounds[-2]["R"]):
             break
-    _, gs, K, lags, im, choice, band, joint, retuned = best
-    if retuned:
-        gs = gs.replace(tuning={"G": "law T joint search (design.law_t_joint)",
-                                "previous": dict(gs.tuning or {}), "G_before": before["G"]})
-        gs = recertify_14(gs, spec, before=before, progress=progress, solvers=solvers)
-    return LawTDesign(gs, K, lags, im, choice, band, joint, rounds)
+    moved = not (np.array_equal(np.asarray(best.gs.F0, float).ravel(), before["F0"])
+                 and np.array_equal(np.asarray(best.gs.G, float).ravel(), before["G"]))
+    if moved:                           # a joint search changed F0 and G in some round
+        gs = best.gs.replace(tuning={"G": "law T joint search (design.law_t_joint)",
+                                     "previous": dict(best.gs.tuning or {}),
+                                     "G_before": before["G"]})
+        best.gs = recertify_14(gs, spec, before=before, progress=progress, solvers=solvers)
+    return best
+
+
+def _key(d: LawTDesign) -> tuple[int, float]:
+    """The better round: the wider band, then the larger certified margin."""
+    return (-1 if d.band is None else d.band.R, d.joint.margin)
 
 
 def time_constant_guard(gs, spec) -> float:
@@ -160,12 +165,11 @@ def recertify_14(gs, spec, *, before: dict | None = None,
     certified False when not even [d_m, d_m + 1] certifies."""
     from ..lmi import analysis
     from ..lmi import certify as cert_mod
-    from .synthesis import spec_solvers
+    from .synthesis import d_M_cap, spec_solvers
 
     old = dict(gs.certificate or {})
     crit = old.get("criterion") or spec.design.criterion
-    rng = getattr(spec.design, "d_M_range", None)
-    cap = int(old.get("d_M_cap") or (rng[1] if rng else 200))
+    cap = int(old.get("d_M_cap") or d_M_cap(spec.design))
     if progress:
         progress(f"re-certifying the idealised (14) for the new F0 ({crit}, d_M <= {cap})")
     Ad_ = gs.Bd @ gs.F0

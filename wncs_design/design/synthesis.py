@@ -73,7 +73,7 @@ from .search import (
 __all__ = ["DEFAULT_ALPHAS", "DEFAULT_MAX_ITERS", "QuadraticMaps", "ScaleEntry", "ScanEntry",
            "SynthesisResult", "default_grid", "improve", "improve_nelder_mead", "lqr_gain",
            "lqr_scan", "margin_and_gradient", "nominal_time_constant", "scale_search",
-           "spec_solvers", "synthesize", "synthesize_gainset"]
+           "d_M_cap", "spec_solvers", "synthesize", "synthesize_gainset"]
 
 # The default improvement budget after the gain-scale search, in units of 10 Nelder-Mead margin
 # SDPs (``max_iters``; 10 x max_iters SDPs in total over all targets): a count, not seconds, so
@@ -207,6 +207,17 @@ def synthesize(
                            scale_rows, float(max_time_constant))
 
 
+#: the synthesis' d_M cap of a spec without design.d_M_range
+DEFAULT_D_M_CAP = 200
+
+
+def d_M_cap(design) -> int:
+    """The largest d_M the synthesis analyzes for a spec's ``design`` section: its
+    ``d_M_range[1]``, else ``DEFAULT_D_M_CAP``."""
+    rng = getattr(design, "d_M_range", None)
+    return int(rng[1]) if rng else DEFAULT_D_M_CAP
+
+
 def spec_solvers(design) -> tuple[str, ...]:
     """The SDP solvers a spec's ``design.solver`` names, in order: ``name``, its ``fallback``,
     then the rest of ``lmi.analysis.DEFAULT_SOLVERS`` (all of them when it names none)."""
@@ -288,7 +299,7 @@ def synthesize_gainset(
     if d_m < 0:
         raise InfeasibleError(f"d_m must be >= 0, got {d_m}")
     criterion = criterion or design.criterion
-    d_cap = int(design.d_M_range[1]) if design.d_M_range else 200
+    d_cap = d_M_cap(design)
     F_lqr = lqr_gain(plant.Ad, plant.Bd, design.Q, design.R)
     if max_time_constant_s is None:
         max_time_constant_s = design.max_time_constant_s

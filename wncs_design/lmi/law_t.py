@@ -366,35 +366,38 @@ def input_margin(gains, lags: tuple[int, int] | None = None) -> InputMargin:
     return fail(f"no bound certified ({last})", peak, theta)
 
 
-def _peak(A: np.ndarray, Bu: np.ndarray, Cu: np.ndarray) -> tuple[float, float, str]:
-    """(||T_u||_inf, its frequency, "") of a stable loop; else (nan or the value, nan, why)."""
+def _peak(A: np.ndarray, Bu: np.ndarray, Cu: np.ndarray,
+          norm=None) -> tuple[float, float, str]:
+    """(||T_u||_inf, its frequency, "") of a stable loop; else (nan or the value, nan, why).
+    ``norm``: the H-inf norm routine, (A, B, C) -> (peak, frequency) (default ``hinf_norm``)."""
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     if not rho < 1.0:
         return float("nan"), float("nan"), f"rho(A_T) = {rho:.6f} >= 1: no margin"
-    peak, theta = hinf_norm(A, Bu, Cu)
+    peak, theta = (hinf_norm if norm is None else norm)(A, Bu, Cu)
     if not np.isfinite(peak) or peak <= 0:
         return peak, theta, f"||T_u||_inf not computed ({peak})"
     return peak, theta, ""
 
 
+def _margin(gains, lags: tuple[int, int], norm=None) -> float:
+    """1 / ||T_u||_inf of law T's loop by ``norm`` (``_peak``); 0 when the loop is not stable."""
+    mdl = model(gains, lags)
+    peak, _, why = _peak(mdl.A0, *input_channel(mdl, gains.Bd), norm=norm)
+    return 0.0 if why else 1.0 / peak
+
+
 def computed_input_margin(gains, lags: tuple[int, int]) -> float:
     """1 / ||T_u||_inf of law T's loop as computed (AB13DD), NOT certified; 0 when the loop is
-    not stable (the ranking score of ``design.kalman_margin``; ``input_margin`` certifies)."""
-    mdl = model(gains, lags)
-    peak, _, why = _peak(mdl.A0, *input_channel(mdl, gains.Bd))
-    return 0.0 if why else 1.0 / peak
+    not stable (``input_margin`` certifies)."""
+    return _margin(gains, lags)
 
 
 def screened_input_margin(gains, lags: tuple[int, int]) -> float:
     """1 / (``grid_hinf``'s lower bound of ||T_u||_inf) of law T's loop: an upper estimate of
-    ``computed_input_margin`` for a search to rank candidates by (0 when the loop is not
-    stable); neither computed by AB13DD nor certified."""
-    mdl = model(gains, lags)
-    A = mdl.A0
-    if not float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0:
-        return 0.0
-    peak, _ = grid_hinf(A, *input_channel(mdl, gains.Bd))
-    return 1.0 / peak if np.isfinite(peak) and peak > 0 else 0.0
+    ``computed_input_margin`` for a search to rank candidates by (the default score of
+    ``design.kalman_margin``; 0 when the loop is not stable); neither computed by AB13DD nor
+    certified."""
+    return _margin(gains, lags, norm=grid_hinf)
 
 
 def verify_input_margin(gains, lags: tuple[int, int], gamma: float, P: np.ndarray,

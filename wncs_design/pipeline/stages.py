@@ -174,14 +174,12 @@ def validate_spec(spec: Any) -> None:
         load_network(spec)
 
 
-#: the synthesis' d_M cap of a spec without design.d_M_range (design.synthesis' default d_cap)
-DEFAULT_D_M_CAP = 200
-
-
 def d_M_cap(spec: Any) -> int:
-    """The largest d_M the synthesis analyzes: the spec's design.d_M_range[1], else 200."""
-    rng = getattr(spec.design, "d_M_range", None)
-    return int(rng[1]) if rng else DEFAULT_D_M_CAP
+    """The largest d_M the synthesis analyzes: the spec's design.d_M_range[1], else 200
+    (``design.synthesis.d_M_cap``)."""
+    from ..design.synthesis import d_M_cap as cap_of
+
+    return cap_of(spec.design)
 
 
 def honest_progress(progress: Callable[[str], None] | None, cap: int):
