@@ -17,10 +17,12 @@ Plain script: `.venv/bin/python benchmarks/bench_law_t_joint.py [--evals N] [--r
 Timings on a shared 2-core machine are noisy; the load average is printed.
 
 Measured 2026-12-18, idle 2-core VM (load average 0.9-1.3, 2 runs): tune kalman +-17.78 %,
-(14) d_M 36, 2.56-2.65 s; tune joint +-23.37 %, d_M 10, 10.8-11.2 s (400 evaluations, 11
-rejected by the guards); screened against AB13DD x5.7-6.0 at lags (10, 20), x12.8-13.9 at
-(25, 50), equal to 1.7e-12. --band: R = 0 +-38.52 %, 20 +-17.95 %, 50 +-5.82 %, 80 +-1.90 %;
-auto at 0.10: R = 35 (+-10.24 %) in 13.2 s, at 0.05: R = 53 (+-5.22 %) in 32.2 s.
+(14) d_M 36, 2.56-2.65 s (K ranked by AB13DD; 1.43-1.44 s in 2 later runs, since it ranks by
+the screened score); tune joint +-23.37 %, d_M 10, 10.8-11.2 s (14.2-15.1 s in the later runs:
+the host's speed varies; 400 evaluations, 11 rejected by the guards); screened against AB13DD
+x5.7-6.0 at lags (10, 20), x12.8-13.9 at (25, 50), equal to 1.7e-12. --band: R = 0 +-38.52 %,
+20 +-17.95 %, 50 +-5.82 %, 80 +-1.90 %; auto at 0.10: R = 35 (+-10.24 %) in 13.2 s, at 0.05:
+R = 53 (+-5.22 %) in 32.2 s.
 """
 
 from __future__ import annotations

@@ -173,9 +173,10 @@ def check_cmd(gains, baseline, min_dM, max_rho, rho_tol, spec, no_spec, criterio
 def run_cmd(spec, outdir, force, only, duration, delays, horizons, workers, scheduler,
             baseline, gains, controllers, predictors, solvers, progress, as_json) -> None:
     """The whole pipeline on SPEC (default: the packaged paper spec): identify (if the spec
-    names logs), synth-lmi, tune-g, Kalman gain, analyze, the RTT predictor per node (with
-    law C's closed loop per predictor), simulate on the spec's network, report. A rerun
-    skips the stages whose inputs did not change (OUTDIR/manifest.json)."""
+    names logs), synth-lmi, tune-g, Kalman gain (law T: its design for its certified margin,
+    as `wncs synth` says), analyze, the RTT predictor per node (with law C's closed loop per
+    predictor), simulate on the spec's network, report. A rerun skips the stages whose inputs
+    did not change (OUTDIR/manifest.json)."""
     from wncs_design.pipeline.run import Options, run_pipeline
 
     _quiet_solver_warnings()

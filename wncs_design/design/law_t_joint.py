@@ -22,9 +22,9 @@ rho(Phi(d_M)) of (15)). Here all three move to maximise law T's input margin at 
   bounded-real matrix re-verified in numpy), at most ``MAX_CERTIFY`` of them; the first that
   certifies with a larger margin than the start's is kept, else the start (nothing changes).
 
-What it buys and what it costs, measured on the default spec (400 evaluations, 10.8-11.2 s of
-wall time against 2.6 s for K alone, ``benchmarks/bench_law_t_joint.py``): law T's certified
-margin rises from +-17.78 % to +-23.37 %, while the exact limits of a constant gain error move
+What it buys and what it costs, measured on the default spec (400 evaluations, 10.8-15.1 s
+of wall time over 4 runs against 1.4 s for K alone, ``benchmarks/bench_law_t_joint.py``): law
+T's certified margin rises from +-17.78 % to +-23.37 %, while the exact limits of a constant gain error move
 from x0.780..x1.296 to x0.763..x1.277 (the small-gain bound, which also covers time-varying
 gains and unmodelled dynamics, now nearly reaches the lower one). The new F0 is no longer the
 one (14) was certified for, so the caller re-certifies (14) for it
